@@ -1,0 +1,1 @@
+"""Backends: one interface (``base.Backend``) for the simulator and the real rig."""
