@@ -1,0 +1,229 @@
+"""Robot + finger descriptions (``robots/*.toml``) as validated, frozen dataclasses.
+
+Every value is checked when the file is read, so that a bad file fails at start-up with a
+:class:`~qpflip.errors.ConfigError` naming the key, never mid-motion.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+
+NQ = 6
+"""Number of arm joints (UR5)."""
+
+ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
+"""Bundled robot files (also reachable as ``robots/`` at the repository root)."""
+DEFAULT_ROBOT_FILE = "ur5.toml"
+
+
+@dataclass(frozen=True)
+class FingerConfig:
+    """The finger: a stick on the tool flange with the tactile pad at its tip (DESIGN sec. 2)."""
+
+    frame: str = "finger"
+    stick_length: float = 0.15
+    pad_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class PadConfig:
+    """Tactile pad geometry: a rows x cols grid of taxels at a fixed pitch [m]."""
+
+    rows: int = 4
+    cols: int = 4
+    pitch: float = 0.0047
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """Joint working range [rad], margin [rad], velocity [rad/s] and acceleration [rad/s^2] caps."""
+
+    q_min: np.ndarray
+    q_max: np.ndarray
+    position_margin: float
+    velocity_max: np.ndarray
+    acceleration_max: np.ndarray
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """Weights of the QP of DESIGN sec. 4 and the solver name."""
+
+    solver: str = "daqp"
+    task_weights: np.ndarray = field(default_factory=lambda: np.array([100.0] * 3 + [1.0] * 3))
+    damping: float = 1e-4
+    posture_weight: float = 1e-5
+    posture_gain: float = 1.0
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """A complete, validated robot description."""
+
+    name: str
+    urdf: str
+    tool_frame: str
+    finger: FingerConfig
+    pad: PadConfig
+    limits: LimitsConfig
+    period: float
+    q_nominal: np.ndarray
+    servo: ServoConfig
+    source: Path | None = None
+
+    def with_period(self, period: float) -> "RobotConfig":
+        """A copy with another control period (e.g. 0.002 s for an e-Series controller)."""
+        _check_positive("control.period", period)
+        return _replace(self, period=float(period))
+
+    def with_solver(self, solver: str) -> "RobotConfig":
+        """A copy whose servo uses another QP solver."""
+        return _replace(self, servo=_replace(self.servo, solver=solver))
+
+
+def _replace(obj: Any, **changes: Any) -> Any:
+    from dataclasses import replace
+
+    return replace(obj, **changes)
+
+
+def _check_positive(key: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{key} must be a positive finite number, got {value!r}")
+
+
+def _vector(table: dict[str, Any], key: str, section: str, n: int = NQ) -> np.ndarray:
+    if key not in table:
+        raise ConfigError(f"[{section}] is missing '{key}' (a list of {n} numbers)")
+    try:
+        v = np.asarray(table[key], dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"[{section}] {key} must be a list of {n} numbers: {exc}") from None
+    if v.shape != (n,):
+        raise ConfigError(f"[{section}] {key} must hold {n} numbers, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ConfigError(f"[{section}] {key} must be finite, got {v.tolist()}")
+    v.setflags(write=False)
+    return v
+
+
+def _number(table: dict[str, Any], key: str, section: str, default: float | None = None) -> float:
+    if key not in table:
+        if default is None:
+            raise ConfigError(f"[{section}] is missing '{key}'")
+        return default
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"[{section}] {key} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _section(doc: dict[str, Any], name: str) -> dict[str, Any]:
+    table = doc.get(name)
+    if not isinstance(table, dict):
+        raise ConfigError(f"the robot file has no [{name}] section")
+    return table
+
+
+def _limits(doc: dict[str, Any]) -> LimitsConfig:
+    t = _section(doc, "limits")
+    q_min, q_max = _vector(t, "q_min", "limits"), _vector(t, "q_max", "limits")
+    margin = _number(t, "position_margin", "limits")
+    v_max, a_max = _vector(t, "velocity_max", "limits"), _vector(t, "acceleration_max", "limits")
+    bad = np.flatnonzero(q_min >= q_max)
+    if bad.size:
+        raise ConfigError(f"[limits] q_min must be below q_max; not so for joint(s) {bad.tolist()}")
+    if margin < 0:
+        raise ConfigError(f"[limits] position_margin must be >= 0, got {margin}")
+    narrow = np.flatnonzero(q_max - q_min <= 2 * margin)
+    if narrow.size:
+        raise ConfigError(
+            f"[limits] the range of joint(s) {narrow.tolist()} is not wider than twice the margin "
+            f"{margin}: no position would be allowed; lower position_margin or widen the range"
+        )
+    for key, v in (("velocity_max", v_max), ("acceleration_max", a_max)):
+        if np.any(v <= 0):
+            raise ConfigError(f"[limits] {key} must be positive for every joint, got {v.tolist()}")
+    return LimitsConfig(q_min, q_max, margin, v_max, a_max)
+
+
+def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> RobotConfig:
+    """Validate a parsed TOML document into a :class:`RobotConfig`.
+
+    Raises:
+        ConfigError: naming the section and key of the first bad value.
+    """
+    robot = _section(doc, "robot")
+    for key in ("name", "urdf", "tool_frame"):
+        if not isinstance(robot.get(key), str) or not robot[key]:
+            raise ConfigError(f"[robot] {key} must be a non-empty string")
+    f = doc.get("finger", {})
+    finger = FingerConfig(
+        frame=str(f.get("frame", "finger")),
+        stick_length=_number(f, "stick_length", "finger", 0.15),
+        pad_offset=tuple(_vector(f, "pad_offset", "finger", 3)) if "pad_offset" in f else (0.0,) * 3,
+        rpy=tuple(_vector(f, "rpy", "finger", 3)) if "rpy" in f else (0.0,) * 3,
+    )
+    if finger.stick_length < 0:
+        raise ConfigError(f"[finger] stick_length must be >= 0, got {finger.stick_length}")
+    p = doc.get("pad", {})
+    pad = PadConfig(int(p.get("rows", 4)), int(p.get("cols", 4)), _number(p, "pitch", "pad", 0.0047))
+    if pad.rows <= 0 or pad.cols <= 0 or pad.pitch <= 0:
+        raise ConfigError(f"[pad] rows, cols and pitch must be positive, got {pad}")
+    control = _section(doc, "control")
+    period = _number(control, "period", "control")
+    _check_positive("[control] period", period)
+    limits = _limits(doc)
+    q_nominal = _vector(_section(doc, "posture"), "q_nominal", "posture")
+    outside = np.flatnonzero((q_nominal < limits.q_min) | (q_nominal > limits.q_max))
+    if outside.size:
+        raise ConfigError(f"[posture] q_nominal is outside [q_min, q_max] for joint(s) {outside.tolist()}")
+    s = doc.get("servo", {})
+    servo = ServoConfig(
+        solver=str(s.get("solver", "daqp")),
+        task_weights=_vector(s, "task_weights", "servo") if "task_weights" in s else ServoConfig().task_weights,
+        damping=_number(s, "damping", "servo", 1e-4),
+        posture_weight=_number(s, "posture_weight", "servo", 1e-5),
+        posture_gain=_number(s, "posture_gain", "servo", 1.0),
+    )
+    if np.any(servo.task_weights < 0) or servo.damping < 0 or servo.posture_weight < 0:
+        raise ConfigError("[servo] task_weights, damping and posture_weight must be >= 0")
+    if servo.damping + servo.posture_weight <= 0:
+        raise ConfigError("[servo] damping + posture_weight must be > 0 so that the QP is strictly convex")
+    return RobotConfig(
+        name=robot["name"], urdf=robot["urdf"], tool_frame=robot["tool_frame"], finger=finger,
+        pad=pad, limits=limits, period=period, q_nominal=q_nominal, servo=servo, source=source,
+    )
+
+
+def resolve_robot_file(path: str | Path | None = None) -> Path:
+    """Path of a robot file: ``None`` -> the bundled ``robots/ur5.toml``; a bare name -> ``robots/<name>``."""
+    if path is None:
+        path = DEFAULT_ROBOT_FILE
+    p = Path(path)
+    if not p.exists() and not p.is_absolute() and (ROBOTS_DIR / p).exists():
+        p = ROBOTS_DIR / p
+    if not p.exists() and (ROBOTS_DIR / f"{path}.toml").exists():
+        p = ROBOTS_DIR / f"{path}.toml"
+    if not p.is_file():
+        raise ConfigError(f"robot file {str(path)!r} not found (looked in the working folder and {ROBOTS_DIR})")
+    return p
+
+
+def load_robot_config(path: str | Path | None = None) -> RobotConfig:
+    """Read and validate a robot description (``robots/ur5.toml`` by default)."""
+    p = resolve_robot_file(path)
+    try:
+        doc = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    return parse_robot_config(doc, source=p)

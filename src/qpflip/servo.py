@@ -1,0 +1,183 @@
+r"""QPServo: the paper's three decoupled objectives as one small QP per cycle (DESIGN sec. 4).
+
+Decision variable: joint velocities :math:`\dot q \in \mathbb{R}^6`. With the finger Jacobian
+``J`` (LOCAL, rows [v; w] in F), the task twist ``xi* = [0, V_t, V_v, omega_x, 0, 0]`` of
+:mod:`qpflip.tasks` (paper eq. 3-6), per-row weights ``W``, damping ``lambda``, posture weight
+``rho`` and gain ``K``:
+
+.. math::
+    \min_{\dot q}\ \tfrac12 \| W^{1/2}(J\dot q - \xi^*) \|^2 + \tfrac{\lambda}{2}\|\dot q\|^2
+        + \tfrac{\rho}{2}\|\dot q - K(q_{nom} - q)\|^2
+    \quad \text{s.t.}\quad lb \le \dot q \le ub,
+
+i.e. ``H = J' W J + (lambda + rho) I`` and ``f = -(J' W xi* + rho K (q_nom - q))``, with the box of
+:mod:`qpflip.limits`. H and f are built in preallocated buffers without Python loops; the solver
+object persists across cycles. After the solve the command is projected onto the box, so a
+solver's tolerance (OSQP's ADMM) can never leak into a limit violation.
+
+Non-finite inputs (documented behaviour):
+
+- ``q`` or ``qd_prev`` not finite -> :class:`NonFiniteInputError`; no command is produced, and the
+  caller must stop the rig (the controller calls ``Backend.stop()``).
+- a non-finite *reference* -> it is replaced by zero (hold still), the command decelerates within
+  the limits, and ``diagnostics.status == "nonfinite_reference"``.
+- a failed solve -> the box point closest to zero velocity (the hardest allowed deceleration),
+  ``status == "solver_failed"``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import NQ, RobotConfig
+from .errors import NonFiniteInputError, ShapeError
+from .limits import JointVelocityBox
+from .robot import FingerRobot
+from .solvers import BoxQPSolver, make_solver
+from .tasks import STOP, TaskReferences
+
+
+@dataclass(slots=True)
+class ServoDiagnostics:
+    """What one servo step did. ``residual`` and ``binding`` are computed on request.
+
+    Attributes:
+        status: ``"ok"``, ``"nonfinite_reference"``, ``"solver_failed"`` or ``"conflict"``
+            (the limit boxes did not intersect and were resolved by priority).
+        solver: Solver name.
+        solve_time: The solver call alone [s].
+        step_time: The whole step: kinematics + limits + QP build + solve [s].
+        iterations: Solver iterations (-1 if unknown).
+        conflict: (6,) joints whose limit boxes did not intersect.
+    """
+
+    status: str
+    solver: str
+    solve_time: float
+    step_time: float
+    iterations: int
+    conflict: np.ndarray
+    _J: np.ndarray = field(repr=False)
+    _xi: np.ndarray = field(repr=False)
+    _qd: np.ndarray = field(repr=False)
+    _q: np.ndarray = field(repr=False)
+    _qd_prev: np.ndarray = field(repr=False)
+    _box: JointVelocityBox = field(repr=False)
+
+    @property
+    def residual(self) -> np.ndarray:
+        """(6,) task residual ``J qd - xi*`` in F: [v_x, v_y, v_z, w_x, w_y, w_z]."""
+        return self._J @ self._qd - self._xi
+
+    @property
+    def binding(self) -> list[str]:
+        """Per joint: ``""`` or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``."""
+        return self._box.explain(self._q, self._qd_prev, self._qd)
+
+
+def _as_vector(name: str, x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.shape != (NQ,):
+        raise ShapeError(f"{name} must have shape ({NQ},), got {x.shape}")
+    if not math.isfinite(float(x @ x)):
+        raise NonFiniteInputError(
+            f"{name} contains NaN/inf (or huge) values: {x.tolist()}; no command was produced, stop the rig"
+        )
+    return x
+
+
+class QPServo:
+    """Per-cycle joint-velocity QP tracking the finger twist under joint limits.
+
+    Args:
+        config: Robot description (limits, weights, period, solver name).
+        robot: Kinematics to use (built from ``config`` if omitted).
+        solver: Solver name overriding ``config.servo.solver``.
+    """
+
+    def __init__(self, config: RobotConfig, robot: FingerRobot | None = None, solver: str | None = None) -> None:
+        self.config = config
+        self.robot = robot if robot is not None else FingerRobot(config)
+        self.dt = config.period
+        self.box = JointVelocityBox(config.limits, self.dt)
+        self.solver: BoxQPSolver = make_solver(solver or config.servo.solver, NQ)
+        s = config.servo
+        sqrt_w = np.sqrt(np.asarray(s.task_weights, dtype=float))
+        self._sqrt_w_col = sqrt_w[:, None]
+        self._sqrt_w = sqrt_w
+        # The QP as one least-squares stack: cost = 1/2 || M [qd; 1] ||^2 + const with
+        #   M = [ W^(1/2) J     | -W^(1/2) xi             ]   (6 task rows)
+        #       [ c I           | -(rho K / c)(q_nom - q) ]   (6 regularisation rows, c^2 = lambda + rho)
+        # so that G = M'M holds H = G[:6, :6] and f = G[:6, 6] after one Gram product.
+        c = np.sqrt(s.damping + s.posture_weight)
+        self._M = np.zeros((12, NQ + 1))
+        self._M[6:, :NQ] = c * np.eye(NQ)
+        self._Jw = self._M[:6, :NQ]
+        self._xi_col = self._M[:6, NQ]
+        self._posture_col = self._M[6:, NQ]
+        self._posture_scale = s.posture_weight * s.posture_gain / c
+        self._posture_offset = -self._posture_scale * np.asarray(config.q_nominal, dtype=float)
+        self._G = np.empty((NQ + 1, NQ + 1))
+        self._H = self._G[:NQ, :NQ]
+        self._f = self._G[:NQ, NQ]
+        self._xi = np.zeros(6)
+        self._qd = np.empty(NQ)
+
+    def build(self, q: np.ndarray, J: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cost ``(H, f)`` of the QP at ``q`` for Jacobian ``J`` and twist ``xi`` (views of owned buffers).
+
+        ``H = J'WJ + (lambda + rho) I`` and ``f = -J'W xi - rho K (q_nom - q)``, from one Gram product.
+        """
+        M = self._M
+        np.multiply(J, self._sqrt_w_col, out=self._Jw)
+        np.multiply(xi, -self._sqrt_w, out=self._xi_col)
+        np.multiply(q, self._posture_scale, out=self._posture_col)
+        self._posture_col += self._posture_offset
+        np.matmul(M.T, M, out=self._G)
+        return self._H, self._f
+
+    def step(self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences) -> tuple[np.ndarray, ServoDiagnostics]:
+        """One cycle: kinematics, limit box, QP build and solve.
+
+        Args:
+            q: (6,) measured joint positions [rad].
+            qd_prev: (6,) the previous velocity *command* [rad/s] (zeros at start from rest).
+            refs: Task references (V_t, V_v, omega_x) from the stage machine.
+
+        Returns:
+            ``(qd, diagnostics)``: a new (6,) command that respects the velocity and acceleration
+            caps and, integrated over one period, the position limits with margin (module doc).
+
+        Raises:
+            ShapeError: wrong shapes. NonFiniteInputError: non-finite ``q`` or ``qd_prev``.
+        """
+        t0 = time.perf_counter_ns()
+        q = _as_vector("q", q)
+        qd_prev = _as_vector("qd_prev", qd_prev)
+        status = "ok"
+        if not refs.is_finite():
+            refs, status = STOP, "nonfinite_reference"
+        xi = refs.twist(self._xi)
+        _, J = self.robot.kinematics(q)
+        lb, ub = self.box.compute(q, qd_prev)
+        H, f = self.build(q, J, xi)
+        result = self.solver.solve(H, f, lb, ub)
+        qd = self._qd
+        if result.ok:  # project onto the box: no solver tolerance can leak into a violation
+            np.minimum(np.maximum(result.x, lb, out=qd), ub, out=qd)
+            if status == "ok" and self.box.conflict.any():
+                status = "conflict"
+        else:  # the box point closest to rest: the hardest allowed deceleration
+            np.minimum(np.maximum(0.0, lb, out=qd), ub, out=qd)
+            status = "solver_failed"
+        qd = qd.copy()
+        step_time = (time.perf_counter_ns() - t0) * 1e-9
+        diag = ServoDiagnostics(
+            status, self.solver.name, result.solve_time, step_time, result.iterations,
+            self.box.conflict.copy(), J, xi.copy(), qd, q, qd_prev, self.box,
+        )
+        return qd, diag

@@ -1,0 +1,319 @@
+"""Synthetic pinhole camera viewing the page's cross-section along the spine (paper sec. IV).
+
+World frame W (DESIGN sec. 2): spine along x_W at y_W = 0, the page lies along +y_W, z_W up.
+The camera sits in front of the page edge nearest to it (the plane x_W = ``edge_x_m``) and
+looks back along -x_W, so image right is +y_W (the spine end is on the left) and image up is +z_W.
+
+Each frame shows a static background (wall, table, the open book's page block), the lifted
+page's edge as a line, and ``n_markers`` round red markers -- the paper's data points 0-6 --
+at equal arc-length fractions of the edge, **both ends included** (marker 0 sits on the spine,
+marker 6 at the free edge). A finger silhouette, when given, is drawn in front of everything.
+Then come optics blur, lighting gain/offset and Gaussian sensor noise from a caller-seeded
+``numpy.random.Generator``. :meth:`SyntheticCamera.marker_truth` returns the exact projected
+marker centres and how much of each marker is visible, so detectors can be tested against it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..errors import ConfigError, ShapeError
+
+_SHIFT = 4  # fractional bits for sub-pixel cv2 drawing
+_SCALE = float(1 << _SHIFT)
+
+
+@dataclass(frozen=True, slots=True)
+class CameraConfig:
+    """Intrinsics, pose and scene of the synthetic camera.
+
+    The default (RealSense-D435-like colour intrinsics at 640x480, 0.45 m from the page edge)
+    puts the spine at about (100, 420) px with ~1367 px/m, so a 0.22 m page lifted up to
+    0.25 m high fits in the frame and its cubic control points land at x ~ 100-330 px,
+    where the paper's Table II targets live (see docs/vision.md).
+    """
+
+    width: int = 640
+    height: int = 480
+    fx: float = 615.0
+    fy: float = 615.0
+    cx: float = 320.0
+    cy: float = 240.0
+    position_m: tuple[float, float, float] = (0.45, 0.161, 0.162)
+    target_m: tuple[float, float, float] = (0.0, 0.161, 0.162)
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    edge_x_m: float = 0.0
+    book_top_z_m: float = 0.03
+    table_z_m: float = 0.0
+    book_half_width_m: float = 0.26
+    fps: float = 30.0
+    n_markers: int = 7
+    marker_radius_m: float = 0.004
+    marker_bgr: tuple[int, int, int] = (40, 40, 215)
+    edge_bgr: tuple[int, int, int] = (235, 240, 240)
+    edge_thickness_px: int = 2
+    wall_bgr: tuple[int, int, int] = (105, 85, 70)
+    table_bgr: tuple[int, int, int] = (70, 95, 75)
+    book_bgr: tuple[int, int, int] = (190, 212, 222)
+    finger_bgr: tuple[int, int, int] = (45, 45, 50)
+
+
+@dataclass(frozen=True, slots=True)
+class ImagingConfig:
+    """Image degradations: optics blur, lighting and sensor noise.
+
+    Lighting is ``out = gain(t) * in + offset`` with ``gain(t) = gain * (1 + flicker_amplitude
+    * sin(2 pi flicker_hz t))``; noise is i.i.d. Gaussian per pixel and channel [grey levels].
+    """
+
+    noise_sigma: float = 2.0
+    blur_sigma_px: float = 0.7
+    gain: float = 1.0
+    offset: float = 0.0
+    flicker_amplitude: float = 0.0
+    flicker_hz: float = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class MarkerTruth:
+    """Ground truth of one frame: projected marker centres and their visible fraction.
+
+    Attributes:
+        pixels: (n_markers, 2) projected centres (x, y) [px], spine end first; pixel centres
+            are at integer coordinates (OpenCV convention).
+        visible: (n_markers,) fraction of each marker's disc that is inside the frame and
+            not hidden by the finger, in [0, 1].
+        radius_px: Projected marker radius [px].
+    """
+
+    pixels: np.ndarray
+    visible: np.ndarray
+    radius_px: float
+
+
+@dataclass(slots=True)
+class FrameClock:
+    """Delivers one frame per 1/fps slot of simulated time (slot k starts at k / fps)."""
+
+    fps: float = 30.0
+    last_slot: int = field(default=-1)
+
+    def due(self, t: float) -> bool:
+        """True once per slot: the first call at or after the slot's start time."""
+        slot = math.floor(t * self.fps + 1e-9)
+        if slot > self.last_slot:
+            self.last_slot = slot
+            return True
+        return False
+
+    def slot_time(self, t: float) -> float:
+        """Start time [s] of the slot containing ``t`` (the frame's timestamp)."""
+        return math.floor(t * self.fps + 1e-9) / self.fps
+
+
+def _as_yz(points: np.ndarray, name: str, min_len: int) -> np.ndarray:
+    arr = np.asarray(points, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < min_len:
+        raise ShapeError(
+            f"{name} must be an (N, 2) array of (y, z) world points [m] with N >= {min_len}; "
+            f"got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ShapeError(f"{name} contains NaN or inf; pass finite (y, z) points [m]")
+    return arr
+
+
+def _look_at(position: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Rotation world -> camera (rows: camera x right, y down, z forward)."""
+    z = target - position
+    if np.linalg.norm(z) < 1e-9:
+        raise ConfigError("camera position_m and target_m coincide; move the target")
+    z = z / np.linalg.norm(z)
+    x = np.cross(-up, z)
+    if np.linalg.norm(x) < 1e-9:
+        raise ConfigError("camera 'up' is parallel to the viewing direction; choose another up")
+    x = x / np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z])
+
+
+def _disc_coverage(
+    centre: np.ndarray, radius: float, shape: tuple[int, int]
+) -> tuple[slice, slice, np.ndarray, float]:
+    """Anti-aliased coverage of a disc on its pixel patch, clipped to the frame."""
+    u, v = centre
+    x0, x1 = math.floor(u - radius - 2), math.ceil(u + radius + 2) + 1
+    y0, y1 = math.floor(v - radius - 2), math.ceil(v + radius + 2) + 1
+    xs = np.arange(x0, x1, dtype=np.float32)
+    ys = np.arange(y0, y1, dtype=np.float32)
+    dist = np.hypot(xs[None, :] - u, ys[:, None] - v)
+    cov = np.clip(radius + 0.5 - dist, 0.0, 1.0)
+    total = float(cov.sum())
+    cx0, cy0 = max(x0, 0), max(y0, 0)
+    cx1, cy1 = min(x1, shape[1]), min(y1, shape[0])
+    if cx0 >= cx1 or cy0 >= cy1:
+        return slice(0, 0), slice(0, 0), np.zeros((0, 0), np.float32), total
+    cov = cov[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
+    return slice(cy0, cy1), slice(cx0, cx1), cov, total
+
+
+def _fixed(px: np.ndarray) -> np.ndarray:
+    """Pixel coordinates to cv2's fixed-point int32 points for sub-pixel drawing."""
+    return np.round(px * _SCALE).astype(np.int32).reshape(-1, 1, 2)
+
+
+def marker_points(edge_yz: np.ndarray, n_markers: int) -> np.ndarray:
+    """(n_markers, 2) points at equal arc-length fractions 0, 1/(n-1), ..., 1 of the edge."""
+    edge = _as_yz(edge_yz, "edge_yz", 2)
+    seg = np.hypot(*np.diff(edge, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0.0:
+        raise ShapeError("edge_yz has zero length; pass distinct points from spine to free edge")
+    targets = np.linspace(0.0, s[-1], n_markers)
+    return np.column_stack([np.interp(targets, s, edge[:, 0]), np.interp(targets, s, edge[:, 1])])
+
+
+class SyntheticCamera:
+    """Renders 30 fps BGR frames of the page edge, its markers and the finger."""
+
+    def __init__(self, config: CameraConfig | None = None, imaging: ImagingConfig | None = None):
+        self.config = config or CameraConfig()
+        self.imaging = imaging or ImagingConfig()
+        c = self.config
+        if c.n_markers < 2 or c.width <= 0 or c.height <= 0 or c.fps <= 0:
+            raise ConfigError("CameraConfig needs n_markers >= 2, a positive frame size and fps")
+        self._pos = np.asarray(c.position_m, float)
+        self._rot = _look_at(self._pos, np.asarray(c.target_m, float), np.asarray(c.up, float))
+        self.clock = FrameClock(c.fps)
+        self._background = self._render_background()
+
+    # -- geometry -------------------------------------------------------------------------
+    def project(self, points_w: np.ndarray) -> np.ndarray:
+        """Project (N, 3) world points [m] to (N, 2) pixels (x, y)."""
+        pts = np.asarray(points_w, dtype=float).reshape(-1, 3)
+        cam = (pts - self._pos) @ self._rot.T
+        if np.any(cam[:, 2] <= 1e-6):
+            raise ShapeError("a point lies behind the camera; check CameraConfig.position_m")
+        c = self.config
+        return np.column_stack(
+            [c.fx * cam[:, 0] / cam[:, 2] + c.cx, c.fy * cam[:, 1] / cam[:, 2] + c.cy]
+        )
+
+    def project_yz(self, yz: np.ndarray) -> np.ndarray:
+        """Project (N, 2) (y, z) points of the edge plane x = edge_x_m to (N, 2) pixels."""
+        yz = np.asarray(yz, dtype=float).reshape(-1, 2)
+        return self.project(np.column_stack([np.full(len(yz), self.config.edge_x_m), yz]))
+
+    def marker_radius_px(self) -> float:
+        """Projected marker radius [px] (markers face the camera on the edge plane)."""
+        depth = float(np.linalg.norm(self._pos[0] - self.config.edge_x_m))
+        return self.config.marker_radius_m * math.sqrt(self.config.fx * self.config.fy) / depth
+
+    def marker_truth(self, edge_yz: np.ndarray, finger_yz: np.ndarray | None = None) -> MarkerTruth:
+        """Exact projected marker centres (spine first) and their visible fractions."""
+        px = self.project_yz(marker_points(edge_yz, self.config.n_markers))
+        r = self.marker_radius_px()
+        shape = (self.config.height, self.config.width)
+        finger = self._finger_mask(finger_yz)
+        visible = np.empty(len(px))
+        for i, centre in enumerate(px):
+            ys, xs, cov, total = _disc_coverage(centre, r, shape)
+            hidden = finger[ys, xs] if finger is not None else 0.0
+            visible[i] = float((cov * (1.0 - hidden)).sum()) / total
+        return MarkerTruth(px, visible, r)
+
+    # -- timing ---------------------------------------------------------------------------
+    def frame_due(self, t: float) -> bool:
+        """True once per 1/fps slot of simulated time [s]; render a frame when it is."""
+        return self.clock.due(t)
+
+    # -- rendering ------------------------------------------------------------------------
+    def render(
+        self,
+        edge_yz: np.ndarray,
+        t: float,
+        rng: np.random.Generator,
+        finger_yz: np.ndarray | None = None,
+        imaging: ImagingConfig | None = None,
+    ) -> np.ndarray:
+        """Render one (height, width, 3) BGR uint8 frame at time ``t`` [s].
+
+        Args:
+            edge_yz: (N, 2) page-edge points (y, z) [m] from the spine to the free edge.
+            t: Simulated time [s] (drives lighting flicker).
+            rng: Seeded generator for the sensor noise.
+            finger_yz: Optional (M, 2) finger silhouette polygon (y, z) [m], drawn in front.
+            imaging: Optional override of the camera's :class:`ImagingConfig`.
+        """
+        c, im = self.config, imaging or self.imaging
+        edge = _as_yz(edge_yz, "edge_yz", 2)
+        img = self._background.copy()
+        cv2.polylines(img, [_fixed(self.project_yz(edge))], False, c.edge_bgr,
+                      c.edge_thickness_px, cv2.LINE_AA, _SHIFT)
+        colour = np.asarray(c.marker_bgr, np.float32)
+        r = self.marker_radius_px()
+        for centre in self.project_yz(marker_points(edge, c.n_markers)):
+            ys, xs, cov, _ = _disc_coverage(centre, r, img.shape[:2])
+            patch = img[ys, xs].astype(np.float32)
+            a = cov[..., None]
+            img[ys, xs] = np.round(patch * (1.0 - a) + colour * a).astype(np.uint8)
+        if finger_yz is not None:
+            poly = _fixed(self.project_yz(_as_yz(finger_yz, "finger_yz", 3)))
+            cv2.fillPoly(img, [poly], c.finger_bgr, cv2.LINE_AA, _SHIFT)
+        if im.blur_sigma_px > 0.0:
+            img = cv2.GaussianBlur(img, (0, 0), im.blur_sigma_px)
+        gain = im.gain * (1.0 + im.flicker_amplitude * math.sin(2.0 * math.pi * im.flicker_hz * t))
+        out = img.astype(np.float32) * np.float32(gain) + np.float32(im.offset)
+        if im.noise_sigma > 0.0:
+            out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(im.noise_sigma)
+        return np.clip(out, 0.0, 255.0, out=out).round().astype(np.uint8)
+
+    def _finger_mask(self, finger_yz: np.ndarray | None) -> np.ndarray | None:
+        if finger_yz is None:
+            return None
+        mask = np.zeros((self.config.height, self.config.width), np.uint8)
+        poly = _fixed(self.project_yz(_as_yz(finger_yz, "finger_yz", 3)))
+        cv2.fillPoly(mask, [poly], 255, cv2.LINE_AA, _SHIFT)
+        return mask.astype(np.float32) / 255.0
+
+    def _render_background(self) -> np.ndarray:
+        c = self.config
+        img = np.empty((c.height, c.width, 3), np.uint8)
+        shade = np.linspace(0.8, 1.1, c.height, dtype=np.float32)[:, None, None]
+        img[:] = np.clip(np.asarray(c.wall_bgr, np.float32) * shade, 0, 255).astype(np.uint8)
+        horizon = float(self.project_yz([[0.0, c.table_z_m]])[0, 1])
+        img[max(int(math.ceil(horizon)), 0):] = c.table_bgr
+        w = c.book_half_width_m
+        block = [[-w, c.table_z_m], [w, c.table_z_m], [w, c.book_top_z_m], [-w, c.book_top_z_m]]
+        cv2.fillPoly(img, [_fixed(self.project_yz(np.array(block)))], c.book_bgr, cv2.LINE_AA,
+                     _SHIFT)
+        return img
+
+
+def bent_edge(
+    length_m: float = 0.22,
+    start_deg: float = 90.0,
+    turn_deg: float = 180.0,
+    *,
+    root_yz: tuple[float, float] = (0.0, 0.03),
+    n: int = 400,
+) -> np.ndarray:
+    """An elastica-like page edge: (n, 2) (y, z) points [m] from the spine to the free edge.
+
+    A cantilever loaded near its tip has a bending moment, hence curvature, that falls
+    linearly from the root to the tip: kappa(s) = 2 turn / L (1 - s / L). The tangent angle
+    (from +y_W toward +z_W) is psi(s) = start - turn (2 s/L - (s/L)^2): it leaves the spine at
+    ``start_deg`` and has turned by ``turn_deg`` (clockwise, toward +y) at the free edge.
+    A demo/test input for the camera; the page model in ``qpflip.sim`` produces real ones.
+    """
+    if length_m <= 0.0 or n < 2:
+        raise ConfigError("bent_edge needs length_m > 0 and n >= 2")
+    sigma = np.linspace(0.0, 1.0, n)
+    psi = np.radians(start_deg - turn_deg * (2.0 * sigma - sigma**2))
+    ds = length_m / (n - 1)
+    d = np.column_stack([np.cos(psi), np.sin(psi)])
+    steps = 0.5 * (d[1:] + d[:-1]) * ds
+    return np.asarray(root_yz, float) + np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])

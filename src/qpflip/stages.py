@@ -1,0 +1,321 @@
+"""The page-turning stage machine: Press -> Rub -> Up -> Shape Control -> Done (paper sec. III-C).
+
+Every cycle :meth:`StageMachine.update` turns tactile features and the finger pose (forward
+kinematics of the measured joints) into the QP servo's :class:`~qpflip.tasks.TaskReferences`:
+
+- omega_x = +PID(P_dif) (eq. 3-4; reverse-acting loop, tasks.py sign rule), 0 without contact;
+- V_v = PID(P_des - P_s) (eq. 5 with the sign of tasks.py: positive presses harder);
+- V_t from the stage: 0 in Press, 2V_t in Rub, 3V_t in Up, 4V_t from the shape hook (eq. 9).
+
+Stages end as follows (all parameters in :class:`~qpflip.stage_config.StageConfig`):
+
+- Press: |P_s - P_des| <= press_tolerance for press_settle_time -> Rub.
+- Rub: see :mod:`qpflip.adaptive`; sliding counter tripped -> Press (restart); once rubbing is
+  effective, |mu| <= mu_zero_eps for mu_zero_hold -> Up with 1P_des := P_des. (mu = 0 is only
+  accepted after effective rubbing: at the start of a rub T_s is still near 0.)
+- Up: P_des := k 1P_des; ends on a local minimum of the EMA-filtered |mu| (a fall of
+  up_min_margin from the running maximum, then a rise of up_min_margin above the running
+  minimum held for up_min_window), or on |mu| <= eps held for mu_zero_hold after the filtered
+  |mu| has first risen above eps + margin -> Shape Control.
+- Shape Control: references from the optional hook; ends after shape_duration -> Done.
+- Fault from any stage: P_s > p_max; contact lost for more than contact_loss_timeout after the
+  first contact of the episode (no contact before it is the approach); stage timeout; too many
+  rub trials; adaptive P_des above p_des_limit. Done and Fault command a stop (zero references,
+  ``stop=True``; the servo decelerates within its limits) and are latched until :meth:`reset`.
+
+alpha is the rotation about x_F since the start of the current trial (the last Press entry);
+delta_alpha and the sliding distance are measured from the start of the current stage. A cycle's
+output reports them against the stage active at the start of that cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from .adaptive import AdaptivePressForce, FingerPose, distance, rotation_about_x
+from .errors import NonFiniteInputError, SensorError
+from .pid import PID
+from .stage_config import (
+    HALTED,
+    EventKind,
+    ShapeController,
+    Stage,
+    StageConfig,
+    StageEvent,
+    StageOutput,
+)
+from .tactile import TactileFeatures
+from .tasks import STOP, TaskReferences
+
+__all__ = [
+    "EventKind", "FingerPose", "ShapeController", "Stage", "StageConfig", "StageEvent",
+    "StageMachine", "StageOutput",
+]
+
+
+class HoldTimer:
+    """True once a condition has held without a break for ``hold`` seconds."""
+
+    __slots__ = ("hold", "_since")
+
+    def __init__(self, hold: float) -> None:
+        self.hold = hold
+        self._since: float | None = None
+
+    def reset(self) -> None:
+        self._since = None
+
+    def update(self, t: float, condition: bool) -> bool:
+        if not condition:
+            self._since = None
+            return False
+        if self._since is None:
+            self._since = t
+        return t - self._since >= self.hold
+
+
+class Ema:
+    """First-order low-pass ``y += dt/(tau + dt) (x - y)``; the first sample initialises it."""
+
+    __slots__ = ("tau", "value", "_t")
+
+    def __init__(self, tau: float) -> None:
+        self.tau = tau
+        self.value = math.nan
+        self._t = math.nan
+
+    def update(self, t: float, x: float) -> float:
+        if math.isnan(self.value):
+            self.value = x
+        else:
+            dt = t - self._t
+            self.value += dt / (self.tau + dt) * (x - self.value)
+        self._t = t
+        return self.value
+
+
+class LocalMinimum:
+    """Confirms a local minimum: a fall of ``margin`` from the running maximum, then a rise of
+    ``margin`` above the running minimum held for ``window`` seconds."""
+
+    __slots__ = ("margin", "peak", "trough", "_descended", "_rise")
+
+    def __init__(self, margin: float, window: float) -> None:
+        self.margin = margin
+        self.peak = -math.inf
+        self.trough = math.inf
+        self._descended = False
+        self._rise = HoldTimer(window)
+
+    def update(self, t: float, y: float) -> bool:
+        if not self._descended:
+            self.peak = max(self.peak, y)
+            if y <= self.peak - self.margin:
+                self._descended, self.trough = True, y
+            return False
+        self.trough = min(self.trough, y)
+        return self._rise.update(t, y >= self.trough + self.margin)
+
+
+class StageMachine:
+    """Press -> Rub -> Up -> Shape Control -> Done, with faults (see the module docstring)."""
+
+    def __init__(
+        self, config: StageConfig | None = None, shape_controller: ShapeController | None = None
+    ) -> None:
+        self.config = config or StageConfig()
+        self.shape_controller = shape_controller
+        self.adaptive = AdaptivePressForce(self.config)
+        self._press_pid = PID(self.config.press_gains)
+        self._tilt_pid = PID(self.config.tilt_gains)
+        cfg = self.config
+        self._timeouts = {Stage.PRESS: cfg.press_timeout, Stage.RUB: cfg.rub_timeout,
+                          Stage.UP: cfg.up_timeout}
+        self._handlers = {Stage.PRESS: self._press, Stage.RUB: self._rub, Stage.UP: self._up,
+                          Stage.SHAPE: self._shape}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode: next update starts at Press with the configured 0P_des."""
+        cfg = self.config
+        self.adaptive.reset()
+        self._press_pid.reset()
+        self._tilt_pid.reset()
+        self.stage = Stage.PRESS
+        self.fault: str | None = None
+        self.events: list[StageEvent] = []
+        self._emitted: list[StageEvent] = []
+        self._t_prev: float | None = None
+        self._t0 = self._last_contact = math.nan
+        self._touched = False
+        self._p_des, self._v_t = self.adaptive.p_des, 0.0
+        self._trial_rot = self._stage_rot = self._stage_pos = None
+        self._settled = HoldTimer(cfg.press_settle_time)
+        self._mu_zero = HoldTimer(cfg.mu_zero_hold)
+        self._mu_ema = Ema(cfg.up_mu_tau)
+        self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
+        self._zero_armed = False
+        self._d_alpha = self._slide = 0.0
+        self._shape_in: Any | None = None
+
+    def update(self, t: float, features: TactileFeatures, finger: FingerPose,
+               shape: Any | None = None) -> StageOutput:
+        """Advance one servo cycle at time t [s] and return the references and the log row.
+
+        Raises:
+            NonFiniteInputError: t, P_s or P_dif is NaN/inf, or the shape hook returned one.
+            SensorError: t went backwards.
+        """
+        f = features
+        if not (math.isfinite(t) and math.isfinite(f.p_s) and math.isfinite(f.p_dif)):
+            raise NonFiniteInputError(
+                f"stage machine inputs must be finite: t={t}, P_s={f.p_s}, P_dif={f.p_dif}; "
+                "drop the frame upstream"
+            )
+        if self._t_prev is not None and t < self._t_prev:
+            raise SensorError(
+                f"time went backwards ({self._t_prev} -> {t}); feed monotonic timestamps"
+            )
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        self._t_prev = t
+        self._emitted = []
+        if self._trial_rot is None:
+            self._emit(t, EventKind.START, Stage.PRESS, "episode start", {"p_des": self._p_des})
+            self._enter(Stage.PRESS, t, finger)
+        alpha = rotation_about_x(self._trial_rot, finger.rotation)
+        d_alpha = self._d_alpha = rotation_about_x(self._stage_rot, finger.rotation)
+        slide = self._slide = distance(self._stage_pos, finger.position)
+        self._shape_in = shape
+        if self.stage not in HALTED:
+            self._check_faults(t, f)
+        if self.stage not in HALTED:
+            self._handlers[self.stage](t, f, finger)
+        if self.stage in HALTED:
+            refs = STOP
+        else:
+            v_v = self._press_pid.update(self._p_des, f.p_s, dt)
+            if f.contact:
+                omega_x = self._tilt_pid.update(0.0, f.p_dif, dt)
+            else:
+                self._tilt_pid.reset()
+                omega_x = 0.0
+            refs = TaskReferences(self._v_t, v_v, omega_x)
+        a = self.adaptive
+        mu_f = self._mu_ema.value if self.stage is Stage.UP else math.nan
+        return StageOutput(
+            t, self.stage, refs, self._p_des, refs.v_t, alpha, d_alpha, slide, a.trials,
+            a.p_des_0, a.p_des_1, a.p_des_3, mu_f, tuple(self._emitted), self.fault,
+            self.stage in HALTED,
+        )
+
+    # -- stages -----------------------------------------------------------------------------
+
+    def _press(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        err = f.p_s - self._p_des
+        if self._settled.update(t, f.contact and abs(err) <= self.config.press_tolerance):
+            self._enter(Stage.RUB, t, finger, "press force settled",
+                        {"p_s": f.p_s, "p_des": self._p_des})
+
+    def _rub(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        a, cfg = self.adaptive, self.config
+        step = a.rub_step(t, self._d_alpha, self._slide)
+        vals = {"delta_alpha": self._d_alpha, "slide": self._slide, "p_des": a.p_des,
+                "trial": float(a.trials)}
+        if step.became_effective:
+            self._emit(t, EventKind.EFFECTIVE, Stage.RUB, "rubbing effective", vals)
+        for _ in range(step.raised):
+            self._emit(t, EventKind.RAISE, Stage.RUB, "ineffective interval: P_des += dP", vals)
+        self._p_des = a.p_des
+        if step.over_limit:
+            self._to_fault(t, f"adaptive P_des would exceed p_des_limit={cfg.p_des_limit}", vals)
+        elif step.restart and a.trials >= cfg.max_rub_trials:
+            self._to_fault(t, f"too many rub trials (max_rub_trials={cfg.max_rub_trials})", vals)
+        elif step.restart:
+            a.restart()
+            self._enter(Stage.PRESS, t, finger, "ineffective-rubbing counter tripped", vals)
+        elif self._mu_zero.update(t, a.effective and f.contact and abs(f.mu) <= cfg.mu_zero_eps):
+            self._enter(Stage.UP, t, finger, "mu reached 0", {"mu": f.mu, **vals})
+
+    def _up(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        if not f.contact:
+            self._mu_zero.reset()
+            return
+        cfg, m = self.config, abs(f.mu)
+        y = self._mu_ema.update(t, m)
+        self._zero_armed = self._zero_armed or y > cfg.mu_zero_eps + cfg.up_min_margin
+        vals = {"mu": f.mu, "mu_filtered": y, "p_des": self._p_des}
+        if self._mu_min.update(t, y):
+            vals["mu_min"] = self._mu_min.trough
+            self._enter(Stage.SHAPE, t, finger, "mu local minimum", vals)
+        elif self._mu_zero.update(t, self._zero_armed and m <= cfg.mu_zero_eps):
+            self._enter(Stage.SHAPE, t, finger, "mu reached 0", vals)
+
+    def _shape(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        cfg = self.config
+        if self.shape_controller is not None:
+            dp, v_t = self.shape_controller.update(t, self._shape_in)
+            if not (math.isfinite(dp) and math.isfinite(v_t)):
+                raise NonFiniteInputError(
+                    f"shape controller returned dP_des={dp}, V_t={v_t}; fix the hook"
+                )
+            self._p_des = min(max(self._p_des + dp, cfg.shape_p_des_min), cfg.p_des_limit)
+            self._v_t = min(max(v_t, -cfg.shape_v_t_max), cfg.shape_v_t_max)
+        if t - self._t0 >= cfg.shape_duration:
+            self._enter(Stage.DONE, t, finger, "shape control time elapsed", {"p_des": self._p_des})
+
+    # -- transitions ------------------------------------------------------------------------
+
+    def _check_faults(self, t: float, f: TactileFeatures) -> None:
+        cfg = self.config
+        if f.contact:
+            self._touched, self._last_contact = True, t
+        if f.p_s > cfg.p_max:
+            self._to_fault(t, f"P_s above p_max={cfg.p_max}", {"p_s": f.p_s, "p_des": self._p_des})
+        elif self._touched and t - self._last_contact > cfg.contact_loss_timeout:
+            self._to_fault(t, "contact lost", {"lost_for": t - self._last_contact, "p_s": f.p_s})
+        elif t - self._t0 > self._timeouts.get(self.stage, math.inf):
+            vals = {"elapsed": t - self._t0, "p_s": f.p_s, "p_des": self._p_des}
+            self._to_fault(t, f"{self.stage.value} stage timeout", vals)
+
+    def _to_fault(self, t: float, reason: str, values: Mapping[str, float]) -> None:
+        self.fault = reason
+        self._enter(Stage.FAULT, t, None, reason, values)
+
+    def _enter(self, stage: Stage, t: float, finger: FingerPose | None, reason: str = "",
+               values: Mapping[str, float] | None = None) -> None:
+        if reason:
+            self._emit(t, EventKind.TRANSITION, stage, reason, values or {}, from_stage=self.stage)
+        self.stage, self._t0 = stage, t
+        if finger is not None:
+            self._stage_rot, self._stage_pos = finger.rotation, finger.position
+        self._mu_zero.reset()
+        cfg, a = self.config, self.adaptive
+        if stage is Stage.PRESS:
+            self._trial_rot = finger.rotation
+            self._p_des, self._v_t = a.begin_press(), 0.0
+            self._settled.reset()
+        elif stage is Stage.RUB:
+            a.begin_rub(t)
+            self._v_t = cfg.v_t_rub
+        elif stage is Stage.UP:
+            self._p_des, self._v_t = a.finish_rub(), cfg.v_t_up
+            self._mu_ema = Ema(cfg.up_mu_tau)
+            self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
+            self._zero_armed = False
+        elif stage is Stage.SHAPE:
+            self._v_t = 0.0
+            reset = getattr(self.shape_controller, "reset", None)
+            if callable(reset):
+                reset()
+        else:
+            self._v_t = 0.0
+            self._press_pid.reset()
+            self._tilt_pid.reset()
+
+    def _emit(self, t: float, kind: EventKind, to_stage: Stage, reason: str,
+              values: Mapping[str, float], from_stage: Stage | None = None) -> None:
+        event = StageEvent(t, kind, from_stage or self.stage, to_stage, reason, dict(values))
+        self._emitted.append(event)
+        self.events.append(event)

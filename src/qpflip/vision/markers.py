@@ -1,0 +1,263 @@
+"""Coloured markers on the page edge: detection and ordering (paper sec. IV, fig. 5).
+
+The paper tracks markers ("data points 0-6") attached along the page edge and fits a Bezier
+curve to them. Detection here: HSV colour threshold (several ranges, so red can wrap around
+hue 0), morphological opening, external contours, contour moments for sub-pixel centroids,
+rejection by area, circularity and area relative to the other markers. For speed the
+threshold runs on a frame downscaled by ``downscale``; each blob found there is re-measured
+in a small full-resolution window, so centroids keep full-resolution accuracy.
+
+Ordering: start at the marker nearest the spine end (an image side or an image point) and
+chain to the nearest unvisited marker; this follows a curled page where sorting by x fails.
+Too few (or too many) markers give ``ok=False`` with a reason, never a guessed shape.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..errors import ConfigError, SensorError, ShapeError
+
+_SIDES = ("left", "right", "top", "bottom")
+
+
+@dataclass(frozen=True, slots=True)
+class HsvRange:
+    """Inclusive OpenCV HSV box: H in [0, 179], S and V in [0, 255]."""
+
+    lower: tuple[int, int, int]
+    upper: tuple[int, int, int]
+
+
+def red_ranges(hue_half_width: int = 10, s_min: int = 90, v_min: int = 40) -> tuple[HsvRange, ...]:
+    """The two HSV boxes of red, which wraps around hue 0 (OpenCV hue 0..179)."""
+    return (
+        HsvRange((0, s_min, v_min), (hue_half_width, 255, 255)),
+        HsvRange((180 - hue_half_width, s_min, v_min), (179, 255, 255)),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class MarkerConfig:
+    """Marker detection settings. Areas are contour (polygon) areas in full-resolution px^2.
+
+    Attributes:
+        hsv_ranges: Colour boxes; a pixel is a marker pixel if it is inside any of them.
+        downscale: Integer factor of the coarse threshold pass (1 = full resolution).
+        open_kernel_px: Elliptic opening kernel of the coarse mask [coarse px]; 0 = none.
+        min_area_px, max_area_px: Accepted blob area range.
+        min_circularity: Lower bound of 4 pi area / perimeter^2 (1 for a disc).
+        min_relative_area: Reject blobs smaller than this fraction of the median blob area
+            (drops markers half hidden by the finger, whose centroids would be biased).
+        expected_count: Markers on the page (the paper's 7); more detections -> ok=False.
+        min_count: Fewest markers for a usable shape (>= degree + 1 of the fit).
+        max_spacing_ratio: ok=False if the longest chain step exceeds this many times the
+            median step (an ordering jump or a spurious blob far from the edge).
+        spine_end: Where the spine end is: "left", "right", "top", "bottom", or an (x, y)
+            image point; the chain starts at the marker nearest to it.
+        roi_margin_px: Extra full-resolution pixels around each coarse blob when refining.
+    """
+
+    hsv_ranges: tuple[HsvRange, ...] = field(default_factory=red_ranges)
+    downscale: int = 2
+    open_kernel_px: int = 2
+    min_area_px: float = 20.0
+    max_area_px: float = 2000.0
+    min_circularity: float = 0.6
+    min_relative_area: float = 0.6
+    expected_count: int = 7
+    min_count: int = 5
+    max_spacing_ratio: float = 4.0
+    spine_end: str | tuple[float, float] = "left"
+    roi_margin_px: int = 4
+
+
+@dataclass(frozen=True, slots=True)
+class MarkerDetection:
+    """Markers found in one frame, ordered from the spine end.
+
+    Attributes:
+        centroids: (N, 2) sub-pixel centroids (x, y) [px]; pixel centres at integers.
+        areas: (N,) contour areas [px^2].
+        circularities: (N,) 4 pi area / perimeter^2.
+        count: N.
+        ok: True if the set is usable for a shape fit (count and spacing checks passed).
+        reason: "ok" or what failed, in words.
+        spacing_ratio: Longest over median chain step (nan with fewer than 3 markers).
+    """
+
+    centroids: np.ndarray
+    areas: np.ndarray
+    circularities: np.ndarray
+    count: int
+    ok: bool
+    reason: str
+    spacing_ratio: float
+
+
+def check_image(image: object) -> np.ndarray:
+    """Validate a camera frame: a non-empty (H, W, 3) BGR uint8 array, else a clear error."""
+    if image is None:
+        raise SensorError("no camera frame (image is None); wait for the first frame")
+    if not isinstance(image, np.ndarray):
+        raise ShapeError(f"image must be a numpy array (H, W, 3) BGR uint8, got {type(image)!r}")
+    if image.size == 0:
+        raise SensorError(f"empty camera frame (shape {image.shape}); check the camera stream")
+    if image.dtype != np.uint8:
+        raise ShapeError(
+            f"image dtype is {image.dtype}, expected uint8 (0..255); convert e.g. with "
+            "np.clip(img * 255, 0, 255).astype(np.uint8) for [0, 1] floats"
+        )
+    if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
+        raise ShapeError(
+            f"image is grey (shape {image.shape}); colour markers need a BGR (H, W, 3) frame "
+            "-- configure the camera for colour"
+        )
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ShapeError(
+            f"image shape {image.shape} is not (H, W, 3) BGR; drop alpha with "
+            "cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)"
+        )
+    if min(image.shape[:2]) < 8:
+        raise ShapeError(f"image {image.shape[:2]} is too small to hold markers (>= 8x8 px)")
+    return image
+
+
+class MarkerDetector:
+    """Detects and orders page-edge markers; kernels and colour bounds are built once."""
+
+    def __init__(self, config: MarkerConfig | None = None):
+        self.config = cfg = config or MarkerConfig()
+        if not cfg.hsv_ranges:
+            raise ConfigError("MarkerConfig.hsv_ranges is empty; give at least one HSV box")
+        if cfg.downscale < 1 or cfg.min_count < 1 or cfg.expected_count < cfg.min_count:
+            raise ConfigError("MarkerConfig needs downscale >= 1 and 1 <= min_count <= expected_count")
+        if isinstance(cfg.spine_end, str) and cfg.spine_end not in _SIDES:
+            raise ConfigError(f"MarkerConfig.spine_end must be one of {_SIDES} or an (x, y) point")
+        self._bounds = [
+            (np.array(r.lower, np.uint8), np.array(r.upper, np.uint8)) for r in cfg.hsv_ranges
+        ]
+        k = cfg.open_kernel_px
+        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)) if k > 0 else None
+
+    def detect(self, image: np.ndarray) -> MarkerDetection:
+        """Find, filter and order the markers in a BGR uint8 frame (paper sec. IV)."""
+        img = check_image(image)
+        cfg = self.config
+        d = cfg.downscale
+        if d == 1:
+            blobs = self._measure(self._mask(img, opening=True), 0, 0)
+        else:
+            h, w = img.shape[:2]
+            small = cv2.resize(img, (max(w // d, 1), max(h // d, 1)), interpolation=cv2.INTER_AREA)
+            coarse = self._mask(small, opening=True)
+            contours, _ = cv2.findContours(coarse, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            blobs = []
+            for c in contours:
+                x, y, bw, bh = cv2.boundingRect(c)
+                m = cfg.roi_margin_px
+                x0, y0 = max(x * d - m, 0), max(y * d - m, 0)
+                x1, y1 = min((x + bw) * d + m, w), min((y + bh) * d + m, h)
+                roi = self._measure(self._mask(img[y0:y1, x0:x1], opening=False), x0, y0)
+                if roi:
+                    blobs.append(max(roi, key=lambda b: b[2]))
+        return self._select_and_order(blobs, img.shape[:2])
+
+    def _mask(self, bgr: np.ndarray, opening: bool) -> np.ndarray:
+        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+        mask = cv2.inRange(hsv, *self._bounds[0])
+        for lo, hi in self._bounds[1:]:
+            mask |= cv2.inRange(hsv, lo, hi)
+        if opening and self._kernel is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
+        return mask
+
+    @staticmethod
+    def _measure(mask: np.ndarray, x0: int, y0: int) -> list[tuple[float, float, float, float]]:
+        """(x, y, area, circularity) of each external contour, in frame coordinates."""
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        out = []
+        for c in contours:
+            mom = cv2.moments(c)
+            area = mom["m00"]
+            if area <= 0.0:
+                continue
+            perim = cv2.arcLength(c, True)
+            circ = 4.0 * math.pi * area / (perim * perim) if perim > 0 else 0.0
+            out.append((mom["m10"] / area + x0, mom["m01"] / area + y0, area, circ))
+        return out
+
+    def _select_and_order(
+        self, blobs: list[tuple[float, float, float, float]], shape: tuple[int, int]
+    ) -> MarkerDetection:
+        cfg = self.config
+        arr = np.array(blobs, float).reshape(-1, 4)
+        keep = (
+            (arr[:, 2] >= cfg.min_area_px)
+            & (arr[:, 2] <= cfg.max_area_px)
+            & (arr[:, 3] >= cfg.min_circularity)
+        )
+        arr = arr[keep]
+        if len(arr):
+            arr = arr[arr[:, 2] >= cfg.min_relative_area * np.median(arr[:, 2])]
+            arr = _dedupe(arr)
+        if len(arr):
+            arr = arr[_chain_order(arr[:, :2], self._spine_point(shape))]
+        steps = np.hypot(*np.diff(arr[:, :2], axis=0).T) if len(arr) > 1 else np.zeros(0)
+        ratio = float(steps.max() / np.median(steps)) if len(steps) >= 2 else math.nan
+        n = len(arr)
+        if n < cfg.min_count:
+            ok, reason = False, f"too few markers: found {n}, need at least {cfg.min_count}"
+        elif n > cfg.expected_count:
+            ok, reason = False, (f"too many markers: found {n} > expected {cfg.expected_count}; "
+                                 "tighten hsv_ranges or area limits")
+        elif ratio > cfg.max_spacing_ratio:
+            ok, reason = False, (f"irregular marker spacing: longest step {ratio:.1f}x the median "
+                                 f"(> {cfg.max_spacing_ratio}); ordering is not trustworthy")
+        else:
+            ok, reason = True, "ok"
+        return MarkerDetection(arr[:, :2].copy(), arr[:, 2].copy(), arr[:, 3].copy(), n, ok,
+                               reason, ratio)
+
+    def _spine_point(self, shape: tuple[int, int]) -> np.ndarray:
+        """Reference point for the spine end: the configured point, or far out on a side."""
+        s, (h, w) = self.config.spine_end, shape
+        if not isinstance(s, str):
+            return np.asarray(s, float)
+        big = 1e6  # a point far beyond the side: "nearest" becomes "most extreme along it"
+        return np.array({"left": (-big, h / 2), "right": (w + big, h / 2),
+                         "top": (w / 2, -big), "bottom": (w / 2, h + big)}[s])
+
+
+def _dedupe(arr: np.ndarray, min_dist_px: float = 2.0) -> np.ndarray:
+    """Drop blobs whose centroid is within ``min_dist_px`` of a larger one."""
+    arr = arr[np.argsort(-arr[:, 2])]
+    kept: list[int] = []
+    for i in range(len(arr)):
+        if all(np.hypot(*(arr[i, :2] - arr[j, :2])) >= min_dist_px for j in kept):
+            kept.append(i)
+    return arr[kept]
+
+
+def _chain_order(points: np.ndarray, start_ref: np.ndarray) -> np.ndarray:
+    """Indices of a nearest-neighbour chain starting at the point nearest ``start_ref``."""
+    n = len(points)
+    dist = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
+    current = int(np.argmin(np.hypot(*(points - start_ref).T)))
+    order, free = [current], np.ones(n, bool)
+    free[current] = False
+    for _ in range(n - 1):
+        cand = np.where(free, dist[current], np.inf)
+        current = int(np.argmin(cand))
+        order.append(current)
+        free[current] = False
+    return np.array(order, int)
+
+
+def detect_markers(image: np.ndarray, config: MarkerConfig | None = None) -> MarkerDetection:
+    """Convenience: ``MarkerDetector(config).detect(image)``."""
+    return MarkerDetector(config).detect(image)
