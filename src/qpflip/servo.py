@@ -80,13 +80,10 @@ class ServoDiagnostics:
 
 
 def _as_vector(name: str, x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
+    if type(x) is not np.ndarray or x.dtype != np.float64:
+        x = np.asarray(x, dtype=float)
     if x.shape != (NQ,):
         raise ShapeError(f"{name} must have shape ({NQ},), got {x.shape}")
-    if not math.isfinite(float(x @ x)):
-        raise NonFiniteInputError(
-            f"{name} contains NaN/inf (or huge) values: {x.tolist()}; no command was produced, stop the rig"
-        )
     return x
 
 
@@ -122,10 +119,10 @@ class QPServo:
         self._posture_scale = s.posture_weight * s.posture_gain / c
         self._posture_offset = -self._posture_scale * np.asarray(config.q_nominal, dtype=float)
         self._G = np.empty((NQ + 1, NQ + 1))
-        self._H = self._G[:NQ, :NQ]
-        self._f = self._G[:NQ, NQ]
+        self._H = self._G[:NQ, :NQ]  # a view (solvers that need contiguous data copy it)
+        self._f = np.zeros(NQ)  # contiguous: some bindings read vectors as raw contiguous memory
         self._xi = np.zeros(6)
-        self._qd = np.empty(NQ)
+        self._state = np.zeros(2 * NQ)
 
     def build(self, q: np.ndarray, J: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cost ``(H, f)`` of the QP at ``q`` for Jacobian ``J`` and twist ``xi`` (views of owned buffers).
@@ -138,6 +135,7 @@ class QPServo:
         np.multiply(q, self._posture_scale, out=self._posture_col)
         self._posture_col += self._posture_offset
         np.matmul(M.T, M, out=self._G)
+        np.copyto(self._f, self._G[:NQ, NQ])
         return self._H, self._f
 
     def step(self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences) -> tuple[np.ndarray, ServoDiagnostics]:
@@ -158,23 +156,32 @@ class QPServo:
         t0 = time.perf_counter_ns()
         q = _as_vector("q", q)
         qd_prev = _as_vector("qd_prev", qd_prev)
+        state = self._state
+        state[:NQ] = q
+        state[NQ:] = qd_prev
+        if not math.isfinite(state @ state):
+            bad = "q" if not math.isfinite(q @ q) else "qd_prev"
+            raise NonFiniteInputError(
+                f"{bad} contains NaN/inf (or huge) values: q={q.tolist()}, qd_prev={qd_prev.tolist()}; "
+                "no command was produced: stop the rig"
+            )
         status = "ok"
-        if not refs.is_finite():
-            refs, status = STOP, "nonfinite_reference"
-        xi = refs.twist(self._xi)
+        try:
+            xi = refs.twist(self._xi)
+        except NonFiniteInputError:
+            xi, status = STOP.twist(self._xi), "nonfinite_reference"
         _, J = self.robot.kinematics(q)
         lb, ub = self.box.compute(q, qd_prev)
         H, f = self.build(q, J, xi)
         result = self.solver.solve(H, f, lb, ub)
-        qd = self._qd
         if result.ok:  # project onto the box: no solver tolerance can leak into a violation
-            np.minimum(np.maximum(result.x, lb, out=qd), ub, out=qd)
+            qd = np.maximum(result.x, lb)
             if status == "ok" and self.box.conflict.any():
                 status = "conflict"
         else:  # the box point closest to rest: the hardest allowed deceleration
-            np.minimum(np.maximum(0.0, lb, out=qd), ub, out=qd)
+            qd = np.maximum(0.0, lb)
             status = "solver_failed"
-        qd = qd.copy()
+        np.minimum(qd, ub, out=qd)
         step_time = (time.perf_counter_ns() - t0) * 1e-9
         diag = ServoDiagnostics(
             status, self.solver.name, result.solve_time, step_time, result.iterations,

@@ -37,7 +37,10 @@ class SolveResult:
 
 
 class BoxQPSolver(ABC):
-    """A persistent solver for ``min 1/2 x'Hx + f'x, lb <= x <= ub`` of fixed size ``n``."""
+    """A persistent solver for ``min 1/2 x'Hx + f'x, lb <= x <= ub`` of fixed size ``n``.
+
+    ``H`` may be a strided view; ``f``, ``lb`` and ``ub`` are contiguous.
+    """
 
     name: str = ""
 
@@ -102,7 +105,7 @@ class OsqpSolver(BoxQPSolver):
             self._osqp.setup(P=P, q=f, A=A, l=lb, u=ub, verbose=False, warm_starting=True,
                              eps_abs=1e-7, eps_rel=1e-7, polishing=False, max_iter=4000)
             self._ready = True
-        res = self._osqp.solve()
+        res = self._osqp.solve(raise_error=False)  # the status is checked below
         dt = (time.perf_counter_ns() - t0) * 1e-9
         ok = res.info.status_val in (1, 2) and res.x is not None and np.all(np.isfinite(res.x))
         return SolveResult(res.x, bool(ok), dt, int(res.info.iter))
@@ -125,6 +128,7 @@ class ProxqpSolver(BoxQPSolver):
 
     def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = time.perf_counter_ns()
+        H = np.ascontiguousarray(H)
         if self._ready:
             self._qp.update(H=H, g=f, l_box=lb, u_box=ub)
         else:
@@ -148,7 +152,7 @@ class QpsolversSolver(BoxQPSolver):
 
     def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = time.perf_counter_ns()
-        x = self._solve_qp(H, f, lb=lb, ub=ub, solver=self.name)
+        x = self._solve_qp(np.ascontiguousarray(H), f, lb=lb, ub=ub, solver=self.name)
         dt = (time.perf_counter_ns() - t0) * 1e-9
         ok = x is not None and bool(np.all(np.isfinite(x)))
         return SolveResult(x if ok else np.full(self.n, np.nan), ok, dt)

@@ -1,65 +1,360 @@
-"""UR5 backend on ur_rtde (placeholder: codes only; filled in below)."""
+"""The UR5 backend on ur_rtde 1.6.5 (``pip install qpflip[hardware]``).
+
+One cycle: :meth:`URBackend.read` waits for the end of the previous period (``waitPeriod``),
+opens the next (``initPeriod``), reads the joint state and polls robot mode, safety mode,
+protective stop, program state, speed scaling and data freshness; :meth:`URBackend.command`
+kicks the watchdog and sends ``speedJ(qd, a, period)`` (or a clamped ``servoJ``).
+
+Any fault stops the robot *before* the typed :class:`RobotFault` is raised, so a controller only
+has to catch :class:`~qpflip.errors.BackendError` and leave. The stop is ``speedStop`` then, on
+close, ``stopScript``, each bounded in time. Both block in ur_rtde until the controller answers,
+so on a dead or frozen link they are not called: the robot is then stopped by the controller's
+RTDE watchdog (armed at start with ``setWatchdog``).
+"""
 
 from __future__ import annotations
 
-from enum import IntEnum
+import logging
+import math
+import signal
+import threading
+import time
+from collections import deque
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, Callable, Iterator, Literal
+
+import numpy as np
+
+from ..errors import BackendError, ConfigError
+from ..tactile import TactileFrame
+from .base import Observation
+from .ur_probe import ControllerVersion, probe_controller
+from .ur_status import (CommandRejectedError, ConnectionLostError, RobotFault, StaleDataError,
+                        URConnectionError, URStatus, classify)
+
+log = logging.getLogger(__name__)
+
+#: RTDE variables the receive interface subscribes to (all are known to 3.4+ and 5.x).
+RECEIVE_VARIABLES = ["timestamp", "actual_q", "actual_qd", "robot_mode", "safety_mode",
+                     "runtime_state", "safety_status_bits", "robot_status_bits", "speed_scaling",
+                     "target_speed_fraction"]
+_UR5_Q_LIMIT = 2 * math.pi
+
+TactileSource = Callable[[], TactileFrame | None]
+CameraSource = Callable[[], tuple[np.ndarray, float] | None]
 
 
-class RobotMode(IntEnum):
-    """RTDE ``robot_mode``."""
+@dataclass(frozen=True)
+class URConfig:
+    """How to drive the real UR5.
 
-    NO_CONTROLLER = -1
-    DISCONNECTED = 0
-    CONFIRM_SAFETY = 1
-    BOOTING = 2
-    POWER_OFF = 3
-    POWER_ON = 4
-    IDLE = 5
-    BACKDRIVE = 6
-    RUNNING = 7
-    UPDATING_FIRMWARE = 8
+    Attributes:
+        host: Controller IP address.
+        dry_run: Read the robot and log the commands it would send; send none (no control
+            script is uploaded).
+        mode: "speedj" (joint velocity) or "servoj" (joint target q + qd * period, clamped).
+        acceleration: speedJ acceleration [rad/s^2]; >= the servo's own acceleration limit so
+            the arm follows the commanded profile.
+        stop_deceleration: speedStop / servoStop deceleration [rad/s^2].
+        qd_limit: A command above this speed [rad/s] is refused as a fault (last-line guard).
+        q_min, q_max: Joint box [rad] the servoJ targets are clamped to.
+        servo_lookahead: servoJ lookahead time [s], in [0.03, 0.2].
+        servo_gain: servoJ gain, in [100, 2000].
+        watchdog_min_frequency: The controller stops the program when no command arrives for
+            1 / this [Hz].
+        connect_timeout: Bound on each connection step of the pre-connection probe [s].
+        stale_timeout: Fault when the controller timestamp has not advanced for this long [s].
+        stop_timeout: Bound on a blocking speedStop / stopScript [s].
+    """
+
+    host: str
+    dry_run: bool = False
+    mode: Literal["speedj", "servoj"] = "speedj"
+    acceleration: float = 4.0
+    stop_deceleration: float = 4.0
+    qd_limit: float = 1.0
+    q_min: tuple[float, ...] = (-_UR5_Q_LIMIT,) * 6
+    q_max: tuple[float, ...] = (_UR5_Q_LIMIT,) * 6
+    servo_lookahead: float = 0.1
+    servo_gain: float = 300.0
+    watchdog_min_frequency: float = 10.0
+    connect_timeout: float = 2.0
+    stale_timeout: float = 0.05
+    stop_timeout: float = 5.0
+
+    def __post_init__(self) -> None:
+        def need(ok: bool, what: str) -> None:
+            if not ok:
+                raise ConfigError(f"URConfig: {what}")
+
+        need(bool(self.host), "host is empty")
+        need(self.mode in ("speedj", "servoj"), f"mode {self.mode!r} is not 'speedj' or 'servoj'")
+        need(0.0 < self.acceleration <= 40.0, "acceleration must be in (0, 40] rad/s^2")
+        need(0.0 < self.stop_deceleration <= 40.0, "stop_deceleration must be in (0, 40] rad/s^2")
+        need(0.0 < self.qd_limit <= 3.14, "qd_limit must be in (0, 3.14] rad/s")
+        need(len(self.q_min) == len(self.q_max) == 6, "q_min and q_max need 6 values")
+        need(all(lo < hi for lo, hi in zip(self.q_min, self.q_max)), "q_min must be below q_max")
+        need(0.03 <= self.servo_lookahead <= 0.2, "servo_lookahead must be in [0.03, 0.2] s")
+        need(100.0 <= self.servo_gain <= 2000.0, "servo_gain must be in [100, 2000]")
+        for name in ("watchdog_min_frequency", "connect_timeout", "stale_timeout", "stop_timeout"):
+            need(getattr(self, name) > 0.0, f"{name} must be positive")
 
 
-class SafetyMode(IntEnum):
-    """RTDE ``safety_mode``."""
-
-    NORMAL = 1
-    REDUCED = 2
-    PROTECTIVE_STOP = 3
-    RECOVERY = 4
-    SAFEGUARD_STOP = 5
-    SYSTEM_EMERGENCY_STOP = 6
-    ROBOT_EMERGENCY_STOP = 7
-    VIOLATION = 8
-    FAULT = 9
-    VALIDATE_JOINT_ID = 10
-    UNDEFINED_SAFETY_MODE = 11
-    AUTOMATIC_MODE_SAFEGUARD_STOP = 12
-    SYSTEM_THREE_POSITION_ENABLING_STOP = 13
-
-
-class RuntimeState(IntEnum):
-    """RTDE ``runtime_state`` (state of the program on the controller)."""
-
-    STOPPING = 0
-    STOPPED = 1
-    PLAYING = 2
-    PAUSING = 3
-    PAUSED = 4
-    RESUMING = 5
+@contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold Ctrl-C until the block is done (a stop sequence must not be cut in half)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    old = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
+        if pending:
+            raise KeyboardInterrupt
 
 
-class SafetyStatusBit(IntEnum):
-    """Bit index in RTDE ``safety_status_bits``."""
+class URBackend:
+    """A UR5 (CB3 or e-Series) driven through ur_rtde; implements :class:`~.base.Backend`."""
 
-    NORMAL_MODE = 0
-    REDUCED_MODE = 1
-    PROTECTIVE_STOPPED = 2
-    RECOVERY_MODE = 3
-    SAFEGUARD_STOPPED = 4
-    SYSTEM_EMERGENCY_STOPPED = 5
-    ROBOT_EMERGENCY_STOPPED = 6
-    EMERGENCY_STOPPED = 7
-    VIOLATION = 8
-    FAULT = 9
-    STOPPED_DUE_TO_SAFETY = 10
+    def __init__(self, config: URConfig, *, tactile: TactileSource | None = None,
+                 camera: CameraSource | None = None) -> None:
+        """Probe the controller, connect, upload the control script, arm the watchdog.
+
+        Raises:
+            URConnectionError: unreachable, refused, wrong version, not in remote control.
+        """
+        self.config = config
+        self._tactile, self._camera = tactile, camera
+        self._rtde_r: Any = None
+        self._rtde_c: Any = None
+        self._cycle: Any = None
+        self._closed = False
+        self._moving = False
+        self._fault: RobotFault | None = None
+        self._status: URStatus | None = None
+        self._q = np.zeros(6)
+        self._last_t, self._last_change = -1.0, time.monotonic()
+        self._speed_scaling_logged = -1.0
+        self.dry_commands: deque[tuple[float, np.ndarray]] = deque(maxlen=10_000)
+        self.version: ControllerVersion = probe_controller(
+            config.host, config.connect_timeout, control=not config.dry_run)
+        try:
+            self._connect()
+        except BaseException:
+            self.close()
+            raise
+        log.info("connected to %s (controller %s, %.0f Hz%s)", config.host, self.version,
+                 1.0 / self.period, ", DRY RUN: nothing will be sent" if config.dry_run else "")
+
+    def _connect(self) -> None:
+        import rtde_control
+        import rtde_receive
+
+        host = self.config.host
+        try:
+            self._rtde_r = rtde_receive.RTDEReceiveInterface(host, -1.0, RECEIVE_VARIABLES)
+            if not self.config.dry_run:
+                self._rtde_c = rtde_control.RTDEControlInterface(host)
+        except RuntimeError as e:
+            raise URConnectionError(f"ur_rtde could not connect to {host}: {e}") from e
+        if self._rtde_c is not None and not self._rtde_c.setWatchdog(
+                self.config.watchdog_min_frequency):
+            raise URConnectionError(f"{host} did not accept the RTDE watchdog")
+        self._last_change = time.monotonic()
+        status = self._poll()
+        fault = classify(status, program_expected=self._rtde_c is not None)
+        if fault is not None:
+            raise URConnectionError(f"{host} is not ready to move: {fault.reason}")
+
+    # -- Backend protocol ----------------------------------------------------------------
+    @property
+    def period(self) -> float:
+        """Control period ur_rtde runs at [s]: 8 ms on CB3 (3.x), 2 ms on e-Series (5.x)."""
+        return 1.0 / self.version.frequency
+
+    @property
+    def status(self) -> URStatus | None:
+        """The last status sample (modes, speed scaling)."""
+        return self._status
+
+    @property
+    def fault(self) -> RobotFault | None:
+        """The fault that stopped the backend, if any (latched)."""
+        return self._fault
+
+    def read(self) -> Observation:
+        """Finish the current period, start the next, return the state; RobotFault on a fault."""
+        self._check_usable()
+        timer = self._rtde_c if self._rtde_c is not None else self._rtde_r
+        if self._cycle is not None:
+            timer.waitPeriod(self._cycle)
+        self._cycle = timer.initPeriod()
+        try:
+            status = self._poll()
+            fault = classify(status, program_expected=self._rtde_c is not None)
+            q, qd = self._rtde_r.getActualQ(), self._rtde_r.getActualQd()
+        except RuntimeError as e:
+            fault = ConnectionLostError(f"reading the robot state failed: {e}")
+        if fault is not None:
+            self._fail(fault)
+        self._q = np.asarray(q, dtype=float)
+        image = self._camera() if self._camera is not None else None
+        return Observation(t=status.t, q=self._q.copy(), qd=np.asarray(qd, dtype=float),
+                           tactile=self._tactile() if self._tactile is not None else None,
+                           image=None if image is None else image[0],
+                           image_t=None if image is None else image[1])
+
+    def command(self, qd: np.ndarray) -> None:
+        """Send a (6,) joint velocity [rad/s] for this cycle; a bad command is a fault."""
+        self._check_usable()
+        qd = np.asarray(qd, dtype=float)
+        if qd.shape != (6,) or not np.all(np.isfinite(qd)):
+            self._fail(CommandRejectedError(f"joint velocity command must be 6 finite values, "
+                                            f"got {np.array2string(qd, precision=3)}"))
+        if np.max(np.abs(qd)) > self.config.qd_limit:
+            self._fail(CommandRejectedError(
+                f"joint velocity {np.array2string(qd, precision=3)} exceeds qd_limit "
+                f"{self.config.qd_limit:g} rad/s"))
+        if self._rtde_c is None:
+            self.dry_commands.append((time.monotonic(), qd.copy()))
+            log.debug("dry run: would send %s(%s)", self.config.mode, np.round(qd, 4).tolist())
+            return
+        try:
+            self._rtde_c.kickWatchdog()  # before the motion: the script reads the last write
+            if self.config.mode == "speedj":
+                sent = self._rtde_c.speedJ(qd.tolist(), self.config.acceleration, self.period)
+            else:
+                target = np.clip(self._q + qd * self.period, self.config.q_min, self.config.q_max)
+                sent = self._rtde_c.servoJ(target.tolist(), 0.0, 0.0, self.period,
+                                           self.config.servo_lookahead, self.config.servo_gain)
+        except RuntimeError as e:
+            self._fail(ConnectionLostError(f"sending the command failed: {e}"))
+        self._moving = True
+        if not sent:
+            status = self._poll()
+            self._fail(classify(status, program_expected=True) or CommandRejectedError(
+                f"ur_rtde refused {self.config.mode}: " + status.describe(), status))
+
+    def stop(self) -> None:
+        """Decelerate to rest (speedStop / servoStop); never raises for link problems."""
+        if self._closed or self._rtde_c is None:
+            if self.config.dry_run and not self._closed:
+                log.info("dry run: would send %s(%g)", self._stop_name(),
+                         self.config.stop_deceleration)
+            return
+        with _sigint_deferred():
+            self._safe_stop()
+
+    def close(self) -> None:
+        """Stop, stop the control script, disconnect (idempotent, bounded in time)."""
+        if self._closed:
+            return
+        with _sigint_deferred():
+            self._closed = True
+            if self._rtde_c is not None:
+                self._safe_stop()
+                if self._link_healthy():
+                    self._bounded(self._rtde_c.stopScript, "stopScript")
+                else:
+                    log.warning("stopScript skipped: link to the controller is down or frozen")
+            for iface in (self._rtde_c, self._rtde_r):
+                if iface is not None:
+                    self._bounded(iface.disconnect, "disconnect")
+            if self.config.dry_run:
+                log.info("dry run ended: %d commands logged, none sent", len(self.dry_commands))
+
+    def __enter__(self) -> "URBackend":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- internals -----------------------------------------------------------------------
+    def _check_usable(self) -> None:
+        if self._closed:
+            raise BackendError("URBackend is closed")
+        if self._fault is not None:
+            raise self._fault
+
+    def _stop_name(self) -> str:
+        return "speedStop" if self.config.mode == "speedj" else "servoStop"
+
+    def _poll(self) -> URStatus:
+        r, c = self._rtde_r, self._rtde_c
+        if not r.isConnected() or (c is not None and not c.isConnected()):
+            raise RuntimeError("RTDE connection closed")
+        status = URStatus(t=r.getTimestamp(), robot_mode=r.getRobotMode(),
+                          safety_mode=r.getSafetyMode(), runtime_state=r.getRuntimeState(),
+                          safety_status_bits=r.getSafetyStatusBits(),
+                          speed_scaling=r.getSpeedScaling(),
+                          target_speed_fraction=r.getTargetSpeedFraction())
+        now = time.monotonic()
+        if status.t != self._last_t:
+            self._last_t, self._last_change = status.t, now
+        elif now - self._last_change > self.config.stale_timeout:
+            raise StaleDataError(f"controller timestamp stuck at {status.t:.3f} s for "
+                                 f"{now - self._last_change:.3f} s (data frozen)", status)
+        if abs(status.speed_scaling - self._speed_scaling_logged) > 0.01:
+            log.info("speed scaling %.2f (slider %.2f)", status.speed_scaling,
+                     status.target_speed_fraction)
+            self._speed_scaling_logged = status.speed_scaling
+        self._status = status
+        return status
+
+    def _fail(self, fault: RobotFault) -> None:
+        """Latch the fault, stop the robot, raise."""
+        self._fault = fault
+        log.error("fault: %s", fault.reason)
+        self.stop()
+        raise fault
+
+    def _link_healthy(self) -> bool:
+        r, c = self._rtde_r, self._rtde_c
+        try:
+            alive = r.isConnected() and (c is None or c.isConnected())
+            if alive and r.getTimestamp() != self._last_t:
+                self._last_t, self._last_change = r.getTimestamp(), time.monotonic()
+        except RuntimeError:
+            return False
+        return alive and time.monotonic() - self._last_change <= self.config.stale_timeout
+
+    def _safe_stop(self) -> None:
+        if not self._moving:
+            return
+        self._moving = False
+        if self._link_healthy():
+            stop = self._rtde_c.speedStop if self.config.mode == "speedj" else self._rtde_c.servoStop
+            done = self._bounded(lambda: stop(self.config.stop_deceleration), self._stop_name())
+            log.info("%s(%g) -> %s", self._stop_name(), self.config.stop_deceleration, done)
+            return
+        log.warning("link to the controller is down or frozen: %s/stopScript would block, not "
+                    "called; the controller's RTDE watchdog (%g Hz) stops the robot",
+                    self._stop_name(), self.config.watchdog_min_frequency)
+        if self.config.mode == "speedj" and self._rtde_c.isConnected():
+            self._bounded(lambda: self._rtde_c.speedJ([0.0] * 6, self.config.stop_deceleration,
+                                                      self.period), "speedJ(0)")
+
+    def _bounded(self, call: Callable[[], Any], what: str) -> Any:
+        """Run a blocking ur_rtde call with a time bound (ur_rtde releases the GIL)."""
+        result: dict[str, Any] = {}
+
+        def run() -> None:
+            try:
+                result["value"] = call()
+            except Exception as e:  # reported below, never raised from a stop path
+                result["error"] = e
+
+        worker = threading.Thread(target=run, name=f"ur-{what}", daemon=True)
+        worker.start()
+        worker.join(self.config.stop_timeout)
+        if worker.is_alive():
+            log.error("%s did not return within %g s; abandoned", what, self.config.stop_timeout)
+            return None
+        if "error" in result:
+            log.warning("%s failed: %s", what, result["error"])
+        return result.get("value")

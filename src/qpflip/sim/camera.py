@@ -31,10 +31,10 @@ _SCALE = float(1 << _SHIFT)
 class CameraConfig:
     """Intrinsics, pose and scene of the synthetic camera.
 
-    The default (RealSense-D435-like colour intrinsics at 640x480, 0.45 m from the page edge)
-    puts the spine at about (100, 420) px with ~1367 px/m, so a 0.22 m page lifted up to
-    0.25 m high fits in the frame and its cubic control points land at x ~ 100-330 px,
-    where the paper's Table II targets live (see docs/vision.md).
+    The default (RealSense-D435-like colour intrinsics at 640x480, 0.45 m in front of the
+    page edge, looking along -x_W) puts the spine at (142.3, 417.7) px with 1366.7 px/m, so
+    a 0.22 m page lifted up to 0.25 m high fits in the frame and its cubic control points
+    land at x ~ 80-370 px, where the paper's Table II targets live (see docs/vision.md).
     """
 
     width: int = 640
@@ -43,8 +43,8 @@ class CameraConfig:
     fy: float = 615.0
     cx: float = 320.0
     cy: float = 240.0
-    position_m: tuple[float, float, float] = (0.45, 0.161, 0.162)
-    target_m: tuple[float, float, float] = (0.0, 0.161, 0.162)
+    position_m: tuple[float, float, float] = (0.45, 0.13, 0.16)
+    target_m: tuple[float, float, float] = (0.0, 0.13, 0.16)
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
     edge_x_m: float = 0.0
     book_top_z_m: float = 0.03
@@ -207,6 +207,11 @@ class SyntheticCamera:
         yz = np.asarray(yz, dtype=float).reshape(-1, 2)
         return self.project(np.column_stack([np.full(len(yz), self.config.edge_x_m), yz]))
 
+    def spine_pixel(self) -> tuple[float, float]:
+        """Pixel (x, y) of the spine on the book's top surface (for ``MarkerConfig.spine_end``)."""
+        x, y = self.project_yz([[0.0, self.config.book_top_z_m]])[0]
+        return float(x), float(y)
+
     def marker_radius_px(self) -> float:
         """Projected marker radius [px] (markers face the camera on the edge plane)."""
         depth = float(np.linalg.norm(self._pos[0] - self.config.edge_x_m))
@@ -298,21 +303,23 @@ def bent_edge(
     start_deg: float = 90.0,
     turn_deg: float = 180.0,
     *,
+    taper: float = 0.0,
     root_yz: tuple[float, float] = (0.0, 0.03),
     n: int = 400,
 ) -> np.ndarray:
     """An elastica-like page edge: (n, 2) (y, z) points [m] from the spine to the free edge.
 
-    A cantilever loaded near its tip has a bending moment, hence curvature, that falls
-    linearly from the root to the tip: kappa(s) = 2 turn / L (1 - s / L). The tangent angle
-    (from +y_W toward +z_W) is psi(s) = start - turn (2 s/L - (s/L)^2): it leaves the spine at
+    Curvature falls from the spine to the free edge as kappa(s) ~ (1 - s/L)^taper: taper = 0
+    is a circular arc (the elastica under a pure bending moment), taper = 1 a cantilever
+    loaded at its tip (moment, hence curvature, linear in the distance to the tip). The tangent angle (from +y_W toward +z_W) is
+    psi(s) = start - turn (1 - (1 - s/L)^(taper + 1)): the edge leaves the spine at
     ``start_deg`` and has turned by ``turn_deg`` (clockwise, toward +y) at the free edge.
     A demo/test input for the camera; the page model in ``qpflip.sim`` produces real ones.
     """
-    if length_m <= 0.0 or n < 2:
-        raise ConfigError("bent_edge needs length_m > 0 and n >= 2")
+    if length_m <= 0.0 or n < 2 or taper < 0.0:
+        raise ConfigError("bent_edge needs length_m > 0, n >= 2 and taper >= 0")
     sigma = np.linspace(0.0, 1.0, n)
-    psi = np.radians(start_deg - turn_deg * (2.0 * sigma - sigma**2))
+    psi = np.radians(start_deg - turn_deg * (1.0 - (1.0 - sigma) ** (taper + 1.0)))
     ds = length_m / (n - 1)
     d = np.column_stack([np.cos(psi), np.sin(psi)])
     steps = 0.5 * (d[1:] + d[:-1]) * ds

@@ -22,7 +22,7 @@ import math
 import re
 from dataclasses import asdict, dataclass, field
 
-from ..backends.ur import RobotMode, RuntimeState, SafetyMode, SafetyStatusBit
+from ..backends.ur_status import RobotMode, RuntimeState, SafetyMode, SafetyStatusBit
 from ..errors import ConfigError
 
 CMD_SPEEDJ = 9
@@ -271,7 +271,7 @@ class FakeRobot:
             return
         delta = [tv - v for tv, v in zip(target, self.qd)]
         lead = max(abs(d) for d in delta)
-        step = max(m.acceleration, 1e-9) * self.dt * self.speed_scaling
+        step = max(m.acceleration, 1e-9) * self.dt
         if lead > step:  # leading axis reaches the target at the acceleration limit
             delta = [d * step / lead for d in delta]
         self.qd = [v + d for v, d in zip(self.qd, delta)]

@@ -9,10 +9,13 @@ Choices (see docs/vision.md):
 - End points anchored by default: P_0 = Q_0 (the marker at the spine) and P_n = Q_last (the
   free edge). The fit then solves only for the inner control points, and the control polygon
   starts and ends on the page, as in the paper's fig. 5.
-- Parameters start from chord length (t_k proportional to the cumulative polyline length) and
-  may be refined by Hoschek's parameter correction: each inner t_k takes one Newton step
-  toward the foot point of Q_k on the current curve, then the control points are refitted.
-  The end parameters stay at 0 and 1.
+- Parameters are chord length (t_k proportional to the cumulative polyline length) by
+  default. Optionally they are corrected: Hoschek's method (each inner t_k takes a Newton
+  step toward the foot point of Q_k on the current curve, then the control points are
+  refitted) or a joint Gauss-Newton/Levenberg-Marquardt step on parameters and control
+  points, which converges to the same orthogonal-distance fit much faster. The end
+  parameters stay at 0 and 1. Chord length stays the default because, with only 7 markers,
+  the orthogonal-distance fit is ill-conditioned in the control points (see docs/vision.md).
 """
 
 from __future__ import annotations
@@ -34,16 +37,19 @@ class BezierFitConfig:
     Attributes:
         degree: Curve degree n (3 = cubic, the paper's choice); n + 1 control points.
         anchor_ends: Pin P_0 and P_n to the first and last data point.
-        reparam: Parameter correction after chord length: ``"gauss_newton"`` (joint step on
-            control points and parameters, fast convergence), ``"hoschek"`` (Newton point
-            projection then refit; linear, slow convergence) or ``"none"``.
+        reparam: Parameter correction after chord length: ``"none"`` (default: a linear,
+            well-conditioned map from markers to control points), ``"hoschek"`` (Newton
+            point projection, then refit; slow linear convergence) or ``"gauss_newton"``
+            (joint step on control points and parameters; converges in ~5 steps to the
+            orthogonal-distance fit, which with 7 markers is ill-conditioned: X_c noise
+            grows 4-30x, see docs/vision.md).
         reparam_iterations: Maximum correction sweeps.
         reparam_tol: Stop the sweeps when no parameter moves by more than this.
     """
 
     degree: int = 3
     anchor_ends: bool = True
-    reparam: str = "gauss_newton"
+    reparam: str = "none"
     reparam_iterations: int = 8
     reparam_tol: float = 1e-9
 
@@ -142,17 +148,19 @@ class BezierFitter:
         if cfg.reparam == "none" or len(q) <= self.min_points:
             return self._record(q, t, a, ctrl, 0)
         step = self._gauss_newton_step if cfg.reparam == "gauss_newton" else self._hoschek_step
-        done = 0
+        cost, lam, done = _cost(a @ ctrl - q), 1e-6, 0
         for done in range(1, cfg.reparam_iterations + 1):
-            t_new = step(q, t, ctrl)
-            if t_new is None:
-                break
+            t_new = step(q, t, ctrl, lam)
             a_new = self.basis(t_new)
             ctrl_new = self._solve(q, a_new)
-            if _cost(a_new @ ctrl_new - q) > _cost(a @ ctrl - q):
-                break  # the correction did not help: keep the previous solution
+            cost_new = _cost(a_new @ ctrl_new - q)
+            if cost_new > cost:  # Levenberg-Marquardt: reject, damp harder, retry
+                lam *= 10.0
+                if lam > 1e4:
+                    break
+                continue
             moved = float(np.max(np.abs(t_new - t)))
-            t, a, ctrl = t_new, a_new, ctrl_new
+            t, a, ctrl, cost, lam = t_new, a_new, ctrl_new, cost_new, max(lam * 0.1, 1e-9)
             if moved < cfg.reparam_tol:
                 break
         return self._record(q, t, a, ctrl, done)
@@ -201,8 +209,11 @@ class BezierFitter:
             return sol
         return np.vstack([q[0], sol, q[-1]])
 
-    def _hoschek_step(self, q: np.ndarray, t: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-        """Hoschek: one Newton step of each inner t_k on (B(t) - Q_k) . B'(t) = 0."""
+    def _hoschek_step(
+        self, q: np.ndarray, t: np.ndarray, ctrl: np.ndarray, lam: float
+    ) -> np.ndarray:
+        """Hoschek: a Newton step of each inner t_k on (B(t) - Q_k) . B'(t) = 0, shrunk by
+        1 / (1 + lam) when a previous step was rejected."""
         ti = t[1:-1]
         err = self.evaluate(ctrl, ti) - q[1:-1]
         d1, d2 = self._derivative_bases(ti)
@@ -211,15 +222,19 @@ class BezierFitter:
         df = np.sum(b1 * b1, axis=1) + np.sum(err * b2, axis=1)
         safe = df > 1e-12
         out = t.copy()
-        out[1:-1] = np.clip(ti - np.where(safe, f / np.where(safe, df, 1.0), 0.0), 0.0, 1.0)
+        step = np.where(safe, f / np.where(safe, df, 1.0), 0.0) / (1.0 + lam)
+        out[1:-1] = np.clip(ti - step, 0.0, 1.0)
         return out
 
-    def _gauss_newton_step(self, q: np.ndarray, t: np.ndarray, ctrl: np.ndarray) -> np.ndarray | None:
+    def _gauss_newton_step(
+        self, q: np.ndarray, t: np.ndarray, ctrl: np.ndarray, lam: float
+    ) -> np.ndarray:
         """Joint Gauss-Newton step on the free control points and the inner parameters.
 
         Same stationary point as Hoschek's correction (each residual orthogonal to the curve)
-        but quadratic convergence for small residuals; lightly damped (Levenberg) so that
-        N = n + 2 points, where the system is nearly rank deficient, stay well posed.
+        but quadratic convergence for small residuals. Marquardt damping ``lam`` (relative to
+        the diagonal) keeps nearly rank-deficient systems (few points) well posed; only the
+        parameter part of the step is kept, the control points are re-solved exactly.
         """
         m = len(q) - 2
         a = self.basis(t)
@@ -232,11 +247,11 @@ class BezierFitter:
         jac[inner, :, 2 * k + np.arange(m)] = self._derivative_bases(t[1:-1])[0] @ ctrl
         jac = jac.reshape(2 * len(q), -1)
         h = jac.T @ jac
-        h[np.diag_indices_from(h)] *= 1.0 + 1e-9
+        h[np.diag_indices_from(h)] *= 1.0 + lam
         try:
             delta = np.linalg.solve(h, -(jac.T @ (a @ ctrl - q).ravel()))
         except np.linalg.LinAlgError:
-            return None
+            return t
         out = t.copy()
         out[1:-1] = np.clip(t[1:-1] + delta[2 * k :], 0.0, 1.0)
         return out
@@ -249,6 +264,15 @@ class BezierFitter:
 
 def _cost(res: np.ndarray) -> float:
     return float(np.sum(res * res))
+
+
+def bezier_points(control_points: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(N, 2) points B(t_k) of the Bezier curve with the given (n + 1, 2) control points."""
+    ctrl = np.asarray(control_points, dtype=float)
+    n = len(ctrl) - 1
+    coef, k = np.array([comb(n, j) for j in range(n + 1)], float), np.arange(n + 1, dtype=float)
+    t = np.asarray(t, dtype=float)[:, None]
+    return (coef * t**k * (1.0 - t) ** (n - k)) @ ctrl
 
 
 def fit_bezier(

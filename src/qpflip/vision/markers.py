@@ -7,8 +7,10 @@ rejection by area, circularity and area relative to the other markers. For speed
 threshold runs on a frame downscaled by ``downscale``; each blob found there is re-measured
 in a small full-resolution window, so centroids keep full-resolution accuracy.
 
-Ordering: start at the marker nearest the spine end (an image side or an image point) and
-chain to the nearest unvisited marker; this follows a curled page where sorting by x fails.
+Ordering: nearest-neighbour chaining (each marker links to the nearest unvisited one), which
+follows a curled page where sorting by x fails. The chain is grown from every marker and the
+shortest is kept, then oriented so that the end nearer the spine end (an image side or an
+image point) comes first; this stays right when the page leans back over the spine.
 Too few (or too many) markers give ``ok=False`` with a reason, never a guessed shape.
 """
 
@@ -48,7 +50,8 @@ class MarkerConfig:
     Attributes:
         hsv_ranges: Colour boxes; a pixel is a marker pixel if it is inside any of them.
         downscale: Integer factor of the coarse threshold pass (1 = full resolution).
-        open_kernel_px: Elliptic opening kernel of the coarse mask [coarse px]; 0 = none.
+        open_kernel_px: Odd size of the elliptic opening kernel that removes speckle from the
+            threshold mask [coarse px]; 0 = none.
         min_area_px, max_area_px: Accepted blob area range.
         min_circularity: Lower bound of 4 pi area / perimeter^2 (1 for a disc).
         min_relative_area: Reject blobs smaller than this fraction of the median blob area
@@ -58,20 +61,21 @@ class MarkerConfig:
         max_spacing_ratio: ok=False if the longest chain step exceeds this many times the
             median step (an ordering jump or a spurious blob far from the edge).
         spine_end: Where the spine end is: "left", "right", "top", "bottom", or an (x, y)
-            image point; the chain starts at the marker nearest to it.
+            image point (best: the spine's pixel, e.g. ``SyntheticCamera.spine_pixel()``);
+            the end of the marker chain nearer to it becomes marker 0.
         roi_margin_px: Extra full-resolution pixels around each coarse blob when refining.
     """
 
     hsv_ranges: tuple[HsvRange, ...] = field(default_factory=red_ranges)
     downscale: int = 2
-    open_kernel_px: int = 2
+    open_kernel_px: int = 3
     min_area_px: float = 20.0
     max_area_px: float = 2000.0
     min_circularity: float = 0.6
     min_relative_area: float = 0.6
     expected_count: int = 7
     min_count: int = 5
-    max_spacing_ratio: float = 4.0
+    max_spacing_ratio: float = 3.5
     spine_end: str | tuple[float, float] = "left"
     roi_margin_px: int = 4
 
@@ -142,6 +146,8 @@ class MarkerDetector:
             (np.array(r.lower, np.uint8), np.array(r.upper, np.uint8)) for r in cfg.hsv_ranges
         ]
         k = cfg.open_kernel_px
+        if k < 0 or (k > 0 and k % 2 == 0):
+            raise ConfigError(f"MarkerConfig.open_kernel_px must be 0 or odd (centred), got {k}")
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)) if k > 0 else None
 
     def detect(self, image: np.ndarray) -> MarkerDetection:
@@ -195,67 +201,75 @@ class MarkerDetector:
         self, blobs: list[tuple[float, float, float, float]], shape: tuple[int, int]
     ) -> MarkerDetection:
         cfg = self.config
-        arr = np.array(blobs, float).reshape(-1, 4)
-        keep = (
-            (arr[:, 2] >= cfg.min_area_px)
-            & (arr[:, 2] <= cfg.max_area_px)
-            & (arr[:, 3] >= cfg.min_circularity)
-        )
-        arr = arr[keep]
-        if len(arr):
-            arr = arr[arr[:, 2] >= cfg.min_relative_area * np.median(arr[:, 2])]
-            arr = _dedupe(arr)
-        if len(arr):
-            arr = arr[_chain_order(arr[:, :2], self._spine_point(shape))]
-        steps = np.hypot(*np.diff(arr[:, :2], axis=0).T) if len(arr) > 1 else np.zeros(0)
-        ratio = float(steps.max() / np.median(steps)) if len(steps) >= 2 else math.nan
-        n = len(arr)
+        good = [b for b in blobs if cfg.min_area_px <= b[2] <= cfg.max_area_px
+                and b[3] >= cfg.min_circularity]
+        if good:
+            floor = cfg.min_relative_area * float(np.median([b[2] for b in good]))
+            good = _dedupe([b for b in good if b[2] >= floor])
+            good = _chain_order(good, self._spine_point(shape))
+        steps = [math.dist(p[:2], q[:2]) for p, q in zip(good, good[1:])]
+        ratio = max(steps) / float(np.median(steps)) if len(steps) >= 2 else math.nan
+        n = len(good)
         if n < cfg.min_count:
             ok, reason = False, f"too few markers: found {n}, need at least {cfg.min_count}"
         elif n > cfg.expected_count:
             ok, reason = False, (f"too many markers: found {n} > expected {cfg.expected_count}; "
-                                 "tighten hsv_ranges or area limits")
+                                 "tighten hsv_ranges or the area limits")
         elif ratio > cfg.max_spacing_ratio:
             ok, reason = False, (f"irregular marker spacing: longest step {ratio:.1f}x the median "
-                                 f"(> {cfg.max_spacing_ratio}); ordering is not trustworthy")
+                                 f"(> {cfg.max_spacing_ratio}); the ordering is not trustworthy")
         else:
             ok, reason = True, "ok"
-        return MarkerDetection(arr[:, :2].copy(), arr[:, 2].copy(), arr[:, 3].copy(), n, ok,
-                               reason, ratio)
+        arr = np.array(good, float).reshape(-1, 4)
+        return MarkerDetection(arr[:, :2], arr[:, 2], arr[:, 3], n, ok, reason, ratio)
 
-    def _spine_point(self, shape: tuple[int, int]) -> np.ndarray:
+    def _spine_point(self, shape: tuple[int, int]) -> tuple[float, float]:
         """Reference point for the spine end: the configured point, or far out on a side."""
         s, (h, w) = self.config.spine_end, shape
         if not isinstance(s, str):
-            return np.asarray(s, float)
+            return float(s[0]), float(s[1])
         big = 1e6  # a point far beyond the side: "nearest" becomes "most extreme along it"
-        return np.array({"left": (-big, h / 2), "right": (w + big, h / 2),
-                         "top": (w / 2, -big), "bottom": (w / 2, h + big)}[s])
+        return {"left": (-big, h / 2), "right": (w + big, h / 2),
+                "top": (w / 2, -big), "bottom": (w / 2, h + big)}[s]
 
 
-def _dedupe(arr: np.ndarray, min_dist_px: float = 2.0) -> np.ndarray:
+Blob = tuple[float, float, float, float]  # x, y, area, circularity
+
+
+def _dedupe(blobs: list[Blob], min_dist_px: float = 2.0) -> list[Blob]:
     """Drop blobs whose centroid is within ``min_dist_px`` of a larger one."""
-    arr = arr[np.argsort(-arr[:, 2])]
-    kept: list[int] = []
-    for i in range(len(arr)):
-        if all(np.hypot(*(arr[i, :2] - arr[j, :2])) >= min_dist_px for j in kept):
-            kept.append(i)
-    return arr[kept]
+    kept: list[Blob] = []
+    for b in sorted(blobs, key=lambda b: -b[2]):
+        if all(math.dist(b[:2], k[:2]) >= min_dist_px for k in kept):
+            kept.append(b)
+    return kept
 
 
-def _chain_order(points: np.ndarray, start_ref: np.ndarray) -> np.ndarray:
-    """Indices of a nearest-neighbour chain starting at the point nearest ``start_ref``."""
-    n = len(points)
-    dist = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1))
-    current = int(np.argmin(np.hypot(*(points - start_ref).T)))
-    order, free = [current], np.ones(n, bool)
-    free[current] = False
-    for _ in range(n - 1):
-        cand = np.where(free, dist[current], np.inf)
-        current = int(np.argmin(cand))
-        order.append(current)
-        free[current] = False
-    return np.array(order, int)
+def _chain_order(blobs: list[Blob], spine_ref: tuple[float, float]) -> list[Blob]:
+    """Shortest nearest-neighbour chain through the blobs, spine end first.
+
+    A chain is grown from every blob in turn (always to the nearest unvisited one); the
+    shortest wins, and it is reversed if its last blob is nearer ``spine_ref`` than its
+    first. Starting only at the blob nearest the spine fails when the page leans back over
+    the spine (marker 1 is then further "left" than marker 0); the shortest chain does not.
+    Few blobs, so plain Python beats numpy here.
+    """
+    pts = [b[:2] for b in blobs]
+    dist = [[math.dist(p, q) for q in pts] for p in pts]
+    best_len, best = math.inf, list(range(len(pts)))
+    for start in range(len(pts)):
+        order, free, length = [start], set(range(len(pts))) - {start}, 0.0
+        while free:
+            row = dist[order[-1]]
+            nxt = min(free, key=row.__getitem__)
+            length += row[nxt]
+            order.append(nxt)
+            free.remove(nxt)
+        if length < best_len - 1e-9:
+            best_len, best = length, order
+    if math.dist(pts[best[-1]], spine_ref) < math.dist(pts[best[0]], spine_ref):
+        best.reverse()
+    return [blobs[i] for i in best]
 
 
 def detect_markers(image: np.ndarray, config: MarkerConfig | None = None) -> MarkerDetection:

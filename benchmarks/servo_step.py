@@ -1,0 +1,203 @@
+"""Servo step timing: QPServo per solver vs the raw solver call (floor) and Pink (peer).
+
+Run: ``python benchmarks/servo_step.py [--steps 10000] [--period 0.008] [--out FILE.md]``
+(``qpflip bench`` runs this file). Nothing is asserted: these machines are shared and noisy.
+
+Method. A realistic finger trajectory (press, rub, up, shape references, see
+:func:`page_flip_references`) is first run in closed loop with the default solver, recording
+every cycle's inputs ``(q, qd_prev, refs)``. Each solver then replays exactly those inputs, so
+all of them solve the same QPs. Timed per cycle with ``perf_counter_ns`` and the garbage
+collector paused during each timed loop:
+
+- *step*: ``QPServo.step`` (input checks, kinematics, limit box, QP build, solve, projection);
+- *solve*: the solver call inside the step (update + solve of the persistent workspace);
+- *floor*: a bare, stateless ``daqp.solve`` on the same (H, f, lb, ub), outside qpflip;
+- *pink*: ``pink.solve_ik`` on the equivalent weighted frame task (target = pose * exp(xi* dt),
+  so its velocity is xi*) with ConfigurationLimit, VelocityLimit and AccelerationLimit set to the
+  same caps, plus the ``Configuration.update`` (kinematics) it needs, per cycle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qpflip.config import RobotConfig, load_robot_config
+from qpflip.servo import QPServo
+from qpflip.solvers import NATIVE_SOLVERS
+from qpflip.tasks import TaskReferences
+from qpflip.timing import TimingStats, markdown_table
+
+
+def page_flip_references(steps: int, period: float, seed: int = 0) -> list[TaskReferences]:
+    """References shaped like a page flip: press, rub, up, shape control, with sensor-like noise."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(steps):
+        s = k / steps
+        t = k * period
+        noise = rng.normal(0.0, 1.0, 3)
+        if s < 0.2:  # press: normal approach, decaying
+            v_t, v_v, w = 0.0, 0.01 * np.exp(-t / 2.0), 0.0
+        elif s < 0.6:  # rub: constant tangential velocity, finger tilting as the page buckles
+            v_t, v_v, w = 0.006, 0.0, 0.05 * np.sin(0.5 * t)
+        elif s < 0.8:  # up: lighter press, moving on
+            v_t, v_v, w = 0.006, -0.003, 0.08 * np.sin(0.7 * t)
+        else:  # shape control: slow tangential corrections
+            v_t, v_v, w = 0.003 * np.sin(0.3 * t), 0.001 * np.sin(t), 0.02 * np.sin(0.4 * t)
+        out.append(TaskReferences(v_t + 2e-4 * noise[0], v_v + 2e-4 * noise[1], w + 5e-3 * noise[2]))
+    return out
+
+
+def record_trajectory(config: RobotConfig, refs: list[TaskReferences]):
+    """Closed-loop run with the default solver: per-cycle inputs (q, qd_prev, refs)."""
+    servo = QPServo(config)
+    q, qd = config.q_nominal.copy(), np.zeros(6)
+    inputs = []
+    for r in refs:
+        inputs.append((q.copy(), qd.copy(), r))
+        qd, _ = servo.step(q, qd, r)
+        q = q + qd * config.period
+    return inputs
+
+
+def time_servo(config: RobotConfig, solver: str, inputs) -> tuple[np.ndarray, np.ndarray, list]:
+    """Step and solve durations [s] of one solver over the recorded inputs, and the QPs it solved."""
+    servo = QPServo(config, solver=solver)
+    step_t, solve_t, qps = np.empty(len(inputs)), np.empty(len(inputs)), []
+    keep = solver == "daqp"
+    gc.collect()
+    gc.disable()
+    try:
+        for i, (q, qd_prev, r) in enumerate(inputs):
+            t0 = time.perf_counter_ns()
+            _, diag = servo.step(q, qd_prev, r)
+            step_t[i] = (time.perf_counter_ns() - t0) * 1e-9
+            solve_t[i] = diag.solve_time
+            if keep:
+                qps.append((servo._H.copy(), servo._f.copy(), servo.box.lb.copy(), servo.box.ub.copy()))
+    finally:
+        gc.enable()
+    return step_t, solve_t, qps
+
+
+def time_floor(qps) -> np.ndarray:
+    """Bare stateless ``daqp.solve`` on each recorded QP [s]."""
+    import daqp
+
+    A = np.zeros((0, 6))
+    out = np.empty(len(qps))
+    gc.collect()
+    gc.disable()
+    try:
+        for i, (H, f, lb, ub) in enumerate(qps):
+            t0 = time.perf_counter_ns()
+            daqp.solve(H, f, A, ub, lb)
+            out[i] = (time.perf_counter_ns() - t0) * 1e-9
+    finally:
+        gc.enable()
+    return out
+
+
+def time_pink(config: RobotConfig, inputs) -> np.ndarray | None:
+    """Pink's per-cycle cost on the equivalent task and limits [s], or None if pink is missing."""
+    try:
+        import pinocchio as pin
+        import pink
+        from pink.limits import AccelerationLimit, ConfigurationLimit, VelocityLimit
+        from pink.tasks import FrameTask
+    except ImportError:
+        return None
+    from qpflip.robot import FingerRobot
+
+    robot = FingerRobot(config)
+    model = robot.model
+    lim = config.limits
+    model.lowerPositionLimit = lim.q_min + lim.position_margin
+    model.upperPositionLimit = lim.q_max - lim.position_margin
+    model.velocityLimit = np.asarray(lim.velocity_max, dtype=float)
+    w = np.asarray(config.servo.task_weights)
+    task = FrameTask(config.finger.frame, position_cost=np.sqrt(w[:3]).tolist(), orientation_cost=np.sqrt(w[3:]).tolist())
+    accel = AccelerationLimit(model, np.asarray(lim.acceleration_max, dtype=float))
+    limits = [ConfigurationLimit(model), VelocityLimit(model), accel]
+    dt = config.period
+    configuration = pink.Configuration(model, robot.data, inputs[0][0].copy())
+    out = np.empty(len(inputs))
+    gc.collect()
+    gc.disable()
+    try:
+        for i, (q, qd_prev, r) in enumerate(inputs):
+            t0 = time.perf_counter_ns()
+            configuration.update(q)
+            pose = configuration.get_transform_frame_to_world(config.finger.frame)
+            task.set_target(pose * pin.exp6(pin.Motion(r.twist() * dt)))
+            accel.set_last_integration(qd_prev, dt)
+            pink.solve_ik(configuration, [task], dt, solver="daqp", damping=config.servo.damping,
+                          limits=limits, safety_break=False)
+            out[i] = (time.perf_counter_ns() - t0) * 1e-9
+    finally:
+        gc.enable()
+    return out
+
+
+def run(steps: int = 10_000, period: float = 0.008, solvers: tuple[str, ...] = NATIVE_SOLVERS) -> str:
+    """Run the benchmark and return its report as Markdown."""
+    config = load_robot_config().with_period(period)
+    inputs = record_trajectory(config, page_flip_references(steps, period))
+    rows, medians = [], {}
+    header = ["what", "median us", "p95 us", "p99 us", "max us", "> 2 ms", "> 8 ms"]
+    daqp_qps = None
+    for name in solvers:
+        print(f"timing {name} ...", file=sys.stderr)
+        step_t, solve_t, qps = time_servo(config, name, inputs)
+        if name == "daqp":
+            daqp_qps = qps
+        for label, series in ((f"{name}: whole step", step_t), (f"{name}: solve only", solve_t)):
+            stats = TimingStats.from_seconds(series)
+            medians[label] = stats.median_us
+            rows.append([label] + stats.row())
+    if daqp_qps is not None:
+        stats = TimingStats.from_seconds(time_floor(daqp_qps))
+        medians["floor"] = stats.median_us
+        rows.append(["floor: bare daqp.solve, same QPs"] + stats.row())
+    print("timing pink ...", file=sys.stderr)
+    pink_t = time_pink(config, inputs)
+    if pink_t is not None:
+        stats = TimingStats.from_seconds(pink_t)
+        medians["pink"] = stats.median_us
+        rows.append(["peer: pink.solve_ik + Configuration.update"] + stats.row())
+    lines = [f"Servo step, {steps} cycles, period {period * 1e3:g} ms, UR5 + finger, {len(inputs)} QPs per solver", "",
+             markdown_table(header, rows), ""]
+    step = medians.get("daqp: whole step")
+    if step is not None and "floor" in medians:
+        lines.append(f"- daqp whole step / bare solve (floor), medians: {step / medians['floor']:.2f}x")
+    if step is not None and "pink" in medians:
+        lines.append(f"- pink / daqp whole step, medians: {medians['pink'] / step:.2f}x faster than Pink")
+    if step is not None:
+        lines.append(f"- head-room in a 2 ms cycle (daqp median): {2000 / step:.0f}x")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=10_000, help="cycles per solver (default 10000)")
+    parser.add_argument("--period", type=float, default=0.008, help="control period [s] (default 0.008)")
+    parser.add_argument("--solvers", default=",".join(NATIVE_SOLVERS), help="comma-separated solver names")
+    parser.add_argument("--out", type=Path, help="also write the Markdown report to this file")
+    args = parser.parse_args(argv)
+    if args.steps < 100:
+        parser.error("--steps must be at least 100")
+    report = run(args.steps, args.period, tuple(s for s in args.solvers.split(",") if s))
+    print(report)
+    if args.out:
+        args.out.write_text(report + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

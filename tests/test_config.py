@@ -1,0 +1,89 @@
+"""Robot files: the bundled one loads; each kind of bad value raises a typed, clear error."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpflip.config import ROBOTS_DIR, load_robot_config, parse_robot_config
+from qpflip.errors import ConfigError, RobotModelError
+from qpflip.robot import FingerRobot
+
+
+def _doc() -> dict:
+    return tomllib.loads((ROBOTS_DIR / "ur5.toml").read_text())
+
+
+def test_bundled_file_loads_with_its_values(ur5_config):
+    assert ur5_config.period == 0.008
+    assert ur5_config.finger.stick_length == 0.15
+    assert ur5_config.pad.rows == ur5_config.pad.cols == 4
+    assert np.all(ur5_config.limits.q_min < ur5_config.limits.q_max)
+    assert ur5_config.servo.solver == "daqp"
+
+
+def test_repository_robots_folder_points_at_the_bundled_files():
+    assert (Path(__file__).parents[1] / "robots" / "ur5.toml").read_text() == (ROBOTS_DIR / "ur5.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "message"),
+    [
+        ("limits", "q_min", [3.5, -3, 0.15, -3.1, -3, -3.1], "q_min must be below q_max"),
+        ("control", "period", -0.008, "period"),
+        ("control", "period", 0.0, "period"),
+        ("limits", "velocity_max", [1, 1, 1, 1, 1, -1], "velocity_max must be positive"),
+        ("limits", "q_max", [1, 2, 3], "must hold 6 numbers"),
+        ("limits", "position_margin", 10.0, "twice the margin"),
+        ("posture", "q_nominal", [0, 0, 1.5, -1.5, -1.5, 0], "q_nominal is outside"),
+        ("servo", "damping", -1.0, "must be >= 0"),
+    ],
+)
+def test_bad_values_raise_config_error_naming_the_key(section, key, value, message):
+    doc = _doc()
+    doc[section][key] = value
+    with pytest.raises(ConfigError, match=message):
+        parse_robot_config(doc)
+
+
+def test_missing_section_is_named():
+    doc = _doc()
+    del doc["limits"]
+    with pytest.raises(ConfigError, match=r"\[limits\]"):
+        parse_robot_config(doc)
+
+
+def test_unknown_tool_frame_raises_robot_model_error():
+    doc = _doc()
+    doc["robot"]["tool_frame"] = "no_such_frame"
+    with pytest.raises(RobotModelError, match="unknown tool frame 'no_such_frame'"):
+        FingerRobot(parse_robot_config(doc))
+
+
+def test_missing_urdf_raises_robot_model_error(tmp_path):
+    doc = _doc()
+    doc["robot"]["urdf"] = "missing/ur5.urdf"
+    with pytest.raises(RobotModelError, match="not found"):
+        FingerRobot(parse_robot_config(doc, source=tmp_path / "robot.toml"))
+
+
+def test_limits_beyond_the_urdf_range_are_refused():
+    doc = _doc()
+    doc["limits"]["q_max"] = [7.0, -0.1, 3.0, 0.0, -0.15, 3.1]
+    with pytest.raises(RobotModelError, match="exceed the URDF"):
+        FingerRobot(parse_robot_config(doc))
+
+
+def test_missing_robot_file_is_a_config_error():
+    with pytest.raises(ConfigError, match="not found"):
+        load_robot_config("no_such_robot.toml")
+
+
+def test_invalid_toml_is_a_config_error(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[robot\nname=")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_robot_config(p)

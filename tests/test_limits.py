@@ -1,0 +1,96 @@
+"""The discrete braking bound and the limit box, checked against brute-force simulation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from qpflip.limits import JointVelocityBox, braking_velocity
+
+
+def stopping_distance(v: float, a: float, dt: float) -> float:
+    """Distance covered holding v for one period, then braking by a*dt each period (brute force)."""
+    d = 0.0
+    while v > 0:
+        d += v * dt
+        v -= a * dt
+    return d
+
+
+@settings(max_examples=300, deadline=None)
+@given(d=st.floats(0.0, 2.0), a=st.floats(0.5, 40.0), dt=st.sampled_from([0.002, 0.008]))
+def test_braking_bound_always_stops_in_time(d, a, dt):
+    v = float(braking_velocity(np.array([d]), np.array([a]), dt)[0])
+    assert v >= 0.0
+    assert stopping_distance(v, a, dt) <= d * (1 + 1e-12) + 1e-15
+
+
+@settings(max_examples=300, deadline=None)
+@given(d=st.floats(0.0, 2.0), a=st.floats(0.5, 40.0), dt=st.sampled_from([0.002, 0.008]))
+def test_braking_bound_is_recursively_feasible(d, a, dt):
+    """After moving at the bound for one period, bound - a dt is still allowed (so the boxes meet)."""
+    v = float(braking_velocity(np.array([d]), np.array([a]), dt)[0])
+    v_next = float(braking_velocity(np.array([d - v * dt]), np.array([a]), dt)[0])
+    assert v_next >= v - a * dt - 1e-12
+
+
+def test_braking_bound_is_not_overly_conservative():
+    """Within one braking step of the exact bound (brute-force search)."""
+    a, dt = 4.0, 0.008
+    for d in (0.001, 0.01, 0.05, 0.2, 1.0):
+        v = float(braking_velocity(np.array([d]), np.array([a]), dt)[0])
+        vs = np.linspace(0, 5, 50001)
+        exact = max(x for x in vs if stopping_distance(x, a, dt) <= d)
+        assert exact - a * dt <= v <= exact + 1e-4
+
+
+def test_beyond_the_limit_the_bound_returns_within_one_period():
+    v = braking_velocity(np.array([-0.01]), np.array([4.0]), 0.008)
+    assert v[0] == pytest.approx(-0.01 / 0.008)
+
+
+def test_box_far_from_limits_is_velocity_and_acceleration(ur5_config):
+    box = JointVelocityBox(ur5_config.limits, ur5_config.period)
+    qd_prev = np.array([0.5, -0.5, 0.99, 0.0, 0.1, -1.19])
+    lb, ub = box.compute(ur5_config.q_nominal, qd_prev)
+    a_dt = ur5_config.limits.acceleration_max * ur5_config.period
+    v = ur5_config.limits.velocity_max
+    assert np.allclose(lb, np.maximum(qd_prev - a_dt, -v))
+    assert np.allclose(ub, np.minimum(qd_prev + a_dt, v))
+    assert not box.conflict.any()
+
+
+def test_fast_path_agrees_with_the_full_computation(ur5_config):
+    rng = np.random.default_rng(3)
+    box = JointVelocityBox(ur5_config.limits, ur5_config.period)
+    lim = ur5_config.limits
+    for _ in range(2000):
+        q = rng.uniform(lim.q_min - 0.05, lim.q_max + 0.05)
+        qd_prev = rng.uniform(-1.2, 1.2) * lim.velocity_max
+        lb, ub = (x.copy() for x in box.compute(q, qd_prev))
+        np.subtract(qd_prev, box.a_dt, out=box.lb)
+        np.maximum(box.lb, -box.v_max, out=box.lb)
+        np.add(qd_prev, box.a_dt, out=box.ub)
+        np.minimum(box.ub, box.v_max, out=box.ub)
+        full_lb, full_ub = box._compute_near_limits(q, qd_prev)
+        assert np.array_equal(lb, full_lb) and np.array_equal(ub, full_ub)
+
+
+def test_conflict_resolution_priority(ur5_config):
+    box = JointVelocityBox(ur5_config.limits, ur5_config.period)
+    lim = ur5_config.limits
+    a_dt = lim.acceleration_max * ur5_config.period
+    q = ur5_config.q_nominal.copy()
+    qd_prev = np.zeros(6)
+    q[1] = lim.q_max[1] + 0.02  # beyond the upper limit, at rest
+    qd_prev[2] = lim.velocity_max[2]  # full speed toward the elbow's upper limit, right at it
+    q[2] = lim.q_max[2] - lim.position_margin - 0.001
+    qd_prev[3] = 5.0  # beyond the velocity cap by more than a dt
+    lb, ub = box.compute(q, qd_prev)
+    assert lb[1] == ub[1] == pytest.approx(-a_dt[1])  # hardest allowed move back
+    assert lb[2] == ub[2] == pytest.approx(lim.velocity_max[2] - a_dt[2])  # hardest allowed braking
+    assert ub[3] <= lim.velocity_max[3]  # velocity cap first
+    assert box.conflict[1] and box.conflict[2]
+    assert box.explain(q, qd_prev, lb)[1] == "lower:conflict"

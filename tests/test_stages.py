@@ -1,0 +1,382 @@
+"""The stage machine driven by a scripted, causal plant (no simulator): every transition and fault.
+
+The plant, which sees only the machine's past outputs:
+- P_s follows the commanded P_des one cycle late (after first contact at ``contact_at``);
+- the pad centre advances by V_t dt along y; the finger rotates by omega_x dt (the servo tracks);
+- the page tilts (beta, at BETA_RATE) only while P_s >= x_crit and the finger rubs; the tilt
+  loads the left half, P_dif = C_TILT (beta - alpha) + bias, so the real tilt PID turns the
+  finger and that rotation is what the machine reads as delta_alpha (sec. III-D);
+- mu is 0 for the first SKIN_TAKEUP of each tangential motion (the skin takes up the motion),
+  ramps to MU_SLIDE, falls with the page tilt and reaches 0 when the page separates
+  (beta = BETA_SEP); after separation it follows a scripted profile of the distance slid.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from qpflip.errors import NonFiniteInputError, SensorError
+from qpflip.pid import PIDGains
+from qpflip.stages import EventKind, FingerPose, Stage, StageConfig, StageMachine, StageOutput
+from qpflip.tactile import TactileFeatures
+from qpflip.tasks import STOP
+
+DT = 0.002
+THRESHOLD = 200.0
+MM = 1e-3
+BETA_RATE = 1.0  # rad/s of page tilt while the page deforms
+BETA_SEP = math.radians(5.0)
+C_TILT = 1000.0 / math.radians(1.0)  # P_dif counts per rad of finger-page misalignment
+MU_SLIDE = 0.3
+SKIN_TAKEUP, MU_RAMP = 0.3 * MM, 0.2 * MM
+# mu after separation vs distance slid since separation [m]: flat 0 for 1 mm (the page rides
+# on the finger), a rise, a local minimum of 0.15 at 4 mm, then a rise.
+DIP = ([0.0, 1 * MM, 2 * MM, 4 * MM, 6 * MM, 1.0], [0.0, 0.0, 0.4, 0.15, 0.5, 0.5])
+TO_ZERO = ([0.0, 1 * MM, 2 * MM, 3 * MM, 1.0], [0.0, 0.0, 0.4, 0.0, 0.0])
+FLAT = ([0.0, 1 * MM, 2 * MM, 1.0], [0.0, 0.0, 0.3, 0.3])
+
+# Tilt loop rate kp * C_TILT = 57 /s, so the finger follows the page with a lag of ~17 ms.
+TILT = PIDGains(kp=1e-3, out_min=-2.0, out_max=2.0, reverse=True)
+CFG = StageConfig(
+    p_des_0=1000.0, dp=150.0, ineffective_interval=0.1, slide_threshold=1.45 * MM,
+    v_t_rub=0.005, v_t_up=0.005, press_settle_time=0.1, shape_duration=0.2,
+    press_timeout=2.0, rub_timeout=2.0, up_timeout=3.0, tilt_gains=TILT,
+)
+
+
+def rx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+Tamper = Callable[[float, "Rig", TactileFeatures], TactileFeatures]
+
+
+@dataclass
+class Rig:
+    """Scripted plant; ``tamper`` may rewrite the features (faults), seeing only the past."""
+
+    x_crit: float = 2170.0
+    contact_at: float = 0.0
+    profile: tuple = DIP
+    noise: float = 0.0
+    bias: float = 0.0
+    tamper: Tamper | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self.p_s = self.y = self.alpha = self.beta = self.moved = 0.0
+        self.y_sep: float | None = None
+        self.last: StageOutput | None = None
+        self.ys: list[float] = []  # finger position seen by each cycle
+        self.rng = np.random.default_rng(self.seed)
+
+    def features(self, t: float) -> TactileFeatures:
+        self.ys.append(self.y)
+        p = self.p_s if t >= self.contact_at else 0.0
+        if self.y_sep is None:
+            grip = min(1.0, max(0.0, (self.moved - SKIN_TAKEUP) / MU_RAMP))
+            mu = MU_SLIDE * grip * max(0.0, 1.0 - self.beta / BETA_SEP)
+        else:
+            s = self.y - self.y_sep
+            mu = float(np.interp(s, *self.profile))
+            if s > 1 * MM:
+                mu += self.noise * float(self.rng.standard_normal())
+        p_dif = C_TILT * (self.beta - self.alpha) + self.bias if p > 0 else 0.0
+        f = TactileFeatures.from_sums(t, (p + p_dif) / 2, (p - p_dif) / 2, mu * p, THRESHOLD)
+        return self.tamper(t, self, f) if self.tamper else f
+
+    def pose(self) -> FingerPose:
+        return FingerPose(np.array([0.0, self.y, 0.0]), rx(self.alpha))
+
+    def advance(self, out: StageOutput) -> None:
+        self.last = out
+        if out.stop:
+            return
+        v_t = out.refs.v_t
+        self.alpha += out.refs.omega_x * DT
+        self.y += v_t * DT
+        self.moved = self.moved + v_t * DT if v_t > 0 else 0.0
+        if self.y_sep is None and self.p_s >= self.x_crit and v_t > 0:
+            self.beta += BETA_RATE * DT
+            if self.beta >= BETA_SEP:
+                self.y_sep = self.y
+        self.p_s = out.p_des
+
+
+def run(rig: Rig, machine: StageMachine | None = None, t_end: float = 20.0,
+        shape: object | None = None) -> tuple[StageMachine, list[StageOutput]]:
+    m = machine or StageMachine(CFG)
+    outs = []
+    for k in range(round(t_end / DT)):
+        t = k * DT
+        out = m.update(t, rig.features(t), rig.pose(), shape)
+        rig.advance(out)
+        outs.append(out)
+        if out.stop:
+            break
+    return m, outs
+
+
+def transitions(m: StageMachine) -> list[tuple[Stage, Stage]]:
+    return [(e.from_stage, e.to_stage) for e in m.events if e.kind is EventKind.TRANSITION]
+
+
+def rub_raises_per_trial(cfg: StageConfig) -> int:
+    """Intervals that end before the sliding counter trips (boundaries avoided by the config)."""
+    slide_time = cfg.slide_threshold / cfg.v_t_rub
+    return sum(1 for j in range(1, 1000) if j * cfg.ineffective_interval < slide_time)
+
+
+# -- the nominal episode and the adaptive press force ---------------------------------------
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(600.0, 3400.0))
+@example(2170.0).via("Table I, low stiffness")
+@example(1000.0 + 7 * 150.0).via("X exactly on the grid")
+@example(1000.0).via("0P_des already effective")
+def test_adaptive_run_finds_smallest_grid_force_and_restarts_as_counter_implies(x: float) -> None:
+    m, outs = run(Rig(x_crit=x))
+    cfg = m.config
+    n = max(0, math.ceil((x - cfg.p_des_0) / cfg.dp))  # raises needed
+    r = rub_raises_per_trial(cfg)
+    assert r == 2
+    trials = max(1, math.ceil(n / r))
+    assert outs[-1].stage is Stage.DONE and outs[-1].fault is None
+    assert outs[-1].p_des_1 == cfg.p_des_0 + n * cfg.dp
+    assert outs[-1].p_des_3 == cfg.k_up * outs[-1].p_des_1
+    assert outs[-1].trial == trials
+    expected = ([(Stage.PRESS, Stage.RUB)] + [(Stage.RUB, Stage.PRESS), (Stage.PRESS, Stage.RUB)]
+                * (trials - 1) + [(Stage.RUB, Stage.UP), (Stage.UP, Stage.SHAPE),
+                                  (Stage.SHAPE, Stage.DONE)])
+    assert transitions(m) == expected
+    assert sum(e.kind is EventKind.RAISE for e in m.events) == n
+    assert sum(e.kind is EventKind.EFFECTIVE for e in m.events) == 1
+    restarts = [e for e in m.events if e.to_stage is Stage.PRESS and e.kind is EventKind.TRANSITION]
+    assert [e.values["p_des"] for e in restarts] == [cfg.p_des_0 + r * i * cfg.dp
+                                                     for i in range(1, trials)]
+    assert all(e.values["slide"] >= cfg.slide_threshold for e in restarts)
+
+
+def test_stage_references_follow_the_paper() -> None:
+    m, outs = run(Rig(x_crit=1400.0, contact_at=0.05))
+    by_stage = {s: [o for o in outs if o.stage is s and not o.events] for s in Stage}
+    assert all(o.refs.v_t == 0.0 for o in by_stage[Stage.PRESS])
+    assert all(o.refs.v_t == CFG.v_t_rub for o in by_stage[Stage.RUB])
+    assert all(o.refs.v_t == CFG.v_t_up for o in by_stage[Stage.UP])
+    assert all(o.refs.v_t == 0.0 and o.p_des == outs[-1].p_des_3 for o in by_stage[Stage.SHAPE])
+    approach = [o for o in outs if o.t < 0.05]
+    assert all(o.refs.v_v > 0 and o.stage is Stage.PRESS for o in approach)  # no fault
+    first_up = next(o for o in outs if o.stage is Stage.UP)
+    assert first_up.p_des == 0.5 * first_up.p_des_1
+    rub_end = next(e for e in m.events if e.to_stage is Stage.UP)
+    assert abs(rub_end.values["mu"]) <= CFG.mu_zero_eps
+    assert abs(rub_end.values["delta_alpha"]) > CFG.delta_alpha_c
+
+
+def test_tilt_loop_turns_the_finger_with_the_page() -> None:
+    rig = Rig(x_crit=2170.0)
+    m, outs = run(rig)
+    assert rig.beta >= BETA_SEP  # the page separated
+    assert abs(rig.alpha - rig.beta) < math.radians(0.05)  # finger perpendicular again (eq. 3)
+    effective = next(e for e in m.events if e.kind is EventKind.EFFECTIVE)
+    assert effective.values["delta_alpha"] > CFG.delta_alpha_c  # page tilt +: finger turns +
+
+
+def test_alpha_from_trial_start_delta_alpha_from_stage_start() -> None:
+    tilt = math.radians(0.5)  # a constant imbalance the tilt loop removes by turning the finger
+    m, outs = run(Rig(x_crit=1500.0, bias=C_TILT * tilt))
+    k = next(i for i, o in enumerate(outs) if any(e.to_stage is Stage.PRESS for e in o.events
+                                                   if e.kind is EventKind.TRANSITION))
+    trial_1, after = outs[: k + 1], outs[k + 1 :]
+    assert trial_1[-1].alpha == pytest.approx(tilt, abs=1e-4)
+    assert all(abs(o.delta_alpha) < 1e-4 for o in trial_1 if o.stage is Stage.RUB)
+    press_2 = [o for o in after if o.stage is Stage.PRESS]
+    assert press_2 and all(abs(o.alpha) < 1e-4 for o in press_2)
+
+
+def test_up_ends_on_local_minimum_of_noisy_mu() -> None:
+    rig = Rig(x_crit=1000.0, profile=DIP, noise=0.02, seed=3)
+    m, outs = run(rig)
+    up_end = next(e for e in m.events if e.from_stage is Stage.UP)
+    assert up_end.reason == "mu local minimum"
+    # When the finger passed the profile's true minimum (4 mm after separation):
+    t_min = next(o.t for o, y in zip(outs, rig.ys) if y - rig.y_sep >= 4 * MM)
+    slope_up = (0.5 - 0.15) / (2 * MM) * CFG.v_t_up  # rise rate of mu after the minimum [1/s]
+    bound = 3 * CFG.up_mu_tau + CFG.up_min_margin / slope_up + CFG.up_min_window
+    assert 0.0 < up_end.t - t_min < bound
+    assert 0.15 - 0.02 < up_end.values["mu_min"] < 0.15 + 0.05
+
+
+def test_up_ends_when_mu_returns_to_zero() -> None:
+    m, _ = run(Rig(x_crit=1000.0, profile=TO_ZERO))
+    up_end = next(e for e in m.events if e.from_stage is Stage.UP)
+    assert up_end.reason == "mu reached 0" and up_end.to_stage is Stage.SHAPE
+
+
+def test_tilt_and_press_signs() -> None:
+    m = StageMachine(CFG)
+    pose = FingerPose(np.zeros(3), np.eye(3))
+    light = TactileFeatures.from_sums(0.0, 400.0, 200.0, 0.0, THRESHOLD)  # P_dif > 0, light
+    out = m.update(0.0, light, pose)
+    assert out.refs.omega_x > 0 and out.refs.v_v > 0
+    heavy = TactileFeatures.from_sums(0.002, 500.0, 1500.0, 0.0, THRESHOLD)  # P_dif < 0, heavy
+    out = m.update(0.002, heavy, pose)
+    assert out.refs.omega_x < 0 and out.refs.v_v < 0
+    none = TactileFeatures.from_sums(0.004, 10.0, 0.0, 0.0, THRESHOLD)
+    assert m.update(0.004, none, pose).refs.omega_x == 0.0
+
+
+# -- shape control hook ---------------------------------------------------------------------
+
+
+class FakeShape:
+    def __init__(self) -> None:
+        self.calls, self.resets = 0, 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def update(self, t: float, shape: object | None) -> tuple[float, float]:
+        assert shape == "frame"
+        self.calls += 1
+        return 5.0, 0.002
+
+
+def test_shape_hook_drives_p_des_and_v_t_then_done() -> None:
+    hook = FakeShape()
+    m, outs = run(Rig(x_crit=1000.0), StageMachine(CFG, hook), shape="frame")
+    shape_rows = [o for o in outs if o.stage is Stage.SHAPE and not o.events]
+    assert hook.resets == 1 and hook.calls == len(shape_rows) + 1  # +1: the cycle that ends it
+    assert shape_rows[-1].p_des == pytest.approx(outs[-1].p_des_3 + 5.0 * len(shape_rows))
+    assert all(o.refs.v_t == 0.002 for o in shape_rows)
+    done = m.events[-1]
+    assert done.to_stage is Stage.DONE and done.t - shape_rows[0].t >= CFG.shape_duration - DT
+
+
+def test_shape_hook_returning_nan_is_an_error() -> None:
+    class Bad:
+        def update(self, t: float, shape: object | None) -> tuple[float, float]:
+            return math.nan, 0.0
+
+    with pytest.raises(NonFiniteInputError, match="shape controller"):
+        run(Rig(x_crit=1000.0), StageMachine(CFG, Bad()))
+
+
+# -- faults ---------------------------------------------------------------------------------
+
+
+def lose_contact_in(stage: Stage, after: float) -> Tamper:
+    """From the first cycle after ``after`` s in ``stage`` (seen in the last output), P_s = 0."""
+    state: dict[str, float] = {}
+
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if rig.last is not None and rig.last.stage is stage:
+            state.setdefault("t0", t)
+        if "t0" in state and t - state["t0"] >= after:
+            state.setdefault("lost", t)
+            return TactileFeatures.from_sums(t, 0.0, 0.0, 0.0, THRESHOLD)
+        return f
+    tamper.state = state  # type: ignore[attr-defined]
+    return tamper
+
+
+def overload_in(stage: Stage) -> Tamper:
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if rig.last is not None and rig.last.stage is stage:
+            return TactileFeatures.from_sums(t, 8000.0, 8000.0, 0.0, THRESHOLD)
+        return f
+    return tamper
+
+
+def assert_stopped(m: StageMachine, outs: list[StageOutput], from_stage: Stage, reason: str) -> None:
+    last = outs[-1]
+    assert last.stage is Stage.FAULT and last.stop and last.refs == STOP
+    assert reason in (last.fault or "")
+    event = m.events[-1]
+    assert (event.from_stage, event.to_stage) == (from_stage, Stage.FAULT)
+    assert event.values and reason in event.reason
+    pose = FingerPose(np.zeros(3), np.eye(3))
+    again = m.update(last.t + 1.0, TactileFeatures.from_sums(0, 9e3, 0, 0, THRESHOLD), pose)
+    assert again.stage is Stage.FAULT and again.stop and again.refs == STOP and not again.events
+
+
+@pytest.mark.parametrize("stage", [Stage.PRESS, Stage.RUB, Stage.UP, Stage.SHAPE])
+def test_contact_loss_faults_each_stage_after_the_timeout(stage: Stage) -> None:
+    tamper = lose_contact_in(stage, after=0.01)
+    m, outs = run(Rig(x_crit=1000.0, tamper=tamper), StageMachine(replace(CFG, shape_duration=1.0)))
+    assert_stopped(m, outs, stage, "contact lost")
+    lost = tamper.state["lost"]  # first cycle without contact; the last contact is one earlier
+    assert outs[-1].t == pytest.approx(lost - DT + CFG.contact_loss_timeout, abs=1.01 * DT)
+
+
+@pytest.mark.parametrize("stage", [Stage.PRESS, Stage.RUB, Stage.UP, Stage.SHAPE])
+def test_overload_faults_each_stage_at_once(stage: Stage) -> None:
+    m, outs = run(Rig(x_crit=1000.0, tamper=overload_in(stage)))
+    assert_stopped(m, outs, stage, "p_max")
+    assert m.events[-1].values["p_s"] == 16000.0
+
+
+def test_press_times_out_when_the_page_is_never_reached() -> None:
+    m, outs = run(Rig(contact_at=math.inf))
+    assert_stopped(m, outs, Stage.PRESS, "press stage timeout")
+    assert outs[-1].t == pytest.approx(CFG.press_timeout, abs=1.01 * DT)
+
+
+def test_rub_times_out_when_mu_never_reaches_zero() -> None:
+    never_separates = replace(CFG, rub_timeout=0.5)
+    rig = Rig(x_crit=1000.0, tamper=lambda t, r, f: TactileFeatures.from_sums(
+        t, f.p_l, f.p_r, MU_SLIDE * f.p_s, THRESHOLD))
+    m, outs = run(rig, StageMachine(never_separates))
+    assert_stopped(m, outs, Stage.RUB, "rub stage timeout")
+    assert m.adaptive.effective
+
+
+def test_up_times_out_without_minimum_or_zero() -> None:
+    m, outs = run(Rig(x_crit=1000.0, profile=FLAT), StageMachine(replace(CFG, up_timeout=1.0)))
+    assert_stopped(m, outs, Stage.UP, "up stage timeout")
+
+
+def test_too_many_rub_trials_fault() -> None:
+    m, outs = run(Rig(x_crit=math.inf), StageMachine(replace(CFG, max_rub_trials=3)))
+    assert_stopped(m, outs, Stage.RUB, "too many rub trials")
+    assert outs[-1].trial == 3
+    assert transitions(m).count((Stage.RUB, Stage.PRESS)) == 2
+    assert outs[-1].p_des == CFG.p_des_0 + 3 * rub_raises_per_trial(CFG) * CFG.dp
+
+
+def test_adaptive_force_limit_fault() -> None:
+    m, outs = run(Rig(x_crit=math.inf), StageMachine(replace(CFG, p_des_limit=1400.0)))
+    assert_stopped(m, outs, Stage.RUB, "p_des_limit")
+    assert outs[-1].p_des == 1300.0 and outs[-1].trial == 2  # 1000 +150 +150 | next: 1450
+
+
+# -- bad input ------------------------------------------------------------------------------
+
+
+def test_time_going_backwards_and_non_finite_features_are_errors() -> None:
+    m = StageMachine(CFG)
+    pose = FingerPose(np.zeros(3), np.eye(3))
+    f = TactileFeatures.from_sums(1.0, 300.0, 300.0, 0.0, THRESHOLD)
+    m.update(1.0, f, pose)
+    with pytest.raises(SensorError, match="backwards"):
+        m.update(0.5, f, pose)
+    with pytest.raises(NonFiniteInputError, match="P_s=nan"):
+        m.update(1.1, TactileFeatures.from_sums(1.1, math.nan, 0.0, 0.0, THRESHOLD), pose)
+
+
+def test_reset_starts_a_new_episode() -> None:
+    m, _ = run(Rig(x_crit=1400.0))
+    m.reset()
+    assert m.stage is Stage.PRESS and m.events == [] and m.adaptive.trials == 0
+    out = m.update(0.0, TactileFeatures.from_sums(0.0, 0.0, 0.0, 0.0, THRESHOLD),
+                   FingerPose(np.zeros(3), np.eye(3)))
+    assert out.events[0].kind is EventKind.START and out.p_des == CFG.p_des_0
