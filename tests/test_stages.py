@@ -196,7 +196,7 @@ def test_alpha_from_trial_start_delta_alpha_from_stage_start() -> None:
     m, outs = run(Rig(x_crit=1500.0, bias=C_TILT * tilt))
     k = next(i for i, o in enumerate(outs) if any(e.to_stage is Stage.PRESS for e in o.events
                                                    if e.kind is EventKind.TRANSITION))
-    trial_1, after = outs[: k + 1], outs[k + 1 :]
+    trial_1, after = outs[:k], outs[k:]  # outs[k]: the restart, reported against trial 2
     assert trial_1[-1].alpha == pytest.approx(tilt, abs=1e-4)
     assert all(abs(o.delta_alpha) < 1e-4 for o in trial_1 if o.stage is Stage.RUB)
     press_2 = [o for o in after if o.stage is Stage.PRESS]

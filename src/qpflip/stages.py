@@ -24,8 +24,8 @@ Stages end as follows (all parameters in :class:`~qpflip.stage_config.StageConfi
   ``stop=True``; the servo decelerates within its limits) and are latched until :meth:`reset`.
 
 alpha is the rotation about x_F since the start of the current trial (the last Press entry);
-delta_alpha and the sliding distance are measured from the start of the current stage. A cycle's
-output reports them against the stage active at the start of that cycle.
+delta_alpha and the sliding distance are measured from the start of the current stage; a cycle
+that changes stage reports them against the new stage (so 0), the event holds the old values.
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ class StageMachine:
         self._mu_ema = Ema(cfg.up_mu_tau)
         self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
         self._zero_armed = False
-        self._d_alpha = self._slide = 0.0
+        self._alpha = self._d_alpha = self._slide = 0.0
         self._shape_in: Any | None = None
 
     def update(self, t: float, features: TactileFeatures, finger: FingerPose,
@@ -184,14 +184,15 @@ class StageMachine:
         if self._trial_rot is None:
             self._emit(t, EventKind.START, Stage.PRESS, "episode start", {"p_des": self._p_des})
             self._enter(Stage.PRESS, t, finger)
-        alpha = rotation_about_x(self._trial_rot, finger.rotation)
-        d_alpha = self._d_alpha = rotation_about_x(self._stage_rot, finger.rotation)
-        slide = self._slide = distance(self._stage_pos, finger.position)
+        before = self.stage
+        self._measure(finger)
         self._shape_in = shape
         if self.stage not in HALTED:
             self._check_faults(t, f)
         if self.stage not in HALTED:
             self._handlers[self.stage](t, f, finger)
+        if self.stage is not before:
+            self._measure(finger)  # report against the new stage's start
         if self.stage in HALTED:
             refs = STOP
         else:
@@ -205,10 +206,17 @@ class StageMachine:
         a = self.adaptive
         mu_f = self._mu_ema.value if self.stage is Stage.UP else math.nan
         return StageOutput(
-            t, self.stage, refs, self._p_des, refs.v_t, alpha, d_alpha, slide, a.trials,
+            t, self.stage, refs, self._p_des, refs.v_t, self._alpha, self._d_alpha, self._slide,
+            a.trials,
             a.p_des_0, a.p_des_1, a.p_des_3, mu_f, tuple(self._emitted), self.fault,
             self.stage in HALTED,
         )
+
+    def _measure(self, finger: FingerPose) -> None:
+        """alpha since the trial start; delta_alpha and slide since the stage start."""
+        self._alpha = rotation_about_x(self._trial_rot, finger.rotation)
+        self._d_alpha = rotation_about_x(self._stage_rot, finger.rotation)
+        self._slide = distance(self._stage_pos, finger.position)
 
     # -- stages -----------------------------------------------------------------------------
 

@@ -165,11 +165,29 @@ class URBackend:
         if self._rtde_c is not None and not self._rtde_c.setWatchdog(
                 self.config.watchdog_min_frequency):
             raise URConnectionError(f"{host} did not accept the RTDE watchdog")
-        self._last_change = time.monotonic()
-        status = self._poll()
-        fault = classify(status, program_expected=self._rtde_c is not None)
+        self._check_stream_period()
+        _, fault = self._diagnose()
         if fault is not None:
             raise URConnectionError(f"{host} is not ready to move: {fault.reason}")
+
+    def _check_stream_period(self, window: float = 0.2) -> None:
+        """Measure the period ur_rtde streams at (timestamp steps); it must match the version."""
+        stamps: list[float] = []
+        self._last_change = time.monotonic()
+        end = self._last_change + window
+        while time.monotonic() < end and len(stamps) < 12:
+            t = self._rtde_r.getTimestamp()
+            if not stamps or t != stamps[-1]:
+                stamps.append(t)
+            time.sleep(0.0002)
+        steps = [b - a for a, b in zip(stamps, stamps[1:]) if b > a]
+        if not steps:
+            raise URConnectionError(f"{self.config.host} streams no data (timestamp stuck)")
+        measured = min(steps)
+        if abs(measured - self.period) > 0.3 * self.period:
+            raise URConnectionError(
+                f"ur_rtde streams every {measured * 1e3:.1f} ms, but controller {self.version} "
+                f"implies {self.period * 1e3:.0f} ms; refusing to servo at an unknown rate")
 
     # -- Backend protocol ----------------------------------------------------------------
     @property
@@ -194,14 +212,13 @@ class URBackend:
         if self._cycle is not None:
             timer.waitPeriod(self._cycle)
         self._cycle = timer.initPeriod()
+        status, fault = self._diagnose()
         try:
-            status = self._poll()
-            fault = classify(status, program_expected=self._rtde_c is not None)
             q, qd = self._rtde_r.getActualQ(), self._rtde_r.getActualQd()
         except RuntimeError as e:
-            fault = ConnectionLostError(f"reading the robot state failed: {e}")
-        if fault is not None:
-            self._fail(fault)
+            fault = fault or ConnectionLostError(f"reading the joint state failed: {e}")
+        if fault is not None or status is None:
+            self._fail(fault or ConnectionLostError("no status"))
         self._q = np.asarray(q, dtype=float)
         image = self._camera() if self._camera is not None else None
         return Observation(t=status.t, q=self._q.copy(), qd=np.asarray(qd, dtype=float),
@@ -224,6 +241,7 @@ class URBackend:
             self.dry_commands.append((time.monotonic(), qd.copy()))
             log.debug("dry run: would send %s(%s)", self.config.mode, np.round(qd, 4).tolist())
             return
+        self._moving = True
         try:
             self._rtde_c.kickWatchdog()  # before the motion: the script reads the last write
             if self.config.mode == "speedj":
@@ -234,11 +252,10 @@ class URBackend:
                                            self.config.servo_lookahead, self.config.servo_gain)
         except RuntimeError as e:
             self._fail(ConnectionLostError(f"sending the command failed: {e}"))
-        self._moving = True
         if not sent:
-            status = self._poll()
-            self._fail(classify(status, program_expected=True) or CommandRejectedError(
-                f"ur_rtde refused {self.config.mode}: " + status.describe(), status))
+            status, fault = self._diagnose()
+            self._fail(fault or CommandRejectedError(
+                f"ur_rtde refused {self.config.mode}: {status and status.describe()}", status))
 
     def stop(self) -> None:
         """Decelerate to rest (speedStop / servoStop); never raises for link problems."""
@@ -305,6 +322,16 @@ class URBackend:
             self._speed_scaling_logged = status.speed_scaling
         self._status = status
         return status
+
+    def _diagnose(self) -> tuple[URStatus | None, RobotFault | None]:
+        """Poll the status and classify it; link errors become faults too."""
+        try:
+            status = self._poll()
+        except RobotFault as e:
+            return e.status, e
+        except RuntimeError as e:
+            return None, ConnectionLostError(f"reading the robot status failed: {e}")
+        return status, classify(status, program_expected=self._rtde_c is not None)
 
     def _fail(self, fault: RobotFault) -> None:
         """Latch the fault, stop the robot, raise."""
