@@ -174,9 +174,12 @@ def test_stage_references_follow_the_paper() -> None:
     assert all(o.refs.v_t == CFG.v_t_up for o in by_stage[Stage.UP])
     assert all(o.refs.v_t == 0.0 and o.p_des == outs[-1].p_des_3 for o in by_stage[Stage.SHAPE])
     approach = [o for o in outs if o.t < 0.05]
-    assert all(o.refs.v_v > 0 and o.stage is Stage.PRESS for o in approach)  # no fault
+    assert approach and all(o.refs.v_v == CFG.v_approach and o.stage is Stage.PRESS
+                            for o in approach)  # no contact yet: approach, no fault
     first_up = next(o for o in outs if o.stage is Stage.UP)
     assert first_up.p_des == 0.5 * first_up.p_des_1
+    row = outs[-1].row()
+    assert row["stage"] == "done" and row["p_des_1"] == outs[-1].p_des_1 and row["stop"]
     rub_end = next(e for e in m.events if e.to_stage is Stage.UP)
     assert abs(rub_end.values["mu"]) <= CFG.mu_zero_eps
     assert abs(rub_end.values["delta_alpha"]) > CFG.delta_alpha_c
@@ -233,6 +236,18 @@ def test_tilt_and_press_signs() -> None:
     assert out.refs.omega_x < 0 and out.refs.v_v < 0
     none = TactileFeatures.from_sums(0.004, 10.0, 0.0, 0.0, THRESHOLD)
     assert m.update(0.004, none, pose).refs.omega_x == 0.0
+
+
+def test_without_contact_the_finger_approaches_and_the_loops_restart() -> None:
+    m, pose, g = StageMachine(CFG), FingerPose(np.zeros(3), np.eye(3)), CFG.press_gains
+    light = lambda t: TactileFeatures.from_sums(t, 250.0, 250.0, 0.0, THRESHOLD)  # noqa: E731
+    for k in range(50):  # 0.1 s pressing too lightly: the integral builds up
+        out = m.update(k * DT, light(k * DT), pose)
+    assert out.refs.v_v > g.kp * 500.0 + g.ki * 500.0 * DT
+    lost = m.update(50 * DT, TactileFeatures.from_sums(50 * DT, 0.0, 0.0, 0.0, THRESHOLD), pose)
+    assert (lost.refs.v_v, lost.refs.omega_x, lost.stage) == (CFG.v_approach, 0.0, Stage.PRESS)
+    back = m.update(51 * DT, light(51 * DT), pose)
+    assert back.refs.v_v == pytest.approx(g.kp * 500.0 + g.ki * 500.0 * DT)  # fresh integral
 
 
 # -- shape control hook ---------------------------------------------------------------------

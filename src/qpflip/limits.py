@@ -40,11 +40,13 @@ The returned box is then a single point per conflicting joint, and :attr:`confli
 
 from __future__ import annotations
 
+import math
 from enum import IntEnum
 
 import numpy as np
 
 from .config import NQ, LimitsConfig
+from .errors import NonFiniteInputError
 
 
 class Bound(IntEnum):
@@ -103,9 +105,26 @@ class JointVelocityBox:
         self._slack_c = np.concatenate([-(self.q_lo + self.d_far), self.q_hi - self.d_far, v_reach, v_reach])
         self._x = np.zeros(2 * NQ)  # zeros, not empty: denormal garbage slows the first products
         self._slack = np.zeros(4 * NQ)
-        self.lb = np.empty(NQ)
-        self.ub = np.empty(NQ)
         self.conflict = np.zeros(NQ, dtype=bool)
+        # One matrix-vector product per cycle, on x = [q; qd_prev; 1], gives
+        #   rows 0..11:  [qd_prev - a dt; qd_prev + a dt]   (then clipped to +-v_max: lb and ub)
+        #   rows 12..35: slack, >= 0 everywhere iff every joint is far from its limits and
+        #                |qd_prev| <= v_max + a dt, so that no box can conflict and the
+        #                position box cannot bind (the fast path).
+        eye, zero = np.eye(NQ), np.zeros((NQ, NQ))
+        v_reach = self.v_max + self.a_dt
+        rows_bounds = np.block([[zero, eye, -self.a_dt[:, None]], [zero, eye, self.a_dt[:, None]]])
+        rows_slack = np.column_stack([
+            np.block([[eye, zero], [-eye, zero], [zero, eye], [zero, -eye]]),
+            np.concatenate([-(self.q_lo + self.d_far), self.q_hi - self.d_far, v_reach, v_reach]),
+        ])
+        self._affine = np.vstack([rows_bounds, rows_slack])
+        self._out = np.zeros(len(self._affine))
+        self._bounds = self._out[: 2 * NQ].reshape(2, NQ)  # a contiguous view: [lb; ub]
+        self.lb, self.ub = self._bounds[0], self._bounds[1]
+        self._slack = self._out[2 * NQ:]
+        self._state = np.zeros(2 * NQ + 1)  # [q; qd_prev; 1]; zeros: no denormal garbage
+        self._state[-1] = 1.0
 
     def position_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position + braking-distance box ``[-b(q - q_lo), b(q_hi - q)]`` (new arrays)."""
@@ -117,26 +136,30 @@ class JointVelocityBox:
         """Bounds for this cycle; conflicts resolved by the documented priority.
 
         Args:
-            q: (6,) measured joint positions [rad] (finite).
-            qd_prev: (6,) previous velocity command [rad/s] (finite).
+            q: (6,) measured joint positions [rad].
+            qd_prev: (6,) previous velocity command [rad/s].
 
         Returns:
             ``(lb, ub)``, owned buffers valid until the next call; ``lb <= ub`` always.
+
+        Raises:
+            NonFiniteInputError: if ``q`` or ``qd_prev`` holds NaN or inf (no bound can be derived).
         """
-        lb, ub, v_max = self.lb, self.ub, self.v_max
-        # Velocity and acceleration boxes.
-        np.subtract(qd_prev, self.a_dt, out=lb)
-        np.maximum(lb, self._neg_v_max, out=lb)
-        np.add(qd_prev, self.a_dt, out=ub)
-        np.minimum(ub, v_max, out=ub)
-        x, slack = self._x, self._slack
+        x = self._state
         x[:NQ] = q
-        x[NQ:] = qd_prev
-        np.matmul(self._slack_A, x, out=slack)
-        slack += self._slack_c
-        if np.minimum.reduce(slack) >= 0.0:
+        x[NQ:-1] = qd_prev
+        if not math.isfinite(x @ x):
+            raise NonFiniteInputError(
+                f"joint state contains NaN/inf (or huge) values: q={np.asarray(q).tolist()}, "
+                f"qd_prev={np.asarray(qd_prev).tolist()}; no command was produced: stop the rig"
+            )
+        np.matmul(self._affine, x, out=self._out)
+        bounds = self._bounds  # velocity and acceleration boxes: clip(qd_prev -/+ a dt, +-v_max)
+        np.maximum(bounds, self._neg_v_max, out=bounds)
+        np.minimum(bounds, self.v_max, out=bounds)
+        if np.minimum.reduce(self._slack) >= 0.0:
             self.conflict[:] = False
-            return lb, ub
+            return self.lb, self.ub
         return self._compute_near_limits(q, qd_prev)
 
     def _compute_near_limits(self, q: np.ndarray, qd_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -105,6 +105,16 @@ class FingerRobot:
         pose = pin.updateFramePlacement(model, data, fid)
         return pose, pin.getFrameJacobian(model, data, fid, pin.LOCAL)
 
+    def jacobian_unchecked(self, q: np.ndarray) -> np.ndarray:
+        """F's 6x6 LOCAL Jacobian for a ``q`` already known to be a finite float (6,) array (hot path).
+
+        Also updates ``data.oMf[finger_id]`` like :meth:`kinematics`.
+        """
+        model, data, fid = self.model, self.data, self.finger_id
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacement(model, data, fid)
+        return pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+
     def finger_pose(self, q: np.ndarray) -> pin.SE3:
         """World pose of F at ``q`` (a copy)."""
         pin.framesForwardKinematics(self.model, self.data, self._check_q(q))

@@ -27,14 +27,13 @@ Non-finite inputs (documented behaviour):
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .config import NQ, RobotConfig
-from .errors import NonFiniteInputError, ShapeError
+from .errors import ShapeError
 from .limits import JointVelocityBox
 from .robot import FingerRobot
 from .solvers import BoxQPSolver, make_solver
@@ -62,7 +61,7 @@ class ServoDiagnostics:
     iterations: int
     conflict: np.ndarray
     _J: np.ndarray = field(repr=False)
-    _xi: np.ndarray = field(repr=False)
+    _refs: TaskReferences = field(repr=False)
     _qd: np.ndarray = field(repr=False)
     _q: np.ndarray = field(repr=False)
     _qd_prev: np.ndarray = field(repr=False)
@@ -71,7 +70,7 @@ class ServoDiagnostics:
     @property
     def residual(self) -> np.ndarray:
         """(6,) task residual ``J qd - xi*`` in F: [v_x, v_y, v_z, w_x, w_y, w_z]."""
-        return self._J @ self._qd - self._xi
+        return self._J @ self._qd - self._refs.twist()
 
     @property
     def binding(self) -> list[str]:
@@ -105,7 +104,7 @@ class QPServo:
         s = config.servo
         sqrt_w = np.sqrt(np.asarray(s.task_weights, dtype=float))
         self._sqrt_w_col = sqrt_w[:, None]
-        self._sqrt_w = sqrt_w
+        self._neg_sqrt_w = (-sqrt_w).tolist()
         # The QP as one least-squares stack: cost = 1/2 || M [qd; 1] ||^2 + const with
         #   M = [ W^(1/2) J     | -W^(1/2) xi             ]   (6 task rows)
         #       [ c I           | -(rho K / c)(q_nom - q) ]   (6 regularisation rows, c^2 = lambda + rho)
@@ -121,17 +120,19 @@ class QPServo:
         self._G = np.empty((NQ + 1, NQ + 1))
         self._H = self._G[:NQ, :NQ]  # a view (solvers that need contiguous data copy it)
         self._f = np.zeros(NQ)  # contiguous: some bindings read vectors as raw contiguous memory
-        self._xi = np.zeros(6)
-        self._state = np.zeros(2 * NQ)
 
-    def build(self, q: np.ndarray, J: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Cost ``(H, f)`` of the QP at ``q`` for Jacobian ``J`` and twist ``xi`` (views of owned buffers).
+    def build(self, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> tuple[np.ndarray, np.ndarray]:
+        """Cost ``(H, f)`` of the QP at ``q`` for Jacobian ``J`` and finite references (owned buffers).
 
-        ``H = J'WJ + (lambda + rho) I`` and ``f = -J'W xi - rho K (q_nom - q)``, from one Gram product.
+        ``H = J'WJ + (lambda + rho) I`` and ``f = -J'W xi* - rho K (q_nom - q)``, from one Gram
+        product; ``xi* = [0, V_t, V_v, omega_x, 0, 0]`` (:meth:`TaskReferences.twist`) is written
+        straight into the stack's last column (its zero rows stay zero).
         """
-        M = self._M
+        M, col, w = self._M, self._xi_col, self._neg_sqrt_w
         np.multiply(J, self._sqrt_w_col, out=self._Jw)
-        np.multiply(xi, -self._sqrt_w, out=self._xi_col)
+        col[1] = w[1] * refs.v_t
+        col[2] = w[2] * refs.v_v
+        col[3] = w[3] * refs.omega_x
         np.multiply(q, self._posture_scale, out=self._posture_col)
         self._posture_col += self._posture_offset
         np.matmul(M.T, M, out=self._G)
@@ -156,23 +157,12 @@ class QPServo:
         t0 = time.perf_counter_ns()
         q = _as_vector("q", q)
         qd_prev = _as_vector("qd_prev", qd_prev)
-        state = self._state
-        state[:NQ] = q
-        state[NQ:] = qd_prev
-        if not math.isfinite(state @ state):
-            bad = "q" if not math.isfinite(q @ q) else "qd_prev"
-            raise NonFiniteInputError(
-                f"{bad} contains NaN/inf (or huge) values: q={q.tolist()}, qd_prev={qd_prev.tolist()}; "
-                "no command was produced: stop the rig"
-            )
+        lb, ub = self.box.compute(q, qd_prev)  # raises NonFiniteInputError on NaN/inf state
         status = "ok"
-        try:
-            xi = refs.twist(self._xi)
-        except NonFiniteInputError:
-            xi, status = STOP.twist(self._xi), "nonfinite_reference"
-        _, J = self.robot.kinematics(q)
-        lb, ub = self.box.compute(q, qd_prev)
-        H, f = self.build(q, J, xi)
+        if not refs.is_finite():
+            refs, status = STOP, "nonfinite_reference"
+        J = self.robot.jacobian_unchecked(q)
+        H, f = self.build(q, J, refs)
         result = self.solver.solve(H, f, lb, ub)
         if result.ok:  # project onto the box: no solver tolerance can leak into a violation
             qd = np.maximum(result.x, lb)
@@ -185,6 +175,6 @@ class QPServo:
         step_time = (time.perf_counter_ns() - t0) * 1e-9
         diag = ServoDiagnostics(
             status, self.solver.name, result.solve_time, step_time, result.iterations,
-            self.box.conflict.copy(), J, xi.copy(), qd, q, qd_prev, self.box,
+            self.box.conflict.copy(), J, refs, qd, q, qd_prev, self.box,
         )
         return qd, diag

@@ -47,6 +47,7 @@ class StageConfig:
         p_des_limit: Fault when an adaptive raise would take P_des above this [counts].
         k_up: 3P_des = k_up * 1P_des (paper: 0.5).
     Velocities:
+        v_approach: V_v towards the page while there is no contact [m/s].
         v_t_rub: 2V_t, tangential velocity of Rub along +y_F [m/s].
         v_t_up: 3V_t, tangential velocity of Up along +y_F [m/s].
         shape_v_t_max: |4V_t| bound on the shape controller's velocity [m/s].
@@ -81,6 +82,7 @@ class StageConfig:
     max_rub_trials: int = 20
     p_des_limit: float = 12000.0
     k_up: float = 0.5
+    v_approach: float = 0.002
     v_t_rub: float = 0.005
     v_t_up: float = 0.005
     shape_v_t_max: float = 0.01
@@ -184,6 +186,16 @@ class StageOutput:
     events: tuple[StageEvent, ...]
     fault: str | None
     stop: bool
+
+    def row(self) -> dict[str, float | int | str | bool | None]:
+        """A flat per-cycle log row (the events go to the event log instead)."""
+        return {
+            "t": self.t, "stage": self.stage.value, "v_t": self.refs.v_t, "v_v": self.refs.v_v,
+            "omega_x": self.refs.omega_x, "p_des": self.p_des, "alpha": self.alpha,
+            "delta_alpha": self.delta_alpha, "slide": self.slide, "trial": self.trial,
+            "p_des_0": self.p_des_0, "p_des_1": self.p_des_1, "p_des_3": self.p_des_3,
+            "mu_filtered": self.mu_filtered, "fault": self.fault, "stop": self.stop,
+        }
 
 
 class ShapeController(Protocol):

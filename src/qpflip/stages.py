@@ -2,30 +2,24 @@
 
 Every cycle :meth:`StageMachine.update` turns tactile features and the finger pose (forward
 kinematics of the measured joints) into the QP servo's :class:`~qpflip.tasks.TaskReferences`:
+omega_x = +PID(P_dif) (eq. 3-4, reverse acting), V_v = PID(P_des - P_s) (eq. 5 with the
+tasks.py sign: positive presses harder), and V_t from the stage (0 in Press,
+2V_t in Rub, 3V_t in Up, 4V_t from the shape hook, eq. 9). Without contact (the approach, or
+a brief loss) V_v = v_approach and omega_x = 0, and both PIDs restart on contact.
 
-- omega_x = +PID(P_dif) (eq. 3-4; reverse-acting loop, tasks.py sign rule), 0 without contact;
-- V_v = PID(P_des - P_s) (eq. 5 with the sign of tasks.py: positive presses harder);
-- V_t from the stage: 0 in Press, 2V_t in Rub, 3V_t in Up, 4V_t from the shape hook (eq. 9).
+Transitions (parameters in :class:`~qpflip.stage_config.StageConfig`; the full rules, signs
+and choices are in docs/control_logic.md):
+- Press -> Rub: |P_s - P_des| <= press_tolerance held for press_settle_time.
+- Rub -> Press (restart, :mod:`qpflip.adaptive`) or, once rubbing is effective, Rub -> Up when
+  |mu| <= mu_zero_eps held for mu_zero_hold (1P_des := P_des).
+- Up (P_des := k 1P_des) -> Shape: local minimum of the EMA-filtered |mu|, or |mu| back to 0.
+- Shape -> Done after shape_duration. Any stage -> Fault: P_s > p_max, contact lost after the
+  first contact, stage timeout, too many rub trials, adaptive P_des above its limit.
+Done and Fault command a stop (zero references, ``stop=True``) and are latched until reset().
 
-Stages end as follows (all parameters in :class:`~qpflip.stage_config.StageConfig`):
-
-- Press: |P_s - P_des| <= press_tolerance for press_settle_time -> Rub.
-- Rub: see :mod:`qpflip.adaptive`; sliding counter tripped -> Press (restart); once rubbing is
-  effective, |mu| <= mu_zero_eps for mu_zero_hold -> Up with 1P_des := P_des. (mu = 0 is only
-  accepted after effective rubbing: at the start of a rub T_s is still near 0.)
-- Up: P_des := k 1P_des; ends on a local minimum of the EMA-filtered |mu| (a fall of
-  up_min_margin from the running maximum, then a rise of up_min_margin above the running
-  minimum held for up_min_window), or on |mu| <= eps held for mu_zero_hold after the filtered
-  |mu| has first risen above eps + margin -> Shape Control.
-- Shape Control: references from the optional hook; ends after shape_duration -> Done.
-- Fault from any stage: P_s > p_max; contact lost for more than contact_loss_timeout after the
-  first contact of the episode (no contact before it is the approach); stage timeout; too many
-  rub trials; adaptive P_des above p_des_limit. Done and Fault command a stop (zero references,
-  ``stop=True``; the servo decelerates within its limits) and are latched until :meth:`reset`.
-
-alpha is the rotation about x_F since the start of the current trial (the last Press entry);
-delta_alpha and the sliding distance are measured from the start of the current stage; a cycle
-that changes stage reports them against the new stage (so 0), the event holds the old values.
+alpha is measured from the start of the current trial (the last Press entry), delta_alpha and
+the sliding distance from the start of the current stage; a cycle that changes stage reports
+them against the new stage (so 0), its event holds the values that caused it.
 """
 
 from __future__ import annotations
@@ -65,9 +59,11 @@ class HoldTimer:
         self._since: float | None = None
 
     def reset(self) -> None:
+        """Forget when the condition started holding."""
         self._since = None
 
     def update(self, t: float, condition: bool) -> bool:
+        """Feed the condition at time t; True once it has held for ``hold`` seconds."""
         if not condition:
             self._since = None
             return False
@@ -87,6 +83,7 @@ class Ema:
         self._t = math.nan
 
     def update(self, t: float, x: float) -> float:
+        """Filter sample x taken at time t and return the filtered value."""
         if math.isnan(self.value):
             self.value = x
         else:
@@ -110,6 +107,7 @@ class LocalMinimum:
         self._rise = HoldTimer(window)
 
     def update(self, t: float, y: float) -> bool:
+        """Feed sample y at time t; True once the minimum is confirmed."""
         if not self._descended:
             self.peak = max(self.peak, y)
             if y <= self.peak - self.margin:
@@ -196,12 +194,13 @@ class StageMachine:
         if self.stage in HALTED:
             refs = STOP
         else:
-            v_v = self._press_pid.update(self._p_des, f.p_s, dt)
             if f.contact:
+                v_v = self._press_pid.update(self._p_des, f.p_s, dt)
                 omega_x = self._tilt_pid.update(0.0, f.p_dif, dt)
-            else:
+            else:  # approach (or regain) the page; both loops start afresh on contact
+                self._press_pid.reset()
                 self._tilt_pid.reset()
-                omega_x = 0.0
+                v_v, omega_x = self.config.v_approach, 0.0
             refs = TaskReferences(self._v_t, v_v, omega_x)
         a = self.adaptive
         mu_f = self._mu_ema.value if self.stage is Stage.UP else math.nan

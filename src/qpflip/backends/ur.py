@@ -277,11 +277,12 @@ class URBackend:
                 self._safe_stop()
                 if self._link_healthy():
                     self._bounded(self._rtde_c.stopScript, "stopScript")
+                    log.info("stopScript() done")
                 else:
                     log.warning("stopScript skipped: link to the controller is down or frozen")
-            for iface in (self._rtde_c, self._rtde_r):
-                if iface is not None:
-                    self._bounded(iface.disconnect, "disconnect")
+            # ur_rtde disconnects in its destructors (each sleeps 0.5 s; an explicit
+            # disconnect() would sleep again when the destructor repeats it).
+            self._rtde_c = self._rtde_r = None
             if self.config.dry_run:
                 log.info("dry run ended: %d commands logged, none sent", len(self.dry_commands))
 
@@ -342,6 +343,8 @@ class URBackend:
 
     def _link_healthy(self) -> bool:
         r, c = self._rtde_r, self._rtde_c
+        if r is None:
+            return False
         try:
             alive = r.isConnected() and (c is None or c.isConnected())
             if alive and r.getTimestamp() != self._last_t:

@@ -132,6 +132,17 @@ class FakeUR:
         """Just the kinds of :meth:`events`, in order."""
         return [str(e["kind"]) for e in self.events()]
 
+    def wait_for_event(self, kind: str, timeout: float = 2.0) -> dict[str, object]:
+        """The first event of ``kind``, waiting up to ``timeout`` s (FakeURError if none)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            found = [e for e in self.events() if e["kind"] == kind]
+            if found:
+                return found[0]
+            if time.monotonic() > deadline:
+                raise FakeURError(f"no {kind!r} event within {timeout:g} s")
+            time.sleep(0.02)
+
     # -- fault injection -----------------------------------------------------------------
     def protective_stop(self, reason: str = "injected") -> None:
         """Trigger a protective stop (robot halts, program pauses)."""

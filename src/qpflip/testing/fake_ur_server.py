@@ -183,6 +183,8 @@ class FakeURServer:
         if ok:
             s.output = rtde.Recipe(1, tuple(names), tuple(types))
             s.period = 1.0 / min(max(freq, 1.0), self.cfg.frequency)
+        self.robot.event("rtde_outputs", f"{len(names)} variables at {freq:g} Hz"
+                         + ("" if ok else ": " + ",".join(types)))
         return bytes([1 if ok else 0]) + ",".join(types).encode()
 
     def _setup_inputs(self, s: _RTDESession, names: list[str]) -> bytes:
@@ -191,6 +193,7 @@ class FakeURServer:
             owner = self.input_owner.get(n)
             types.append("IN_USE" if owner not in (None, s) else rtde.input_type(n))
         if not names or {"IN_USE", "NOT_FOUND"} & set(types):
+            self.robot.event("rtde_inputs_refused", ",".join(types))
             return b"\x00" + ",".join(types).encode()
         recipe_id = len(s.inputs) + 1
         s.inputs[recipe_id] = rtde.Recipe(recipe_id, tuple(names), tuple(types))
@@ -216,7 +219,9 @@ class FakeURServer:
         while b"\n" in conn.inbuf:
             line, _, rest = bytes(conn.inbuf).partition(b"\n")
             conn.inbuf = bytearray(rest)
-            answer = self._dashboard_answer(line.decode("ascii", "replace").strip())
+            cmd = line.decode("ascii", "replace").strip()
+            self.robot.event("dashboard", cmd)
+            answer = self._dashboard_answer(cmd)
             self._send(conn, answer.encode() + b"\n")
             if answer == "Disconnected":
                 self._drop(conn, "quit")

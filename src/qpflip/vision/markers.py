@@ -54,8 +54,9 @@ class MarkerConfig:
             threshold mask [coarse px]; 0 = none.
         min_area_px, max_area_px: Accepted blob area range.
         min_circularity: Lower bound of 4 pi area / perimeter^2 (1 for a disc).
-        min_relative_area: Reject blobs smaller than this fraction of the median blob area
-            (drops markers half hidden by the finger, whose centroids would be biased).
+        min_relative_area: Reject blobs smaller than this fraction of the median blob area:
+            drops markers less than ~80 % visible (finger, frame border), whose centroids
+            would be biased by more than ~0.6 px.
         expected_count: Markers on the page (the paper's 7); more detections -> ok=False.
         min_count: Fewest markers for a usable shape (>= degree + 1 of the fit).
         max_spacing_ratio: ok=False if the longest chain step exceeds this many times the
@@ -72,7 +73,7 @@ class MarkerConfig:
     min_area_px: float = 20.0
     max_area_px: float = 2000.0
     min_circularity: float = 0.6
-    min_relative_area: float = 0.6
+    min_relative_area: float = 0.8
     expected_count: int = 7
     min_count: int = 5
     max_spacing_ratio: float = 3.5

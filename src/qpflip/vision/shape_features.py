@@ -31,12 +31,14 @@ class VisionConfig:
         markers: Marker detection and ordering.
         fit: Bezier fit (degree 3, anchored ends by default).
         max_residual_px: ok=False if the fit's RMS residual exceeds this [px] (markers that
-            do not lie on one smooth curve: a spurious blob or a wrong ordering).
+            do not lie on one smooth curve: a spurious blob or a wrong ordering). A cubic
+            chord-length fit of 7 markers on a real bent page leaves up to ~5 px (a 240 deg
+            arc, or a 180 deg tip-loaded cantilever, in the default camera).
     """
 
     markers: MarkerConfig = field(default_factory=MarkerConfig)
     fit: BezierFitConfig = field(default_factory=BezierFitConfig)
-    max_residual_px: float = 4.0
+    max_residual_px: float = 8.0
 
 
 @dataclass(frozen=True, slots=True)
