@@ -103,7 +103,6 @@ class BezierFitter:
                               f"got {cfg.reparam!r}")
         n = cfg.degree
         self._n = n
-        self._exp = np.arange(n + 1, dtype=float)
         self._coef = [np.array([comb(m, j) for j in range(m + 1)], float) for m in range(n + 1)]
         self._m1 = n * _difference(n)
         self._m2 = (n - 1) * _difference(n - 1) @ self._m1 if n >= 2 else np.zeros((0, n + 1))
@@ -179,8 +178,9 @@ class BezierFitter:
         return q
 
     def _powers(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        t = t[:, None]
-        return t**self._exp, (1.0 - t) ** self._exp
+        """t^j and (1 - t)^j, j = 0..n, by repeated products (no float pow)."""
+        return np.vander(t, self._n + 1, increasing=True), np.vander(1.0 - t, self._n + 1,
+                                                                    increasing=True)
 
     def _bernstein(self, tp: np.ndarray, sp: np.ndarray, m: int) -> np.ndarray:
         if not 0 <= m <= self._n:

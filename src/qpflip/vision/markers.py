@@ -17,6 +17,7 @@ Too few (or too many) markers give ``ok=False`` with a reason, never a guessed s
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import dataclass, field
 
 import cv2
@@ -49,9 +50,13 @@ class MarkerConfig:
 
     Attributes:
         hsv_ranges: Colour boxes; a pixel is a marker pixel if it is inside any of them.
-        downscale: Integer factor of the coarse threshold pass (1 = full resolution).
+        downscale: Integer factor of the coarse threshold pass (1 = full resolution). The
+            coarse pass samples every ``downscale``-th pixel, so markers need a radius of at
+            least ~``downscale`` px (the default camera's are 5.5 px).
+        coarse_interpolation: cv2 interpolation of the coarse image (INTER_NEAREST: ~20 us;
+            INTER_AREA averages noise but costs ~100-300 us).
         open_kernel_px: Odd size of the elliptic opening kernel that removes speckle from the
-            threshold mask [coarse px]; 0 = none.
+            threshold mask [coarse px]; 0 = none (speckle is rejected by area instead).
         min_area_px, max_area_px: Accepted blob area range.
         min_circularity: Lower bound of 4 pi area / perimeter^2 (1 for a disc).
         min_relative_area: Reject blobs smaller than this fraction of the median blob area:
@@ -68,8 +73,8 @@ class MarkerConfig:
     """
 
     hsv_ranges: tuple[HsvRange, ...] = field(default_factory=red_ranges)
-    downscale: int = 2
-    open_kernel_px: int = 3
+    downscale: int = 4
+    open_kernel_px: int = 0
     min_area_px: float = 20.0
     max_area_px: float = 2000.0
     min_circularity: float = 0.6
@@ -79,6 +84,7 @@ class MarkerConfig:
     max_spacing_ratio: float = 3.5
     spine_end: str | tuple[float, float] = "left"
     roi_margin_px: int = 4
+    coarse_interpolation: int = cv2.INTER_NEAREST
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,7 +166,7 @@ class MarkerDetector:
             blobs = self._measure(self._mask(img, opening=True), 0, 0)
         else:
             h, w = img.shape[:2]
-            small = cv2.resize(img, (max(w // d, 1), max(h // d, 1)), interpolation=cv2.INTER_AREA)
+            small = cv2.resize(img, (max(w // d, 1), max(h // d, 1)), interpolation=cfg.coarse_interpolation)
             coarse = self._mask(small, opening=True)
             contours, _ = cv2.findContours(coarse, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             blobs = []
@@ -205,11 +211,11 @@ class MarkerDetector:
         good = [b for b in blobs if cfg.min_area_px <= b[2] <= cfg.max_area_px
                 and b[3] >= cfg.min_circularity]
         if good:
-            floor = cfg.min_relative_area * float(np.median([b[2] for b in good]))
+            floor = cfg.min_relative_area * statistics.median(b[2] for b in good)
             good = _dedupe([b for b in good if b[2] >= floor])
             good = _chain_order(good, self._spine_point(shape))
         steps = [math.dist(p[:2], q[:2]) for p, q in zip(good, good[1:])]
-        ratio = max(steps) / float(np.median(steps)) if len(steps) >= 2 else math.nan
+        ratio = max(steps) / statistics.median(steps) if len(steps) >= 2 else math.nan
         n = len(good)
         if n < cfg.min_count:
             ok, reason = False, f"too few markers: found {n}, need at least {cfg.min_count}"
@@ -246,31 +252,38 @@ def _dedupe(blobs: list[Blob], min_dist_px: float = 2.0) -> list[Blob]:
     return kept
 
 
-def _chain_order(blobs: list[Blob], spine_ref: tuple[float, float]) -> list[Blob]:
-    """Shortest nearest-neighbour chain through the blobs, spine end first.
+def _grow_chain(dist: list[list[float]], start: int) -> tuple[list[int], float]:
+    """Nearest-neighbour chain from ``start`` through all points, and its length."""
+    order, free, length = [start], set(range(len(dist))) - {start}, 0.0
+    while free:
+        row = dist[order[-1]]
+        nxt = min(free, key=row.__getitem__)
+        length += row[nxt]
+        order.append(nxt)
+        free.remove(nxt)
+    return order, length
 
-    A chain is grown from every blob in turn (always to the nearest unvisited one); the
-    shortest wins, and it is reversed if its last blob is nearer ``spine_ref`` than its
-    first. Starting only at the blob nearest the spine fails when the page leans back over
-    the spine (marker 1 is then further "left" than marker 0); the shortest chain does not.
-    Few blobs, so plain Python beats numpy here.
+
+def _chain_order(blobs: list[Blob], spine_ref: tuple[float, float]) -> list[Blob]:
+    """Nearest-neighbour chain through the blobs, spine end first.
+
+    The chain grows from the blob nearest ``spine_ref``, then once more from the far end of
+    that chain; the shorter of the two is kept and oriented so that its end nearer
+    ``spine_ref`` comes first. Starting only at the blob nearest the spine fails when the
+    page leans back over the spine (marker 1 is then further "left" than marker 0): that
+    chain ends with a long jump back to marker 0, and the regrown one from marker 0 is
+    shorter. Few blobs, so plain Python beats numpy here.
     """
     pts = [b[:2] for b in blobs]
     dist = [[math.dist(p, q) for q in pts] for p in pts]
-    best_len, best = math.inf, list(range(len(pts)))
-    for start in range(len(pts)):
-        order, free, length = [start], set(range(len(pts))) - {start}, 0.0
-        while free:
-            row = dist[order[-1]]
-            nxt = min(free, key=row.__getitem__)
-            length += row[nxt]
-            order.append(nxt)
-            free.remove(nxt)
-        if length < best_len - 1e-9:
-            best_len, best = length, order
-    if math.dist(pts[best[-1]], spine_ref) < math.dist(pts[best[0]], spine_ref):
-        best.reverse()
-    return [blobs[i] for i in best]
+    first = min(range(len(pts)), key=lambda i: math.dist(pts[i], spine_ref))
+    order, length = _grow_chain(dist, first)
+    other, other_length = _grow_chain(dist, order[-1])
+    if other_length < length - 1e-9:
+        order = other
+    if math.dist(pts[order[-1]], spine_ref) < math.dist(pts[order[0]], spine_ref):
+        order.reverse()
+    return [blobs[i] for i in order]
 
 
 def detect_markers(image: np.ndarray, config: MarkerConfig | None = None) -> MarkerDetection:

@@ -67,13 +67,15 @@ def interior_angles_deg(control_points: np.ndarray) -> np.ndarray:
     p = np.asarray(control_points, dtype=float)
     if p.ndim != 2 or p.shape[1] != 2 or len(p) < 3:
         raise ShapeError(f"control_points must be (n + 1, 2) with n >= 2; got shape {p.shape}")
-    back = p[:-2] - p[1:-1]
-    fwd = p[2:] - p[1:-1]
-    norms = np.hypot(back[:, 0], back[:, 1]) * np.hypot(fwd[:, 0], fwd[:, 1])
-    if np.any(norms <= 1e-12):
-        raise ShapeError("two neighbouring control points coincide; the interior angle is undefined")
-    cos = np.sum(back * fwd, axis=1) / norms
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    angles = []
+    pts = p.tolist()
+    for (ax, ay), (bx, by), (cx, cy) in zip(pts, pts[1:], pts[2:]):
+        ux, uy, vx, vy = ax - bx, ay - by, cx - bx, cy - by
+        if math.hypot(ux, uy) <= 1e-9 or math.hypot(vx, vy) <= 1e-9:
+            raise ShapeError("two neighbouring control points coincide; the interior angle "
+                             "is undefined")
+        angles.append(abs(math.degrees(math.atan2(ux * vy - uy * vx, ux * vx + uy * vy))))
+    return np.array(angles)
 
 
 def polygon_features(control_points: np.ndarray) -> tuple[float, float]:
