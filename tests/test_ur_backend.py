@@ -164,7 +164,7 @@ def test_stalled_watchdog_stops_the_program(fake: Callable[..., FakeUR], stall: 
     inject = (lambda: time.sleep(0.3)) if stall == "client" else controller.stall_inputs
     result = _run_until_fault(controller, inject)
     assert isinstance(result.fault, ProgramStoppedError)
-    assert "watchdog" in str(controller.wait_for_event("watchdog_fired")["detail"])
+    assert "min 10 Hz" in str(controller.wait_for_event("watchdog_fired")["detail"])
     assert controller.state()["qd"] == [0.0] * 6
 
 
@@ -218,7 +218,7 @@ def test_dry_run_reads_and_sends_nothing(fake: Callable[..., FakeUR],
     assert controller.state()["q"] == pytest.approx(list(Q0))
     messages = _messages(caplog)
     assert "speed scaling 0.50 (slider 0.50)" in messages
-    assert any(m.startswith("dry run ended: 251 commands logged, none sent") for m in messages)
+    assert f"dry run ended: {result.cycles} commands logged, none sent" in messages
 
 
 # -- connection errors: clear, bounded, nothing moved ----------------------------------------
@@ -227,11 +227,17 @@ def test_refused_connection_is_a_clear_error() -> None:
         URBackend(URConfig(host=HOST, connect_timeout=0.5))
 
 
+def _listener(backlog: int) -> socket.socket:
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((HOST, 30004))
+    sock.listen(backlog)
+    return sock
+
+
 def test_unreachable_host_times_out() -> None:
     # a listener whose accept queue is full drops the SYN: connect() hangs like an absent host
-    with socket.socket() as listener:
-        listener.bind((HOST, 30004))
-        listener.listen(0)
+    with _listener(0):
         held = socket.create_connection((HOST, 30004))
         try:
             with pytest.raises(URConnectionError, match="no answer .* within 0.3 s"):
@@ -241,9 +247,7 @@ def test_unreachable_host_times_out() -> None:
 
 
 def test_silent_server_is_not_a_controller() -> None:
-    with socket.socket() as listener:
-        listener.bind((HOST, 30004))
-        listener.listen(1)
+    with _listener(1):
         with pytest.raises(URConnectionError, match="did not answer within 0.3 s"):
             URBackend(URConfig(host=HOST, connect_timeout=0.3))
 

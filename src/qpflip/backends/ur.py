@@ -208,10 +208,11 @@ class URBackend:
     def read(self) -> Observation:
         """Finish the current period, start the next, return the state; RobotFault on a fault."""
         self._check_usable()
-        timer = self._rtde_c if self._rtde_c is not None else self._rtde_r
+        # No local may hold a ur_rtde object: a fault's traceback would keep it (and its
+        # sockets) alive after close().
         if self._cycle is not None:
-            timer.waitPeriod(self._cycle)
-        self._cycle = timer.initPeriod()
+            self._timer().waitPeriod(self._cycle)
+        self._cycle = self._timer().initPeriod()
         status, fault = self._diagnose()
         try:
             q, qd = self._rtde_r.getActualQ(), self._rtde_r.getActualQd()
@@ -299,18 +300,17 @@ class URBackend:
         if self._fault is not None:
             raise self._fault
 
+    def _timer(self) -> Any:
+        return self._rtde_c if self._rtde_c is not None else self._rtde_r
+
     def _stop_name(self) -> str:
         return "speedStop" if self.config.mode == "speedj" else "servoStop"
 
     def _poll(self) -> URStatus:
-        r, c = self._rtde_r, self._rtde_c
-        if not r.isConnected() or (c is not None and not c.isConnected()):
+        if not self._rtde_r.isConnected() or (
+                self._rtde_c is not None and not self._rtde_c.isConnected()):
             raise RuntimeError("RTDE connection closed")
-        status = URStatus(t=r.getTimestamp(), robot_mode=r.getRobotMode(),
-                          safety_mode=r.getSafetyMode(), runtime_state=r.getRuntimeState(),
-                          safety_status_bits=r.getSafetyStatusBits(),
-                          speed_scaling=r.getSpeedScaling(),
-                          target_speed_fraction=r.getTargetSpeedFraction())
+        status = self._read_status()
         now = time.monotonic()
         if status.t != self._last_t:
             self._last_t, self._last_change = status.t, now
@@ -323,6 +323,14 @@ class URBackend:
             self._speed_scaling_logged = status.speed_scaling
         self._status = status
         return status
+
+    def _read_status(self) -> URStatus:
+        r = self._rtde_r
+        return URStatus(t=r.getTimestamp(), robot_mode=r.getRobotMode(),
+                        safety_mode=r.getSafetyMode(), runtime_state=r.getRuntimeState(),
+                        safety_status_bits=r.getSafetyStatusBits(),
+                        speed_scaling=r.getSpeedScaling(),
+                        target_speed_fraction=r.getTargetSpeedFraction())
 
     def _diagnose(self) -> tuple[URStatus | None, RobotFault | None]:
         """Poll the status and classify it; link errors become faults too."""
