@@ -1,0 +1,242 @@
+"""The servo cycle (DESIGN sec. 3): it owns nothing but the wiring.
+
+``Backend.read() -> tactile features (eq. 1-2) -> stage machine (sec. III-C/D, references from
+the PIDs of eq. 3-6) -> QPServo.step -> SafetyGuard -> Backend.command -> EpisodeLog``.
+
+The controller sees only :class:`~qpflip.backends.base.Observation` (joint state, tactile
+frames, camera images): nothing from a simulator. Every exit path (done, stage fault, guard
+trip, backend fault, exception, Ctrl-C) brings the arm to rest through the QP servo with zero
+references (so within the velocity, acceleration and position limits), then calls
+``Backend.stop()``; the log keeps every cycle.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .adaptive import FingerPose
+from .backends.base import Backend, Observation
+from .errors import BackendError, ConfigError, NonFiniteInputError, QpflipError, SensorError
+from .log import EpisodeLog
+from .safety import SafetyConfig, SafetyGuard
+from .servo import QPServo
+from .stages import Stage, StageMachine
+from .tactile import TactileConfig, TactileFrame, TactileProcessor, tare
+from .tasks import STOP
+
+log = logging.getLogger(__name__)
+
+ShapeSensor = Callable[[np.ndarray, float], object]
+"""Vision hook: (BGR image, its timestamp) -> shape features (eq. 7), used in Shape Control."""
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Episode-level settings."""
+
+    tare_samples: int = 30  # tactile frames averaged at rest before the run (XELA ~100 Hz)
+    tare_timeout: float = 2.0  # [s] of backend time to collect them
+    max_duration: float = 180.0  # [s] of backend time
+    settle_timeout: float = 2.0  # [s] to bring the arm to rest after a stop
+    rest_speed: float = 1e-6  # [rad/s] every |qd| below this is "at rest"
+
+    def __post_init__(self) -> None:
+        if self.tare_samples < 1 or self.max_duration <= 0 or self.settle_timeout <= 0:
+            raise ConfigError("tare_samples, max_duration and settle_timeout must be positive")
+
+
+@dataclass
+class EpisodeResult:
+    """How an episode ended and what it recorded."""
+
+    outcome: str  # "done", "fault", "tripped", "backend_fault", "timeout", "interrupted"
+    reason: str
+    log: EpisodeLog
+    cycles: int
+    duration: float  # backend time [s]
+    wall_time: float  # host time [s]
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome == "done"
+
+
+class Controller:
+    """Runs one episode of the paper's method on any backend."""
+
+    def __init__(self, backend: Backend, servo: QPServo, stages: StageMachine,
+                 tactile_config: TactileConfig = TactileConfig(), safety: SafetyConfig = SafetyConfig(),
+                 config: ControllerConfig = ControllerConfig(), shape_sensor: ShapeSensor | None = None) -> None:
+        self.backend = backend
+        self.servo = servo
+        self.stages = stages
+        self.tactile_config = tactile_config
+        self.guard = SafetyGuard(safety, backend.period)
+        self.config = config
+        self.shape_sensor = shape_sensor
+        self.log = EpisodeLog()
+        self._qd = np.zeros(6)
+        self._last_image_t: float | None = None
+
+    # --- set-up ---------------------------------------------------------------------------
+    def tare(self) -> TactileProcessor:
+        """Hold still and average ``tare_samples`` tactile frames at rest (no contact)."""
+        frames: list[TactileFrame] = []
+        t0 = None
+        while len(frames) < self.config.tare_samples:
+            obs = self.backend.read()
+            self.backend.command(np.zeros(6))
+            t0 = obs.t if t0 is None else t0
+            if obs.tactile is not None and (not frames or obs.tactile.t > frames[-1].t):
+                frames.append(obs.tactile)
+            if obs.t - t0 > self.config.tare_timeout:
+                raise SensorError(
+                    f"only {len(frames)} tactile frames in {self.config.tare_timeout} s "
+                    f"(need {self.config.tare_samples}): is the XELA server streaming?"
+                )
+        return TactileProcessor(tare(frames, self.tactile_config), self.tactile_config)
+
+    # --- the cycle --------------------------------------------------------------------------
+    def run(self, progress: Callable[[float, float], None] | None = None) -> EpisodeResult:
+        """Tare, then run the stage machine to Done / Fault, then bring the arm to rest."""
+        wall0 = time.monotonic()
+        cycles, t_start, t = 0, math.nan, math.nan
+        outcome, reason = "timeout", f"max_duration {self.config.max_duration} s reached"
+        try:
+            processor = self.tare()
+            self.stages.reset()
+            self.guard.reset()
+            while True:
+                obs = self.backend.read()
+                t = obs.t
+                t_start = t if math.isnan(t_start) else t_start
+                verdict = self._cycle(obs, processor)
+                cycles += 1
+                if progress is not None:
+                    progress(t - t_start, self.config.max_duration)
+                if verdict is not None:
+                    outcome, reason = verdict
+                    break
+                if t - t_start >= self.config.max_duration:
+                    break
+            self._settle()
+        except BackendError as exc:
+            outcome, reason = "backend_fault", str(exc)
+            self._stop_backend()
+        except KeyboardInterrupt:
+            outcome, reason = "interrupted", "Ctrl-C"
+            self._settle_or_stop()
+        except BaseException:
+            self._settle_or_stop()
+            raise
+        duration = (t - t_start) if not math.isnan(t_start) else 0.0
+        self.log.summary.update({"outcome": outcome, "reason": reason, "cycles": cycles,
+                                 "duration_s": duration, "wall_time_s": time.monotonic() - wall0})
+        return EpisodeResult(outcome, reason, self.log, cycles, duration, time.monotonic() - wall0)
+
+    def _cycle(self, obs: Observation, processor: TactileProcessor) -> tuple[str, str] | None:
+        """One control cycle; returns (outcome, reason) when the episode must end."""
+        features = None
+        try:
+            features = processor.features(obs.tactile) if obs.tactile is not None else None
+        except NonFiniteInputError as exc:
+            self.guard.trip = self.guard.trip or _trip(obs.t, f"tactile frame not finite: {exc}")
+        pose = None
+        if np.all(np.isfinite(obs.q)):
+            pose, _ = self.servo.robot.kinematics(obs.q)
+        in_shape = self.stages.stage == Stage.SHAPE
+        trip = self.guard.check(obs.t, obs, features.p_s if features else None,
+                                pose.translation if pose is not None else None, camera_needed=in_shape)
+        if trip is not None:
+            self._log(obs, features, pose, None, *self._stop_step(obs))
+            return "tripped", trip.reason
+        finger = FingerPose(pose.translation.copy(), pose.rotation.copy())
+        shape = self._shape(obs) if in_shape else None
+        out = self.stages.update(obs.t, features, finger, shape)
+        for e in out.events:
+            self.log.events.append({"t": e.t, "kind": e.kind.value, "from": e.from_stage.value,
+                                    "to": e.to_stage.value, "reason": e.reason, "values": dict(e.values)})
+        refs = STOP if out.stop else out.refs
+        qd, diag = self.servo.step(obs.q, self._qd, refs)
+        self.backend.command(qd)
+        self._qd = qd
+        self._log(obs, features, pose, out, qd, diag)
+        if out.stop:
+            return ("done", "stage machine reached Done") if out.fault is None else ("fault", out.fault)
+        return None
+
+    def _shape(self, obs: Observation):
+        """Run the vision hook once per new camera frame (a stale/missing frame gives None)."""
+        if self.shape_sensor is None or obs.image is None or obs.image_t == self._last_image_t:
+            return None
+        self._last_image_t = obs.image_t
+        return self.shape_sensor(obs.image, obs.image_t)
+
+    # --- stopping ---------------------------------------------------------------------------
+    def _stop_step(self, obs: Observation):
+        """One decelerating command (zero references through the QP), or a backend stop."""
+        try:
+            qd, diag = self.servo.step(obs.q, self._qd, STOP)
+        except QpflipError:  # no usable joint state: the robot's own controller must stop
+            self._stop_backend()
+            return np.zeros(6), None
+        self.backend.command(qd)
+        self._qd = qd
+        return qd, diag
+
+    def _settle(self) -> None:
+        """Decelerate within the limits until at rest (or timeout), then ``Backend.stop()``."""
+        t0 = None
+        while np.max(np.abs(self._qd)) > self.config.rest_speed:
+            obs = self.backend.read()
+            t0 = obs.t if t0 is None else t0
+            if obs.t - t0 > self.config.settle_timeout:
+                break
+            qd, diag = self._stop_step(obs)
+            self._log(obs, None, None, None, qd, diag)
+        self._stop_backend()
+
+    def _settle_or_stop(self) -> None:
+        try:
+            self._settle()
+        except BaseException:  # noqa: BLE001 - whatever happened, the rig must be stopped
+            self._stop_backend()
+
+    def _stop_backend(self) -> None:
+        try:
+            self.backend.stop()
+        except BackendError as exc:
+            log.error("backend stop failed: %s", exc)
+        self._qd = np.zeros(6)
+
+    # --- logging ----------------------------------------------------------------------------
+    def _log(self, obs, features, pose, out, qd, diag) -> None:
+        row = {"t": obs.t}
+        if features is not None:
+            row.update(p_s=features.p_s, p_dif=features.p_dif, t_s=features.t_s, mu=features.mu,
+                       contact=int(features.contact))
+        if pose is not None:
+            row.update(finger_x=pose.translation[0], finger_y=pose.translation[1], finger_z=pose.translation[2])
+        if out is not None:
+            row.update(stage=out.stage.value, p_des=out.p_des, alpha=out.alpha, delta_alpha=out.delta_alpha,
+                       slide=out.slide, v_t=out.refs.v_t, v_v=out.refs.v_v, omega_x=out.refs.omega_x,
+                       trial=out.trial, events=";".join(e.reason for e in out.events) or None)
+        else:
+            row.update(stage="stopping")
+        if diag is not None:
+            binding = diag.binding
+            row.update(solve_us=diag.solve_time * 1e6, step_us=diag.step_time * 1e6, servo_status=diag.status,
+                       binding=";".join(f"{i}:{b}" for i, b in enumerate(binding) if b) or None)
+        self.log.append(row, np.asarray(obs.q, dtype=float), np.asarray(qd, dtype=float))
+
+
+def _trip(t: float, reason: str):
+    from .safety import Trip
+
+    return Trip(t, reason)
