@@ -163,3 +163,20 @@ def test_fit_input_and_config_errors():
         BezierFitter(BezierFitConfig(degree=0))
     with pytest.raises(ConfigError, match="reparam"):
         BezierFitter(BezierFitConfig(reparam="magic"))
+
+
+def test_debug_overlay_draws_on_a_copy():
+    from qpflip.sim.camera import SyntheticCamera, bent_edge
+    from qpflip.vision import MarkerConfig, VisionConfig, draw_shape_debug
+
+    cam = SyntheticCamera()
+    img = cam.render(bent_edge(0.22, 81.583, 138.597), 0.0, np.random.default_rng(0))
+    before = img.copy()
+    det, feats = ShapeEstimator(VisionConfig(MarkerConfig(spine_end=cam.spine_pixel()))).measure(img)
+    out = draw_shape_debug(img, det, feats)
+    assert np.array_equal(img, before)
+    assert out.shape == img.shape and np.count_nonzero(np.any(out != img, axis=2)) > 500
+    bad = ShapeEstimator().from_markers(det.__class__(det.centroids[:2], det.areas[:2],
+                                                      det.circularities[:2], 2, False, "too few",
+                                                      np.nan))
+    assert draw_shape_debug(img, det, bad).shape == img.shape

@@ -31,6 +31,11 @@ _SCALE = float(1 << _SHIFT)
 class CameraConfig:
     """Intrinsics, pose and scene of the synthetic camera.
 
+    Intrinsics fx, fy, cx, cy [px] (pixel centres at integers); pose by ``position_m`` looking
+    at ``target_m`` with ``up`` (world, [m]); the page edge lies in the plane x_W =
+    ``edge_x_m``; the book block spans y_W in +-``book_half_width_m`` between ``table_z_m``
+    and ``book_top_z_m``; ``n_markers`` discs of ``marker_radius_m``; colours are BGR.
+
     The default (RealSense-D435-like colour intrinsics at 640x480, 0.45 m in front of the
     page edge, looking along -x_W) puts the spine at (142.3, 417.7) px with 1366.7 px/m, so
     a 0.22 m page lifted up to 0.25 m high fits in the frame and its cubic control points
@@ -87,7 +92,7 @@ class MarkerTruth:
             are at integer coordinates (OpenCV convention).
         visible: (n_markers,) fraction of each marker's disc that is inside the frame and
             not hidden by the finger, in [0, 1].
-        radius_px: Projected marker radius [px].
+        radius_px: Mean projected marker radius [px].
     """
 
     pixels: np.ndarray
@@ -190,52 +195,57 @@ class SyntheticCamera:
         self.clock = FrameClock(c.fps)
         self._background = self._render_background()
 
-    # -- geometry -------------------------------------------------------------------------
     def project(self, points_w: np.ndarray) -> np.ndarray:
         """Project (N, 3) world points [m] to (N, 2) pixels (x, y)."""
+        return self._project(points_w)[0]
+
+    def _project(self, points_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (N, 2) and depths (N,) [m] along the optical axis."""
         pts = np.asarray(points_w, dtype=float).reshape(-1, 3)
         cam = (pts - self._pos) @ self._rot.T
         if np.any(cam[:, 2] <= 1e-6):
             raise ShapeError("a point lies behind the camera; check CameraConfig.position_m")
         c = self.config
-        return np.column_stack(
-            [c.fx * cam[:, 0] / cam[:, 2] + c.cx, c.fy * cam[:, 1] / cam[:, 2] + c.cy]
-        )
+        px = np.column_stack([c.fx * cam[:, 0] / cam[:, 2] + c.cx,
+                              c.fy * cam[:, 1] / cam[:, 2] + c.cy])
+        return px, cam[:, 2]
 
     def project_yz(self, yz: np.ndarray) -> np.ndarray:
         """Project (N, 2) (y, z) points of the edge plane x = edge_x_m to (N, 2) pixels."""
+        return self._project_yz(yz)[0]
+
+    def _project_yz(self, yz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         yz = np.asarray(yz, dtype=float).reshape(-1, 2)
-        return self.project(np.column_stack([np.full(len(yz), self.config.edge_x_m), yz]))
+        return self._project(np.column_stack([np.full(len(yz), self.config.edge_x_m), yz]))
 
     def spine_pixel(self) -> tuple[float, float]:
         """Pixel (x, y) of the spine on the book's top surface (for ``MarkerConfig.spine_end``)."""
         x, y = self.project_yz([[0.0, self.config.book_top_z_m]])[0]
         return float(x), float(y)
 
-    def marker_radius_px(self) -> float:
-        """Projected marker radius [px] (markers face the camera on the edge plane)."""
-        depth = float(np.linalg.norm(self._pos[0] - self.config.edge_x_m))
-        return self.config.marker_radius_m * math.sqrt(self.config.fx * self.config.fy) / depth
+    def _markers(self, edge_yz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Marker centres (n, 2) [px] and radii (n,) [px]: discs drawn as circles of radius
+        f r / depth (exact when the camera looks along x_W, as by default)."""
+        px, depth = self._project_yz(marker_points(edge_yz, self.config.n_markers))
+        f = math.sqrt(self.config.fx * self.config.fy)
+        return px, self.config.marker_radius_m * f / depth
 
     def marker_truth(self, edge_yz: np.ndarray, finger_yz: np.ndarray | None = None) -> MarkerTruth:
         """Exact projected marker centres (spine first) and their visible fractions."""
-        px = self.project_yz(marker_points(edge_yz, self.config.n_markers))
-        r = self.marker_radius_px()
+        px, radii = self._markers(edge_yz)
         shape = (self.config.height, self.config.width)
         finger = self._finger_mask(finger_yz)
         visible = np.empty(len(px))
-        for i, centre in enumerate(px):
+        for i, (centre, r) in enumerate(zip(px, radii)):
             ys, xs, cov, total = _disc_coverage(centre, r, shape)
             hidden = finger[ys, xs] if finger is not None else 0.0
             visible[i] = float((cov * (1.0 - hidden)).sum()) / total
-        return MarkerTruth(px, visible, r)
+        return MarkerTruth(px, visible, float(np.mean(radii)))
 
-    # -- timing ---------------------------------------------------------------------------
     def frame_due(self, t: float) -> bool:
         """True once per 1/fps slot of simulated time [s]; render a frame when it is."""
         return self.clock.due(t)
 
-    # -- rendering ------------------------------------------------------------------------
     def render(
         self,
         edge_yz: np.ndarray,
@@ -259,8 +269,7 @@ class SyntheticCamera:
         cv2.polylines(img, [_fixed(self.project_yz(edge))], False, c.edge_bgr,
                       c.edge_thickness_px, cv2.LINE_AA, _SHIFT)
         colour = np.asarray(c.marker_bgr, np.float32)
-        r = self.marker_radius_px()
-        for centre in self.project_yz(marker_points(edge, c.n_markers)):
+        for centre, r in zip(*self._markers(edge)):
             ys, xs, cov, _ = _disc_coverage(centre, r, img.shape[:2])
             patch = img[ys, xs].astype(np.float32)
             a = cov[..., None]
@@ -311,8 +320,9 @@ def bent_edge(
 
     Curvature falls from the spine to the free edge as kappa(s) ~ (1 - s/L)^taper: taper = 0
     is a circular arc (the elastica under a pure bending moment), taper = 1 a cantilever
-    loaded at its tip (moment, hence curvature, linear in the distance to the tip). The tangent angle (from +y_W toward +z_W) is
-    psi(s) = start - turn (1 - (1 - s/L)^(taper + 1)): the edge leaves the spine at
+    loaded at its tip (moment, hence curvature, linear in the distance to the tip). The
+    tangent angle (from +y_W toward +z_W) is psi(s) = start - turn (1 - (1 - s/L)^(taper + 1)):
+    the edge leaves the spine at
     ``start_deg`` and has turned by ``turn_deg`` (clockwise, toward +y) at the free edge.
     A demo/test input for the camera; the page model in ``qpflip.sim`` produces real ones.
     """
