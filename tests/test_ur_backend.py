@@ -30,8 +30,11 @@ STEP = np.array([0.15, -0.1, 0.1, 0.1, -0.1, 0.15])
 HOST = "127.0.0.1"
 
 
+Policy = Callable[[Observation], np.ndarray]
+
+
 def p_controller(target: np.ndarray, gain: float = 3.0, qd_max: float = 0.5,
-                 at_cycle: dict[int, Callable[[], None]] | None = None) -> Callable[[Observation], np.ndarray]:
+                 at_cycle: dict[int, Callable[[], None]] | None = None) -> Policy:
     """Joint-space P controller; ``at_cycle`` runs a side effect (fault injection) at cycle k."""
     count = [0]
 
@@ -209,9 +212,8 @@ def test_dry_run_reads_and_sends_nothing(fake: Callable[..., FakeUR],
     with URBackend(config, tactile=lambda: frame, camera=lambda: (image, 2.0)) as backend:
         obs = backend.read()
         assert obs.tactile is frame and obs.image is image and obs.image_t == 2.0
-        result = run_loop(backend, p_controller(Q0 + STEP,
-                                                at_cycle={20: lambda: controller.set_speed_scaling(0.5)}),
-                          duration=0.5)
+        slider = {20: lambda: controller.set_speed_scaling(0.5)}
+        result = run_loop(backend, p_controller(Q0 + STEP, at_cycle=slider), duration=0.5)
         assert result.ok and len(backend.dry_commands) == result.cycles
     kinds = controller.event_kinds()
     assert "script_started" not in kinds and "speedj_started" not in kinds

@@ -84,7 +84,8 @@ def _connect(host: str, port: int, timeout: float) -> socket.socket:
     except (TimeoutError, socket.timeout):
         raise URConnectionError(
             f"no answer from {where} within {timeout:g} s: host unreachable (check the cable, "
-            "the robot's IP and this PC's subnet, see docs/hardware.md); nothing was sent") from None
+            "the robot's IP and this PC's subnet, see docs/hardware.md); nothing was sent"
+        ) from None
     except OSError as e:
         raise URConnectionError(f"cannot connect to {where}: {e}; nothing was sent") from None
     sock.settimeout(timeout)

@@ -141,7 +141,7 @@ class RobotFault(BackendError):
 
 
 class ProtectiveStopError(RobotFault):
-    """The safety system made a protective stop (limit, collision, pendant); unlock on the pendant."""
+    """The safety system made a protective stop (limit, collision, pendant); unlock it there."""
 
 
 class SafetyStopError(RobotFault):

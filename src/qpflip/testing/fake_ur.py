@@ -11,8 +11,8 @@ manager; it always ends its process::
         fake.protective_stop()          # inject a fault
         assert "protective_stop" in fake.event_kinds()
 
-What the fake emulates is listed in ``fake_ur_robot`` (robot, control script) and
-``fake_ur_server`` (ports and protocols).
+What the fake emulates is listed in ``fake_ur_robot`` (robot, control script),
+``fake_ur_sessions`` (what each port speaks) and ``fake_ur_server`` (process, sockets, faults).
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ import tempfile
 import time
 
 from ..errors import QpflipError
-from .fake_ur_robot import FakeURConfig
-from .fake_ur_server import DASHBOARD_PORT, EXIT_PORTS_IN_USE, LOOPBACK, RTDE_PORT, SCRIPT_PORT
+from .fake_ur_config import DASHBOARD_PORT, LOOPBACK, RTDE_PORT, SCRIPT_PORT, FakeURConfig
+from .fake_ur_server import EXIT_PORTS_IN_USE
 
 __all__ = ["FakeUR", "FakeURConfig", "FakeURError", "PortsInUseError", "LOOPBACK"]
 
@@ -45,7 +45,8 @@ class FakeUR:
 
     ports = (DASHBOARD_PORT, SCRIPT_PORT, RTDE_PORT)
 
-    def __init__(self, config: FakeURConfig | None = None, *, answer_timeout: float = 5.0) -> None:
+    def __init__(self, config: FakeURConfig | None = None, *,
+                 answer_timeout: float = 5.0) -> None:
         self.config = config or FakeURConfig()
         self.answer_timeout = answer_timeout
         self._proc: subprocess.Popen[bytes] | None = None
@@ -70,9 +71,9 @@ class FakeUR:
             self.close()
             if self._proc.returncode == EXIT_PORTS_IN_USE:
                 raise PortsInUseError(
-                    f"fake UR controller cannot bind {hello.get('message')}: ur_rtde 1.6.5 connects "
-                    f"to the fixed ports {self.ports} on {LOOPBACK}; stop whatever holds the port "
-                    "(another test run, a URSim) and retry")
+                    f"fake UR controller cannot bind {hello.get('message')}: ur_rtde 1.6.5 "
+                    f"connects to the fixed ports {self.ports} on {LOOPBACK}; stop whatever "
+                    "holds the port (another test run, a URSim) and retry")
             raise FakeURError(f"fake UR controller failed to start: {hello}")
         return self
 
@@ -126,7 +127,8 @@ class FakeUR:
 
     def events(self, since: int = 0) -> list[dict[str, object]]:
         """What happened on the controller, in order: {"t", "kind", "detail"}."""
-        return self._request({"op": "events", "since": since})["events"]  # type: ignore[return-value]
+        answer = self._request({"op": "events", "since": since})
+        return answer["events"]  # type: ignore[return-value]
 
     def event_kinds(self) -> list[str]:
         """Just the kinds of :meth:`events`, in order."""

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 from ..backends.ur_status import RobotMode, RuntimeState, SafetyMode, SafetyStatusBit
-from ..errors import ConfigError
+from .fake_ur_config import FakeURConfig
 
 CMD_SPEEDJ = 9
 CMD_SERVOJ = 11
@@ -41,58 +41,6 @@ _DECELERATING = {CMD_SPEED_STOP: "speed_stop", CMD_SERVO_STOP: "servo_stop",
 READY, DONE = 1, 2
 _SERVO_ACCELERATION = 40.0  # rad/s^2, servoJ tracking is limited only by the drives
 _MAX_EVENTS = 5000
-
-
-@dataclass(frozen=True)
-class FakeURConfig:
-    """Configuration of the fake controller.
-
-    Attributes:
-        version: URControl version (major, minor, bugfix, build); 3.x streams at 125 Hz,
-            5.x at 500 Hz (ur_rtde picks its frequency from the major version).
-        q0: Initial joint positions [rad].
-        q_min, q_max: Joint position box [rad]; leaving it is a protective stop.
-        qd_max: Joint speed limit [rad/s]; commanding more is a protective stop.
-        speed_scaling: Initial speed slider / scaling in (0, 1].
-        program_stop_deceleration: Deceleration when the program ends or is stopped [rad/s^2].
-        remote_control: Dashboard answer to "is in remote control".
-        max_lifetime: The process exits by itself after this many seconds.
-    """
-
-    version: tuple[int, int, int, int] = (5, 11, 1, 108318)
-    q0: tuple[float, ...] = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
-    q_min: tuple[float, ...] = (-2 * math.pi,) * 6
-    q_max: tuple[float, ...] = (2 * math.pi,) * 6
-    qd_max: float = 3.14
-    speed_scaling: float = 1.0
-    program_stop_deceleration: float = 4.0
-    remote_control: bool = True
-    max_lifetime: float = 60.0
-
-    def __post_init__(self) -> None:
-        for name in ("q0", "q_min", "q_max"):
-            if len(getattr(self, name)) != 6:
-                raise ConfigError(f"FakeURConfig.{name} needs 6 values")
-        if any(lo >= hi for lo, hi in zip(self.q_min, self.q_max)):
-            raise ConfigError("FakeURConfig: every q_min must be below q_max")
-        if not 0.0 < self.speed_scaling <= 1.0:
-            raise ConfigError("FakeURConfig.speed_scaling must be in (0, 1]")
-        if self.max_lifetime <= 0:
-            raise ConfigError("FakeURConfig.max_lifetime must be positive")
-
-    @property
-    def frequency(self) -> float:
-        """Controller frequency [Hz] (125 for CB3 3.x, 500 for e-Series 5.x and later)."""
-        return 125.0 if self.version[0] <= 3 else 500.0
-
-    def to_dict(self) -> dict[str, object]:
-        """JSON-ready form (passed to the server process)."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, object]) -> "FakeURConfig":
-        """Inverse of :meth:`to_dict`."""
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})  # type: ignore[arg-type]
 
 
 @dataclass
@@ -140,10 +88,12 @@ class FakeRobot:
             self._last_kick = self.t
 
     def _in_int(self, i: int) -> int:
-        return int(self.registers.get(f"input_int_register_{self.offset + i}", 0))  # type: ignore[arg-type]
+        value = self.registers.get(f"input_int_register_{self.offset + i}", 0)
+        return int(value)  # type: ignore[call-overload]
 
     def _in_double(self, i: int) -> float:
-        return float(self.registers.get(f"input_double_register_{self.offset + i}", 0.0))  # type: ignore[arg-type]
+        value = self.registers.get(f"input_double_register_{self.offset + i}", 0.0)
+        return float(value)  # type: ignore[arg-type]
 
     def _set_out_int(self, i: int, value: int) -> None:
         self.registers[f"output_int_register_{self.offset + i}"] = value
