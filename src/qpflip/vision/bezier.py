@@ -71,6 +71,11 @@ class BezierFit:
     iterations: int
 
 
+def _binomials(m: int) -> np.ndarray:
+    """C(m, j), j = 0..m."""
+    return np.array([comb(m, j) for j in range(m + 1)], float)
+
+
 def _difference(m: int) -> np.ndarray:
     """(m, m + 1) forward-difference operator: (D P)_j = P_{j+1} - P_j."""
     return np.eye(m, m + 1, 1) - np.eye(m, m + 1)
@@ -103,7 +108,7 @@ class BezierFitter:
                               f"got {cfg.reparam!r}")
         n = cfg.degree
         self._n = n
-        self._coef = [np.array([comb(m, j) for j in range(m + 1)], float) for m in range(n + 1)]
+        self._coef = [_binomials(m) for m in range(n + 1)]
         self._m1 = n * _difference(n)
         self._m2 = (n - 1) * _difference(n - 1) @ self._m1 if n >= 2 else np.zeros((0, n + 1))
         self._free = slice(1, n) if cfg.anchor_ends else slice(0, n + 1)
@@ -270,9 +275,9 @@ def bezier_points(control_points: np.ndarray, t: np.ndarray) -> np.ndarray:
     """(N, 2) points B(t_k) of the Bezier curve with the given (n + 1, 2) control points."""
     ctrl = np.asarray(control_points, dtype=float)
     n = len(ctrl) - 1
-    coef, k = np.array([comb(n, j) for j in range(n + 1)], float), np.arange(n + 1, dtype=float)
-    t = np.asarray(t, dtype=float)[:, None]
-    return (coef * t**k * (1.0 - t) ** (n - k)) @ ctrl
+    t = np.asarray(t, dtype=float)
+    tp, sp = np.vander(t, n + 1, increasing=True), np.vander(1.0 - t, n + 1)
+    return (_binomials(n) * tp * sp) @ ctrl
 
 
 def fit_bezier(
