@@ -136,6 +136,16 @@ def test_red_wraps_around_hue_zero():
     assert only_low.count == 3
 
 
+def test_close_markers_sharing_a_coarse_window_are_both_found():
+    img = np.full((120, 240, 3), 60, np.uint8)
+    centres = [(30, 60), (44, 60), (100, 60), (150, 60), (200, 60)]  # first two 3 px apart
+    for c in centres:
+        cv2.circle(img, c, 5, (40, 40, 215), -1)
+    det = detect_markers(img, MarkerConfig(expected_count=5, max_spacing_ratio=10.0))
+    assert det.count == 5 and det.ok
+    assert np.abs(det.centroids - np.array(centres, float)).max() < 1e-6
+
+
 def test_spine_end_sets_marker_zero(cam):
     edge = bent_edge(0.22, 81.583, 138.597)
     img = cam.render(edge, 0.0, np.random.default_rng(6))

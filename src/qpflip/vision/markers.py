@@ -26,6 +26,7 @@ import numpy as np
 from ..errors import ConfigError, SensorError, ShapeError
 
 _SIDES = ("left", "right", "top", "bottom")
+Blob = tuple[float, float, float, float]  # x, y [px], area [px^2], circularity
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,7 +70,8 @@ class MarkerConfig:
         spine_end: Where the spine end is: "left", "right", "top", "bottom", or an (x, y)
             image point (best: the spine's pixel, e.g. ``SyntheticCamera.spine_pixel()``);
             the end of the marker chain nearer to it becomes marker 0.
-        roi_margin_px: Extra full-resolution pixels around each coarse blob when refining.
+        roi_margin_px: Extra full-resolution pixels around each coarse blob when refining
+            (on top of ``downscale``, which the coarse sampling may miss on each side).
     """
 
     hsv_ranges: tuple[HsvRange, ...] = field(default_factory=red_ranges)
@@ -146,7 +148,8 @@ class MarkerDetector:
         if not cfg.hsv_ranges:
             raise ConfigError("MarkerConfig.hsv_ranges is empty; give at least one HSV box")
         if cfg.downscale < 1 or cfg.min_count < 1 or cfg.expected_count < cfg.min_count:
-            raise ConfigError("MarkerConfig needs downscale >= 1 and 1 <= min_count <= expected_count")
+            raise ConfigError(
+                "MarkerConfig needs downscale >= 1 and 1 <= min_count <= expected_count")
         if isinstance(cfg.spine_end, str) and cfg.spine_end not in _SIDES:
             raise ConfigError(f"MarkerConfig.spine_end must be one of {_SIDES} or an (x, y) point")
         self._bounds = [
@@ -163,21 +166,22 @@ class MarkerDetector:
         cfg = self.config
         d = cfg.downscale
         if d == 1:
-            blobs = self._measure(self._mask(img, opening=True), 0, 0)
-        else:
-            h, w = img.shape[:2]
-            small = cv2.resize(img, (max(w // d, 1), max(h // d, 1)), interpolation=cfg.coarse_interpolation)
-            coarse = self._mask(small, opening=True)
-            contours, _ = cv2.findContours(coarse, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            blobs = []
-            for c in contours:
-                x, y, bw, bh = cv2.boundingRect(c)
-                m = cfg.roi_margin_px
-                x0, y0 = max(x * d - m, 0), max(y * d - m, 0)
-                x1, y1 = min((x + bw) * d + m, w), min((y + bh) * d + m, h)
-                roi = self._measure(self._mask(img[y0:y1, x0:x1], opening=False), x0, y0)
-                if roi:
-                    blobs.append(max(roi, key=lambda b: b[2]))
+            return self._select_and_order(self._measure(self._mask(img, True)), img.shape[:2])
+        h, w = img.shape[:2]
+        small = cv2.resize(img, (max(w // d, 1), max(h // d, 1)),
+                           interpolation=cfg.coarse_interpolation)
+        contours, _ = cv2.findContours(self._mask(small, True), cv2.RETR_EXTERNAL,
+                                       cv2.CHAIN_APPROX_SIMPLE)
+        blobs = []
+        m = cfg.roi_margin_px + d  # sampling every d px may miss up to d - 1 px of a blob
+        for c in contours:
+            x, y, bw, bh = cv2.boundingRect(c)
+            x0, y0 = max(x * d - m, 0), max(y * d - m, 0)
+            x1, y1 = min((x + bw) * d + m, w), min((y + bh) * d + m, h)
+            roi = self._mask(img[y0:y1, x0:x1], False)
+            # a blob cut by an inner window edge belongs to a neighbouring window
+            cut = (x0 > 0, y0 > 0, x1 < w, y1 < h)
+            blobs += self._measure(roi, x0, y0, cut)
         return self._select_and_order(blobs, img.shape[:2])
 
     def _mask(self, bgr: np.ndarray, opening: bool) -> np.ndarray:
@@ -190,11 +194,21 @@ class MarkerDetector:
         return mask
 
     @staticmethod
-    def _measure(mask: np.ndarray, x0: int, y0: int) -> list[tuple[float, float, float, float]]:
-        """(x, y, area, circularity) of each external contour, in frame coordinates."""
+    def _measure(
+        mask: np.ndarray, x0: int = 0, y0: int = 0,
+        cut: tuple[bool, bool, bool, bool] = (False, False, False, False),
+    ) -> list[Blob]:
+        """(x, y, area, circularity) of each external contour, in frame coordinates;
+        contours touching a window edge flagged in ``cut`` (left, top, right, bottom) are
+        skipped."""
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        h, w = mask.shape
         out = []
         for c in contours:
+            bx, by, bw, bh = cv2.boundingRect(c)
+            if ((cut[0] and bx == 0) or (cut[1] and by == 0) or (cut[2] and bx + bw == w)
+                    or (cut[3] and by + bh == h)):
+                continue
             mom = cv2.moments(c)
             area = mom["m00"]
             if area <= 0.0:
@@ -204,9 +218,7 @@ class MarkerDetector:
             out.append((mom["m10"] / area + x0, mom["m01"] / area + y0, area, circ))
         return out
 
-    def _select_and_order(
-        self, blobs: list[tuple[float, float, float, float]], shape: tuple[int, int]
-    ) -> MarkerDetection:
+    def _select_and_order(self, blobs: list[Blob], shape: tuple[int, int]) -> MarkerDetection:
         cfg = self.config
         good = [b for b in blobs if cfg.min_area_px <= b[2] <= cfg.max_area_px
                 and b[3] >= cfg.min_circularity]
@@ -239,8 +251,6 @@ class MarkerDetector:
         return {"left": (-big, h / 2), "right": (w + big, h / 2),
                 "top": (w / 2, -big), "bottom": (w / 2, h + big)}[s]
 
-
-Blob = tuple[float, float, float, float]  # x, y, area, circularity
 
 
 def _dedupe(blobs: list[Blob], min_dist_px: float = 2.0) -> list[Blob]:
