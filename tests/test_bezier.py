@@ -172,7 +172,8 @@ def test_debug_overlay_draws_on_a_copy():
     cam = SyntheticCamera()
     img = cam.render(bent_edge(0.22, 81.583, 138.597), 0.0, np.random.default_rng(0))
     before = img.copy()
-    det, feats = ShapeEstimator(VisionConfig(MarkerConfig(spine_end=cam.spine_pixel()))).measure(img)
+    est = ShapeEstimator(VisionConfig(MarkerConfig(spine_end=cam.spine_pixel())))
+    det, feats = est.measure(img)
     out = draw_shape_debug(img, det, feats)
     assert np.array_equal(img, before)
     assert out.shape == img.shape and np.count_nonzero(np.any(out != img, axis=2)) > 500

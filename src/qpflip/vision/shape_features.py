@@ -110,7 +110,8 @@ class ShapeEstimator:
             return _no_shape(f"degenerate control polygon: {exc}")
         ok = fit.residual_rms_px <= self.config.max_residual_px
         reason = "ok" if ok else (f"fit residual {fit.residual_rms_px:.2f} px > "
-                                  f"{self.config.max_residual_px} px: markers are not one smooth edge")
+                                  f"{self.config.max_residual_px} px: markers are not one "
+                                  "smooth edge")
         return ShapeFeatures(theta, x_c, fit.control_points, fit.residual_rms_px, ok, reason)
 
     def measure(self, image: np.ndarray) -> tuple[MarkerDetection, ShapeFeatures]:
