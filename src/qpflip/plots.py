@@ -1,0 +1,71 @@
+"""The paper's figures from an episode log (matplotlib, Agg backend: no display needed).
+
+:func:`plot_first_three_stages` reproduces Fig. 4.2: (a) E_Pdif and alpha (eq. 3-4),
+(b) E_Ps and the finger height z (eq. 5-6), (c) mu = T_s / P_s, (d) P_des and delta_alpha
+(the adaptive determination of 1P_des and 3P_des), each with the stages shaded.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .log import EpisodeLog
+
+STAGE_COLOURS = {"press": "#dbe9f6", "rub": "#fde0c5", "up": "#d9f0d3", "shape": "#eadcf2",
+                 "done": "#eeeeee", "fault": "#f8c8c8", "stopping": "#f0f0f0"}
+
+
+def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
+    if t.size == 0:
+        return
+    start = 0
+    for i in range(1, len(t) + 1):
+        if i == len(t) or stages[i] != stages[start]:
+            ax.axvspan(t[start], t[min(i, len(t) - 1)], color=STAGE_COLOURS.get(str(stages[start]), "#ffffff"),
+                       lw=0, zorder=0)
+            start = i
+
+
+def _twin(ax, t, y, label, colour):
+    other = ax.twinx()
+    other.plot(t, y, color=colour, lw=1.0)
+    other.set_ylabel(label, color=colour)
+    other.tick_params(axis="y", colors=colour)
+    return other
+
+
+def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") -> Path:
+    """Write the Fig. 4.2 analogue as a PNG and return its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = log.column("t")
+    stages = log.column("stage")
+    p_s, p_des = log.column("p_s"), log.column("p_des")
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    panels = [
+        ("(a) E_Pdif [counts]", log.column("p_dif"), "alpha [deg]", np.degrees(log.column("alpha"))),
+        ("(b) E_Ps = P_s - P_des [counts]", p_s - p_des, "z finger [mm]", 1e3 * log.column("finger_z")),
+        ("(c) mu = T_s / P_s", log.column("mu"), None, None),
+        ("(d) P_des [counts]", p_des, "delta_alpha [deg]", np.degrees(log.column("delta_alpha"))),
+    ]
+    for ax, (label, y, label2, y2) in zip(axes, panels):
+        _shade_stages(ax, t, stages)
+        ax.plot(t, y, color="tab:blue", lw=1.0)
+        ax.set_ylabel(label, color="tab:blue")
+        ax.grid(alpha=0.3)
+        if y2 is not None:
+            _twin(ax, t, y2, label2, "tab:red")
+    axes[-1].set_xlabel("t [s]")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[s]) for s in ("press", "rub", "up", "shape")]
+    axes[0].legend(handles, ["Press", "Rub", "Up", "Shape"], loc="upper left", ncol=4, fontsize=8)
+    fig.suptitle(title or "Press, Rub, Up (paper Fig. 4.2 analogue)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
