@@ -138,6 +138,7 @@ def test_process_starts_answers_and_ends() -> None:
 
 def test_ports_in_use_fail_clearly() -> None:
     blocker = socket.socket()
+    blocker.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # TIME_WAIT from other tests
     blocker.bind(("127.0.0.1", 30004))
     blocker.listen(1)
     try:
