@@ -151,8 +151,7 @@ def test_ports_in_use_fail_clearly() -> None:
 def test_process_exits_after_its_lifetime() -> None:
     fake = FakeUR(FakeURConfig(max_lifetime=0.5)).start()
     try:
-        fake._proc.wait(5.0)  # type: ignore[union-attr]
-        assert fake.returncode == 0
+        assert fake.wait(5.0) == 0
     finally:
         fake.close()
 
@@ -161,7 +160,7 @@ def test_process_exits_when_its_parent_dies() -> None:
     parent = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\nfrom qpflip.testing import FakeUR, FakeURConfig\n"
          "f = FakeUR(FakeURConfig(max_lifetime=20)).start()\n"
-         "print(f._proc.pid, flush=True)\ntime.sleep(30)\n"],
+         "print(f.pid, flush=True)\ntime.sleep(30)\n"],
         stdout=subprocess.PIPE, text=True)
     try:
         pid = int(parent.stdout.readline())  # type: ignore[union-attr]

@@ -61,7 +61,10 @@ def _sigint_deferred() -> Iterator[None]:
 
 
 class URBackend:
-    """A UR5 (CB3 or e-Series) driven through ur_rtde; implements :class:`~.base.Backend`."""
+    """A UR5 (CB3 or e-Series) driven through ur_rtde; implements :class:`~.base.Backend`.
+
+    Use it from one thread (ur_rtde's interfaces are not thread-safe), as a context manager.
+    """
 
     def __init__(self, config: URConfig, *, tactile: TactileSource | None = None,
                  camera: CameraSource | None = None) -> None:

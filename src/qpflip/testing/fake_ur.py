@@ -111,6 +111,20 @@ class FakeUR:
         return self._proc is not None and self._proc.poll() is None
 
     @property
+    def pid(self) -> int | None:
+        """Process id of the fake controller (None before start)."""
+        return None if self._proc is None else self._proc.pid
+
+    def wait(self, timeout: float) -> int | None:
+        """Wait up to ``timeout`` s for the process to end by itself; its exit code or None."""
+        if self._proc is None:
+            return None
+        try:
+            return self._proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    @property
     def returncode(self) -> int | None:
         """Exit code of the process, None while it runs (or before start)."""
         return None if self._proc is None else self._proc.poll()

@@ -14,6 +14,10 @@ No sockets here: :class:`FakeRobot` is stepped once per controller tick (8 ms on
   carrying it arrives within 1/min_frequency, the program is stopped (action "stop").
 - leaving the joint position box or the joint speed limit raises a protective stop
   (``safety_mode`` PROTECTIVE_STOP, program PAUSED, robot halted), like the safety system.
+
+Not modelled: moveJ/moveL, force mode, jogging and the other commands (answered *done*, logged as
+``unsupported_cmd``); servoJ's gain and lookahead (the target is reached over the time
+argument); dynamics, TCP pose, currents and forces (streamed as zeros).
 """
 
 from __future__ import annotations
