@@ -196,9 +196,13 @@ def test_unsafe_command_is_refused_and_stops(fake: Callable[..., FakeUR]) -> Non
             backend.read()
     assert controller.event_kinds().count("speed_stop") == 1
     with pytest.raises(CommandRejectedError, match="qd_limit"):
-        with URBackend(URConfig(host=HOST, qd_limit=0.5)) as backend:
+        with URBackend(URConfig(host=HOST, qd_limit=(0.5,) * 5 + (0.2,))) as backend:
             backend.read()
-            backend.command(np.full(6, 0.6))
+            backend.command(np.array([0, 0, 0, 0, 0, 0.3]))  # above the last joint's limit
+    with pytest.raises(CommandRejectedError, match="read"):
+        with URBackend(URConfig(host=HOST, mode="servoj")) as backend:
+            backend.command(np.zeros(6))  # the servoJ target needs a measured q
+    assert controller.state()["q"] == pytest.approx(list(Q0), abs=0.01)
 
 
 # -- dry run and injected sensors -------------------------------------------------------------
@@ -293,6 +297,9 @@ def test_config_and_version_validation() -> None:
         URConfig(host=HOST, servo_gain=5000.0)
     with pytest.raises(ConfigError, match="mode"):
         URConfig(host=HOST, mode="movej")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="qd_limit"):
+        URConfig(host=HOST, qd_limit=(1.0,) * 5)
+    assert URConfig(host=HOST, qd_limit=0.7).qd_limits == (0.7,) * 6
     assert ControllerVersion(3, 15, 7, 0).frequency == 125.0
     assert ControllerVersion(5, 11, 1, 0).frequency == 500.0
     check_supported(ControllerVersion(3, 4, 0, 0))

@@ -82,7 +82,7 @@ class URBackend:
         self._moving = False
         self._fault: RobotFault | None = None
         self._status: URStatus | None = None
-        self._q = np.zeros(6)
+        self._q: np.ndarray | None = None
         self._last_t, self._last_change = -1.0, time.monotonic()
         self._speed_scaling_logged = -1.0
         self.dry_commands: deque[tuple[float, np.ndarray]] = deque(maxlen=10_000)
@@ -167,7 +167,7 @@ class URBackend:
             self._fail(fault or ConnectionLostError("no status"))
         self._q = np.asarray(q, dtype=float)
         image = self._camera() if self._camera is not None else None
-        return Observation(t=status.t, q=self._q.copy(), qd=np.asarray(qd, dtype=float),
+        return Observation(t=status.t, q=np.array(q, dtype=float), qd=np.asarray(qd, dtype=float),
                            tactile=self._tactile() if self._tactile is not None else None,
                            image=None if image is None else image[0],
                            image_t=None if image is None else image[1])
@@ -179,10 +179,12 @@ class URBackend:
         if qd.shape != (6,) or not np.all(np.isfinite(qd)):
             self._fail(CommandRejectedError(f"joint velocity command must be 6 finite values, "
                                             f"got {np.array2string(qd, precision=3)}"))
-        if np.max(np.abs(qd)) > self.config.qd_limit:
+        if np.any(np.abs(qd) > self.config.qd_limits):
             self._fail(CommandRejectedError(
                 f"joint velocity {np.array2string(qd, precision=3)} exceeds qd_limit "
-                f"{self.config.qd_limit:g} rad/s"))
+                f"{self.config.qd_limit} rad/s"))
+        if self.config.mode == "servoj" and self._q is None:
+            self._fail(CommandRejectedError("servoJ needs the joint state: read() first"))
         if self._rtde_c is None:
             self.dry_commands.append((time.monotonic(), qd.copy()))
             log.debug("dry run: would send %s(%s)", self.config.mode, np.round(qd, 4).tolist())

@@ -23,7 +23,9 @@ class URConfig:
         acceleration: speedJ acceleration [rad/s^2]; >= the servo's own acceleration limit so
             the arm follows the commanded profile.
         stop_deceleration: speedStop / servoStop deceleration [rad/s^2].
-        qd_limit: A command above this speed [rad/s] is refused as a fault (last-line guard).
+        qd_limit: A command above this speed [rad/s] is refused as a fault (last-line guard
+            behind the QP's own caps): one value for all joints, or six. Keep it above
+            ``velocity_max`` of ``robots/ur5.toml``.
         q_min, q_max: Joint box [rad] the servoJ targets are clamped to.
         servo_lookahead: servoJ lookahead time [s], in [0.03, 0.2].
         servo_gain: servoJ gain, in [100, 2000].
@@ -39,7 +41,7 @@ class URConfig:
     mode: Literal["speedj", "servoj"] = "speedj"
     acceleration: float = 4.0
     stop_deceleration: float = 4.0
-    qd_limit: float = 1.0
+    qd_limit: float | tuple[float, ...] = 1.5
     q_min: tuple[float, ...] = (-_UR5_Q_LIMIT,) * 6
     q_max: tuple[float, ...] = (_UR5_Q_LIMIT,) * 6
     servo_lookahead: float = 0.1
@@ -58,10 +60,19 @@ class URConfig:
         need(self.mode in ("speedj", "servoj"), f"mode {self.mode!r} is not 'speedj' or 'servoj'")
         need(0.0 < self.acceleration <= 40.0, "acceleration must be in (0, 40] rad/s^2")
         need(0.0 < self.stop_deceleration <= 40.0, "stop_deceleration must be in (0, 40] rad/s^2")
-        need(0.0 < self.qd_limit <= 3.14, "qd_limit must be in (0, 3.14] rad/s")
+        limits = self.qd_limits
+        need(len(limits) == 6 and all(0.0 < v <= 3.14 for v in limits),
+             "qd_limit must be one value or six, each in (0, 3.14] rad/s")
         need(len(self.q_min) == len(self.q_max) == 6, "q_min and q_max need 6 values")
         need(all(lo < hi for lo, hi in zip(self.q_min, self.q_max)), "q_min must be below q_max")
         need(0.03 <= self.servo_lookahead <= 0.2, "servo_lookahead must be in [0.03, 0.2] s")
         need(100.0 <= self.servo_gain <= 2000.0, "servo_gain must be in [100, 2000]")
         for name in ("watchdog_min_frequency", "connect_timeout", "stale_timeout", "stop_timeout"):
             need(getattr(self, name) > 0.0, f"{name} must be positive")
+
+    @property
+    def qd_limits(self) -> tuple[float, ...]:
+        """``qd_limit`` per joint [rad/s]."""
+        if isinstance(self.qd_limit, (int, float)):
+            return (float(self.qd_limit),) * 6
+        return tuple(float(v) for v in self.qd_limit)
