@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -45,10 +46,13 @@ class ControllerConfig:
     max_duration: float = 180.0  # [s] of backend time
     settle_timeout: float = 2.0  # [s] to bring the arm to rest after a stop
     rest_speed: float = 1e-6  # [rad/s] every |qd| below this is "at rest"
+    latency_cycles: int = 0  # commands sent but not yet visible in the measured q (see below)
 
     def __post_init__(self) -> None:
         if self.tare_samples < 1 or self.max_duration <= 0 or self.settle_timeout <= 0:
             raise ConfigError("tare_samples, max_duration and settle_timeout must be positive")
+        if self.latency_cycles < 0:
+            raise ConfigError(f"latency_cycles must be >= 0, got {self.latency_cycles}")
 
 
 @dataclass
@@ -68,7 +72,14 @@ class EpisodeResult:
 
 
 class Controller:
-    """Runs one episode of the paper's method on any backend."""
+    """Runs one episode of the paper's method on any backend.
+
+    Latency. The servo's limit guarantee assumes the joints move by exactly ``qd dt`` per cycle
+    from the ``q`` it is given. On a real link the measured ``q`` lags the commands by a few
+    cycles (2-3 through ur_rtde on the loopback fake): the servo is then given the predicted
+    state ``q + dt * (sum of the last latency_cycles commands)``, so the braking bound holds
+    for where the arm will be, not where it was (``ControllerConfig.latency_cycles``).
+    """
 
     def __init__(self, backend: Backend, servo: QPServo, stages: StageMachine,
                  tactile_config: TactileConfig = TactileConfig(), safety: SafetyConfig = SafetyConfig(),
@@ -82,6 +93,7 @@ class Controller:
         self.shape_sensor = shape_sensor
         self.log = EpisodeLog()
         self._qd = np.zeros(6)
+        self._pending: deque[np.ndarray] = deque(maxlen=max(config.latency_cycles, 1))
         self._last_image_t: float | None = None
 
     # --- set-up ---------------------------------------------------------------------------
@@ -163,9 +175,8 @@ class Controller:
             self.log.events.append({"t": e.t, "kind": e.kind.value, "from": e.from_stage.value,
                                     "to": e.to_stage.value, "reason": e.reason, "values": dict(e.values)})
         refs = STOP if out.stop else out.refs
-        qd, diag = self.servo.step(obs.q, self._qd, refs)
-        self.backend.command(qd)
-        self._qd = qd
+        qd, diag = self.servo.step(self._predicted_q(obs.q), self._qd, refs)
+        self._send(qd)
         self._log(obs, features, pose, out, qd, diag)
         if out.stop:
             return ("done", "stage machine reached Done") if out.fault is None else ("fault", out.fault)
@@ -182,13 +193,24 @@ class Controller:
     def _stop_step(self, obs: Observation):
         """One decelerating command (zero references through the QP), or a backend stop."""
         try:
-            qd, diag = self.servo.step(obs.q, self._qd, STOP)
+            qd, diag = self.servo.step(self._predicted_q(obs.q), self._qd, STOP)
         except QpflipError:  # no usable joint state: the robot's own controller must stop
             self._stop_backend()
             return np.zeros(6), None
+        self._send(qd)
+        return qd, diag
+
+    def _predicted_q(self, q: np.ndarray) -> np.ndarray:
+        """Measured q advanced by the commands the measurement does not show yet."""
+        if self.config.latency_cycles == 0 or not self._pending:
+            return q
+        return q + self.backend.period * np.sum(self._pending, axis=0)
+
+    def _send(self, qd: np.ndarray) -> None:
         self.backend.command(qd)
         self._qd = qd
-        return qd, diag
+        if self.config.latency_cycles:
+            self._pending.append(qd)
 
     def _settle(self) -> None:
         """Decelerate within the limits until at rest (or timeout), then ``Backend.stop()``."""
@@ -214,6 +236,7 @@ class Controller:
         except BackendError as exc:
             log.error("backend stop failed: %s", exc)
         self._qd = np.zeros(6)
+        self._pending.clear()
 
     # --- logging ----------------------------------------------------------------------------
     def _log(self, obs, features, pose, out, qd, diag) -> None:
