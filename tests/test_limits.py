@@ -93,4 +93,4 @@ def test_conflict_resolution_priority(ur5_config):
     assert lb[2] == ub[2] == pytest.approx(lim.velocity_max[2] - a_dt[2])  # hardest allowed braking
     assert ub[3] <= lim.velocity_max[3]  # velocity cap first
     assert box.conflict[1] and box.conflict[2]
-    assert box.explain(q, qd_prev, lb)[1] == "lower:conflict"
+    assert box.explain(q, qd_prev, lb, lb, ub, box.conflict)[1] == "lower:conflict"

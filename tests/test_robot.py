@@ -66,3 +66,10 @@ def test_taxel_layout_is_row_major_from_top_left(ur5_robot):
     assert p[0, 1] < 0 and p[3, 1] > 0  # first row: left to right along +y_F
     assert p[0, 0] > p[12, 0]  # rows run along -x_F
     assert np.allclose(p[:, 1].reshape(4, 4)[:, 0], -1.5 * 0.0047)
+
+
+def test_clone_shares_the_model_but_not_the_workspace(ur5_config, ur5_robot):
+    other = ur5_robot.clone()
+    assert other.model is ur5_robot.model and other.data is not ur5_robot.data
+    q = ur5_config.q_nominal + 0.1
+    assert np.allclose(other.finger_pose(q).homogeneous, ur5_robot.finger_pose(q).homogeneous)

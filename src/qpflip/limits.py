@@ -180,29 +180,29 @@ class JointVelocityBox:
         ub[conflict] = point[conflict]
         return lb, ub
 
-    def explain(self, q: np.ndarray, qd_prev: np.ndarray, qd: np.ndarray, tol: float = 1e-9) -> list[str]:
-        """Name the binding bound of each joint for a command ``qd`` (off the hot path).
+    def explain(self, q: np.ndarray, qd_prev: np.ndarray, qd: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                conflict: np.ndarray, tol: float = 1e-9) -> list[str]:
+        """Name the binding bound of each joint for a command ``qd`` in the box ``[lb, ub]``.
+
+        Off the hot path (diagnostics, logs); free joints cost nothing.
 
         Returns:
             Six strings: ``""`` (free), or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``.
         """
-        lb, ub = (x.copy() for x in self.compute(q, qd_prev))
+        at_lo, at_hi = qd <= lb + tol, qd >= ub - tol
+        names = [""] * NQ
+        if not (at_lo.any() or at_hi.any()):
+            return names
         p_lo, p_hi = self.position_box(q)
-        names = []
-        for i in range(NQ):
-            for side, bound, is_at in (("lower", lb[i], qd[i] <= lb[i] + tol), ("upper", ub[i], qd[i] >= ub[i] - tol)):
-                if not is_at:
-                    continue
-                if self.conflict[i]:
-                    kind = Bound.CONFLICT
-                elif abs(bound - (p_lo[i] if side == "lower" else p_hi[i])) <= tol:
-                    kind = Bound.POSITION
-                elif abs(abs(bound) - self.v_max[i]) <= tol:
-                    kind = Bound.VELOCITY
-                else:
-                    kind = Bound.ACCELERATION
-                names.append(f"{side}:{kind.name.lower()}")
-                break
+        for i in np.flatnonzero(at_lo | at_hi):
+            side, bound, p = ("lower", lb[i], p_lo[i]) if at_lo[i] else ("upper", ub[i], p_hi[i])
+            if conflict[i]:
+                kind = Bound.CONFLICT
+            elif abs(bound - p) <= tol:
+                kind = Bound.POSITION
+            elif abs(abs(bound) - self.v_max[i]) <= tol:
+                kind = Bound.VELOCITY
             else:
-                names.append("")
+                kind = Bound.ACCELERATION
+            names[i] = f"{side}:{kind.name.lower()}"
         return names

@@ -87,6 +87,15 @@ class FingerRobot:
         self.data = self.model.createData()
         self._q = np.zeros(NQ)
 
+    def clone(self) -> "FingerRobot":
+        """Another FingerRobot on the same (read-only) model with its own workspace (no URDF re-parse)."""
+        other = object.__new__(FingerRobot)
+        other.config, other.model = self.config, self.model
+        other.tool_id, other.finger_id = self.tool_id, self.finger_id
+        other.data = self.model.createData()
+        other._q = np.zeros(NQ)
+        return other
+
     def _check_q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape != (NQ,):

@@ -65,6 +65,8 @@ class ServoDiagnostics:
     _qd: np.ndarray = field(repr=False)
     _q: np.ndarray = field(repr=False)
     _qd_prev: np.ndarray = field(repr=False)
+    _lb: np.ndarray = field(repr=False)
+    _ub: np.ndarray = field(repr=False)
     _box: JointVelocityBox = field(repr=False)
 
     @property
@@ -75,7 +77,7 @@ class ServoDiagnostics:
     @property
     def binding(self) -> list[str]:
         """Per joint: ``""`` or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``."""
-        return self._box.explain(self._q, self._qd_prev, self._qd)
+        return self._box.explain(self._q, self._qd_prev, self._qd, self._lb, self._ub, self.conflict)
 
 
 def _as_vector(name: str, x: np.ndarray) -> np.ndarray:
@@ -175,6 +177,6 @@ class QPServo:
         step_time = (time.perf_counter_ns() - t0) * 1e-9
         diag = ServoDiagnostics(
             status, self.solver.name, result.solve_time, step_time, result.iterations,
-            self.box.conflict.copy(), J, refs, qd, q, qd_prev, self.box,
+            self.box.conflict.copy(), J, refs, qd, q, qd_prev, lb.copy(), ub.copy(), self.box,
         )
         return qd, diag

@@ -1,0 +1,204 @@
+"""The simulated rig: a UR5 that integrates joint velocities, the page model, the XELA pad model
+and the synthetic camera, behind the same :class:`~qpflip.backends.base.Backend` interface as the
+real UR5 (DESIGN sec. 3 and 5).
+
+Timing per cycle, as on the rig: :meth:`SimBackend.read` returns the state at ``t_k``;
+:meth:`SimBackend.command` holds ``qd`` over ``[t_k, t_k + dt]`` (optionally through a first-order
+velocity lag, time constant ``velocity_lag``), advances the page by ``dt`` with the finger's new
+pose, and samples the sensors: the pad at ~100 Hz (held between samples), the camera at 30 fps.
+
+Like the real controller, the sim enforces the joint limits of the robot file: a joint beyond
+``[q_min, q_max]`` is a protective stop (``ProtectiveStopError`` from the next ``read`` or
+``command``, the arm halted where it is), never a silent clip.
+
+Only this module imports :mod:`qpflip.sim`. The controller sees nothing but the Observation;
+:attr:`SimBackend.contact` (the page's ground truth) is for tests and figures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import NQ, RobotConfig
+from ..errors import BackendError, ShapeError
+from ..robot import FingerRobot
+from ..sim.books import NOMINAL_PRESS_Y, Book
+from ..sim.camera import SyntheticCamera
+from ..sim.pad import PadPose
+from ..sim.page import ContactState, PageConfig, PageModel
+from ..sim.taxels import TaxelConfig, TaxelModel
+from .base import Observation
+from .ur_status import ProtectiveStopError
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulated rig.
+
+    Attributes:
+        press_y: Distance of the finger from the spine at the start [m] (the book is placed so
+            that the finger at the robot file's nominal posture is above this point).
+        clearance: Height of the pad above the page at the start [m].
+        velocity_lag: Time constant of the joints' response to a velocity command [s] (0: none).
+        camera: Render camera frames (30 fps); off, ``Observation.image`` stays None.
+        seed: Seed of every random source (taxel offsets and noise, camera noise).
+        page: Page scene (pad geometry, block height).
+        taxels: Pad sensor model (gain, noise, rate).
+    """
+
+    press_y: float = NOMINAL_PRESS_Y
+    clearance: float = 0.004
+    velocity_lag: float = 0.0
+    camera: bool = False
+    seed: int = 0
+    page: PageConfig = field(default_factory=PageConfig)
+    taxels: TaxelConfig = field(default_factory=TaxelConfig)
+
+
+def book_frame(robot: FingerRobot, q: np.ndarray, press_y: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pose ``(origin, R_base_W)`` of the book frame W in the robot base frame.
+
+    W is placed so that at joint angles ``q`` the finger is at ``(0, press_y, height)`` in W with
+    x_W along x_F, z_W = -z_F (finger pointing down) and y_W = -y_F, so that rubbing along +y_F
+    moves toward the spine (``qpflip.sim.pad``).
+    """
+    pose = robot.finger_pose(q)
+    R_bf = pose.rotation
+    R_bw = np.column_stack([R_bf[:, 0], -R_bf[:, 1], -R_bf[:, 2]])
+    origin = pose.translation - R_bw @ np.array([0.0, press_y, height])
+    return origin, R_bw
+
+
+class SimBackend:
+    """The simulated UR5 + pad + camera; implements :class:`~qpflip.backends.base.Backend`."""
+
+    def __init__(self, robot: RobotConfig, book: Book, config: SimConfig = SimConfig(),
+                 kinematics: FingerRobot | None = None) -> None:
+        self.robot_config = robot
+        self.book = book
+        self.config = config
+        # The sim's own kinematics (ground truth of the finger), on its own workspace.
+        self._kin = kinematics.clone() if kinematics is not None else FingerRobot(robot)
+        self._rng = np.random.default_rng(config.seed)
+        self.page = PageModel(book, config.page)
+        self.taxels = TaxelModel(config.page.pad, config.taxels, np.random.default_rng(config.seed + 1))
+        self.camera = SyntheticCamera() if config.camera else None
+        self._q_min, self._q_max = robot.limits.q_min, robot.limits.q_max
+        self.origin, self.R_bw = book_frame(self._kin, robot.q_nominal, config.press_y,
+                                            config.page.z_top + config.clearance)
+        self.reset()
+
+    # --- Backend protocol -----------------------------------------------------------------
+    @property
+    def period(self) -> float:
+        """Control period [s] (the robot file's)."""
+        return self.robot_config.period
+
+    def reset(self) -> None:
+        """Arm at the nominal posture at rest, flat page, time 0."""
+        self.t = 0.0
+        self.q = self.robot_config.q_nominal.copy()
+        self.qd = np.zeros(NQ)
+        self.fault: ProtectiveStopError | None = None
+        self.closed = False
+        self.page.reset()
+        self.taxels.reset()
+        self.contact: ContactState = self.page.step(self.pad_pose(), 0.0)
+        self._tactile = self.taxels.frame(self.t, self.contact)
+        self._image: np.ndarray | None = None
+        self._image_t: float | None = None
+        self._sample_camera()
+
+    def read(self) -> Observation:
+        """The state at the start of this cycle."""
+        self._check_usable()
+        return Observation(self.t, self.q.copy(), self.qd.copy(), self._tactile, self._image, self._image_t)
+
+    def command(self, qd: np.ndarray) -> None:
+        """Hold ``qd`` [rad/s] over one period and advance the world."""
+        self._check_usable()
+        qd = np.asarray(qd, dtype=float)
+        if qd.shape != (NQ,):
+            raise ShapeError(f"qd must have shape ({NQ},), got {qd.shape}")
+        if not np.all(np.isfinite(qd)):
+            self._protective_stop(f"non-finite velocity command {qd.tolist()}")
+        self._advance(qd)
+
+    def stop(self) -> None:
+        """Decelerate to rest (velocity ramped down at the robot file's acceleration caps)."""
+        if self.closed or self.fault is not None:
+            return
+        a_dt = self.robot_config.limits.acceleration_max * self.period
+        for _ in range(10_000):
+            if not np.any(self.qd):
+                break
+            self._advance(np.sign(self.qd) * np.maximum(np.abs(self.qd) - a_dt, 0.0), lag=False)
+            if self.fault is not None:
+                break
+
+    def close(self) -> None:
+        """Stop and release (idempotent)."""
+        if not self.closed:
+            self.stop()
+            self.closed = True
+
+    def __enter__(self) -> "SimBackend":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- the world ----------------------------------------------------------------------------
+    def pad_pose(self) -> PadPose:
+        """The pad's in-plane pose in the book frame W, from the sim's joint state."""
+        pose = self._kin.finger_pose(self.q)
+        R_wb = self.R_bw.T
+        return PadPose.from_frame(R_wb @ (pose.translation - self.origin), R_wb @ pose.rotation)
+
+    def finger_silhouette(self, width: float = 0.02) -> np.ndarray:
+        """(4, 2) polygon (y, z) in W of the stick seen from the camera (occludes markers)."""
+        pose = self.pad_pose()
+        zy, zz = pose.z_axis
+        base = np.array([pose.y, pose.z])
+        back = base - self.robot_config.finger.stick_length * np.array([zy, zz])
+        side = 0.5 * width * np.array([-zz, zy])
+        return np.array([base + side, back + side, back - side, base - side])
+
+    def _advance(self, qd_cmd: np.ndarray, lag: bool = True) -> None:
+        dt = self.period
+        tau = self.config.velocity_lag
+        if lag and tau > 0.0:
+            self.qd = self.qd + (1.0 - math.exp(-dt / tau)) * (qd_cmd - self.qd)
+        else:
+            self.qd = qd_cmd.copy()
+        q_next = self.q + self.qd * dt
+        self.t += dt
+        beyond = np.flatnonzero((q_next < self._q_min) | (q_next > self._q_max))
+        if beyond.size:
+            self._protective_stop(
+                f"joint(s) {beyond.tolist()} would pass their limits: q={q_next[beyond].tolist()}, "
+                f"limits [{self._q_min[beyond].tolist()}, {self._q_max[beyond].tolist()}]"
+            )
+        self.q = q_next
+        self.contact = self.page.step(self.pad_pose(), dt)
+        self._tactile = self.taxels.frame(self.t, self.contact)
+        self._sample_camera()
+
+    def _sample_camera(self) -> None:
+        if self.camera is not None and self.camera.frame_due(self.t):
+            self._image = self.camera.render(self.contact.curve(), self.t, self._rng, self.finger_silhouette())
+            self._image_t = self.t
+
+    def _protective_stop(self, reason: str) -> None:
+        self.qd = np.zeros(NQ)
+        self.fault = ProtectiveStopError(f"simulated protective stop: {reason}")
+        raise self.fault
+
+    def _check_usable(self) -> None:
+        if self.closed:
+            raise BackendError("the simulated backend is closed")
+        if self.fault is not None:
+            raise self.fault
