@@ -82,6 +82,96 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0 if result.ok else 1
 
 
+def _progress(label: str):
+    """A progress callback on simulated seconds (tenths), and a function that closes the bar."""
+    from .progress import ProgressBar
+
+    bar = ProgressBar(label)
+    last = [1]
+
+    def update(done: float, total: float) -> None:
+        last[0] = int(total * 10)
+        bar(min(int(done * 10), last[0]), last[0])
+
+    return update, lambda: bar(last[0], last[0])
+
+
+def _sim_episode(book, out: Path, stem: str, duration: float, seed: int, label: str):
+    from .backends.sim import SimConfig
+    from .controller import ControllerConfig
+    from .episodes import run_sim_episode, write_episode
+
+    update, finish = _progress(label)
+    episode = run_sim_episode(book, sim_config=SimConfig(seed=seed),
+                              controller_config=ControllerConfig(max_duration=duration), progress=update)
+    finish()
+    paths = write_episode(episode, out, stem)
+    return episode, paths
+
+
+def _print_episode(episode, paths) -> None:
+    s = episode.summary
+    print(f"{s['book']} ({s['stiffness_class']}): {s['outcome']} - {s['reason']}")
+    print(f"  stages: {' -> '.join(s['stages_reached'])}; rub trials: {s.get('rub_trials')}")
+    print(f"  1P_des found: {s.get('p_des_1')} counts (paper: {s['paper_p_des_1']}, "
+          f"error {100 * s['p_des_1_error']:+.1f} %); 3P_des: {s.get('p_des_3')}")
+    print(f"  joint-limit violations: {s['joint_limit_violations']}; max P_s {s['max_p_s']:.0f} (P_max {s['p_max']:.0f})")
+    print(f"  {s['duration_s']:.1f} s simulated in {s['wall_time_s']:.1f} s ({s['real_time_factor']:.0f}x real time)")
+    print("  files: " + ", ".join(str(p) for p in paths.values()))
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from .log import check_output_dir
+    from .sim.books import get_book
+
+    book = get_book(args.book)  # unknown book -> error before any work
+    out = check_output_dir(args.out)
+    episode, paths = _sim_episode(book, out, f"{book.name}", args.duration, args.seed, book.name)
+    _print_episode(episode, paths)
+    return 0 if episode.summary["joint_limit_violations"] == 0 else 1
+
+
+def _cmd_table1(args: argparse.Namespace) -> int:
+    from .episodes import TABLE1_TOLERANCE
+    from .log import check_output_dir
+    from .sim.books import BOOKS
+    from .timing import markdown_table
+
+    out = check_output_dir(args.out)
+    rows, csv_rows = [], [["book", "stiffness", "paper_p_des_1", "found_p_des_1", "error_pct", "rub_trials",
+                          "stages", "joint_limit_violations", "pass"]]
+    for n, book in BOOKS.items():
+        episode, _ = _sim_episode(book, out, book.name, args.duration, args.seed, f"book {n}/7")
+        s = episode.summary
+        err = 100 * s["p_des_1_error"]
+        ok = bool(s["table1_pass"]) and s["joint_limit_violations"] == 0
+        cells = [book.name, book.stiffness_class, f"{s['paper_p_des_1']:.0f}", f"{s['p_des_1']:.0f}",
+                 f"{err:+.1f}", str(s.get("rub_trials")), " -> ".join(x for x in s["stages_reached"] if x != "stopping"),
+                 str(s["joint_limit_violations"]), "pass" if ok else "FAIL"]
+        rows.append(cells)
+        csv_rows.append(cells)
+    header = ["book", "stiffness", "paper 1P_des", "found 1P_des", "error %", "rub trials", "stages",
+              "limit violations", f"within +-{100 * TABLE1_TOLERANCE:.0f} %"]
+    table = markdown_table(header, rows)
+    (out / "table1.md").write_text("# Table I in simulation\n\n" + table + "\n")
+    import csv
+
+    with (out / "table1.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows(csv_rows)
+    print(table)
+    print(f"written: {out / 'table1.md'}, {out / 'table1.csv'}")
+    return 0 if all(r[-1] == "pass" for r in rows) else 1
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .log import check_output_dir
+
+    out = check_output_dir(args.out)
+    episode, paths = _sim_episode(args.book, out, "demo", args.duration, args.seed, "demo")
+    _print_episode(episode, paths)
+    return 0 if episode.summary["joint_limit_violations"] == 0 and episode.result.outcome == "done" else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="qpflip",
@@ -110,6 +200,32 @@ def build_parser() -> argparse.ArgumentParser:
     safety.add_argument("--solver", default=None, help="QP solver (default: the robot file's)")
     safety.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     safety.set_defaults(func=_cmd_safety)
+
+    demo = sub.add_parser("demo", help="the main job: one simulated book through all four stages",
+                          description="Simulate one book (default: book 1) through Press, Rub, Up and Shape "
+                                      "Control; writes the log, summary and figure.")
+    demo.add_argument("--book", default="1", help="book 1..7 (default 1)")
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
+    demo.add_argument("--duration", type=float, default=120.0, help="longest simulated time [s] (default 120)")
+    demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    demo.set_defaults(func=_cmd_demo)
+
+    sim = sub.add_parser("sim", help="simulate one book of Table I",
+                         description="One simulated episode of book N: log (CSV), events and summary (JSON), "
+                                     "and the paper's Fig. 4.2 analogue (PNG).")
+    sim.add_argument("--book", required=True, help="book 1..7 (paper Table I)")
+    sim.add_argument("--out", type=Path, default=Path("runs/sim"), help="output folder (default runs/sim)")
+    sim.add_argument("--duration", type=float, default=120.0, help="longest simulated time [s] (default 120)")
+    sim.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sim.set_defaults(func=_cmd_sim)
+
+    table1 = sub.add_parser("table1", help="the paper's Table I in simulation: all seven books",
+                            description="Run the seven books and write the Table I analogue (paper value, found "
+                                        "value, trials, pass/fail) as Markdown and CSV.")
+    table1.add_argument("--out", type=Path, default=Path("runs/table1"), help="output folder (default runs/table1)")
+    table1.add_argument("--duration", type=float, default=120.0, help="longest simulated time per book [s]")
+    table1.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    table1.set_defaults(func=_cmd_table1)
 
     run = sub.add_parser("run", help="run on the real UR5 + XELA pad (with --dry-run: read only, send nothing)",
                          description="The paper's method on the rig: ur_rtde to the UR5, the XELA server's "

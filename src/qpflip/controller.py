@@ -95,6 +95,7 @@ class Controller:
         self._qd = np.zeros(6)
         self._pending: deque[np.ndarray] = deque(maxlen=max(config.latency_cycles, 1))
         self._last_image_t: float | None = None
+        self.last_output = None  # the stage machine's last StageOutput
 
     # --- set-up ---------------------------------------------------------------------------
     def tare(self) -> TactileProcessor:
@@ -150,6 +151,10 @@ class Controller:
         duration = (t - t_start) if not math.isnan(t_start) else 0.0
         self.log.summary.update({"outcome": outcome, "reason": reason, "cycles": cycles,
                                  "duration_s": duration, "wall_time_s": time.monotonic() - wall0})
+        out = self.last_output
+        if out is not None:
+            self.log.summary.update({"last_stage": out.stage.value, "rub_trials": out.trial,
+                                     "p_des_0": out.p_des_0, "p_des_1": out.p_des_1, "p_des_3": out.p_des_3})
         return EpisodeResult(outcome, reason, self.log, cycles, duration, time.monotonic() - wall0)
 
     def _cycle(self, obs: Observation, processor: TactileProcessor) -> tuple[str, str] | None:
@@ -171,6 +176,7 @@ class Controller:
         finger = FingerPose(pose.translation.copy(), pose.rotation.copy())
         shape = self._shape(obs) if in_shape else None
         out = self.stages.update(obs.t, features, finger, shape)
+        self.last_output = out
         for e in out.events:
             self.log.events.append({"t": e.t, "kind": e.kind.value, "from": e.from_stage.value,
                                     "to": e.to_stage.value, "reason": e.reason, "values": dict(e.values)})
