@@ -183,7 +183,7 @@ class Controller:
         refs = STOP if out.stop else out.refs
         qd, diag = self.servo.step(self._predicted_q(obs.q), self._qd, refs)
         self._send(qd)
-        self._log(obs, features, pose, out, qd, diag)
+        self._log(obs, features, pose, out, qd, diag, shape)
         if out.stop:
             return ("done", "stage machine reached Done") if out.fault is None else ("fault", out.fault)
         return None
@@ -245,8 +245,11 @@ class Controller:
         self._pending.clear()
 
     # --- logging ----------------------------------------------------------------------------
-    def _log(self, obs, features, pose, out, qd, diag) -> None:
+    def _log(self, obs, features, pose, out, qd, diag, shape=None) -> None:
         row = {"t": obs.t}
+        measured = getattr(shape, "features", None)
+        if measured is not None and getattr(measured, "ok", False):
+            row.update(theta=measured.theta_deg, x_c=measured.x_c_px)
         if features is not None:
             row.update(p_s=features.p_s, p_dif=features.p_dif, t_s=features.t_s, mu=features.mu,
                        contact=int(features.contact))
