@@ -165,8 +165,8 @@ class Controller:
         except NonFiniteInputError as exc:
             self.guard.trip = self.guard.trip or _trip(obs.t, f"tactile frame not finite: {exc}")
         pose = None
-        if np.all(np.isfinite(obs.q)):
-            pose, _ = self.servo.robot.kinematics(obs.q)
+        if math.isfinite(float(obs.q @ obs.q)):
+            pose = self.servo.robot.finger_pose(obs.q)
         in_shape = self.stages.stage == Stage.SHAPE
         trip = self.guard.check(obs.t, obs, features.p_s if features else None,
                                 pose.translation if pose is not None else None, camera_needed=in_shape)

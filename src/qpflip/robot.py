@@ -125,9 +125,9 @@ class FingerRobot:
         return pin.getFrameJacobian(model, data, fid, pin.LOCAL)
 
     def finger_pose(self, q: np.ndarray) -> pin.SE3:
-        """World pose of F at ``q`` (a copy)."""
-        pin.framesForwardKinematics(self.model, self.data, self._check_q(q))
-        return pin.SE3(self.data.oMf[self.finger_id])
+        """World pose of F at ``q`` (a copy); joint placements plus one frame, no Jacobian."""
+        pin.forwardKinematics(self.model, self.data, self._check_q(q))
+        return pin.SE3(pin.updateFramePlacement(self.model, self.data, self.finger_id))
 
     def tool_pose(self, q: np.ndarray) -> pin.SE3:
         """World pose of the tool flange frame at ``q`` (a copy)."""

@@ -89,7 +89,7 @@ class SafetyGuard:
     def _first_problem(self, now: float, obs: Observation, p_s: float | None,
                        finger_position: np.ndarray | None, camera_needed: bool) -> Trip | None:
         c = self.config
-        if not (np.all(np.isfinite(obs.q)) and np.all(np.isfinite(obs.qd))):
+        if not math.isfinite(float(obs.q @ obs.q) + float(obs.qd @ obs.qd)):
             return Trip(now, "joint state is not finite")
         if obs.t < self._last_t:
             return Trip(now, "joint state timestamp went backwards", {"t": obs.t, "last": self._last_t})
@@ -111,7 +111,7 @@ class SafetyGuard:
                 return Trip(now, "camera frame is stale", {"age": now - obs.image_t})
         if finger_position is not None:
             outside = (finger_position < self._lo) | (finger_position > self._hi)
-            if outside.any():
+            if outside[0] or outside[1] or outside[2]:
                 return Trip(now, "finger outside the workspace box",
                             {f"p{'xyz'[i]}": float(finger_position[i]) for i in np.flatnonzero(outside)})
         return None

@@ -1,0 +1,66 @@
+"""Real-time factor of whole simulated episodes at the 125 Hz servo (target >= 50x here).
+
+Run: ``python benchmarks/episode_rtf.py [--books 1,3,5] [--duration 90]``. For each book, one
+full episode (tare, Press, Rub with adaptive restarts, Up, ...) through the real controller,
+QP servo, stage machine and the simulated rig; reports simulated time / wall time, and the
+per-cycle wall time (median, p99, max, overruns of the 8 ms period), measured around each
+``Controller`` cycle. Start-up (URDF parsing, elastica tables) is excluded and reported apart.
+Nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from qpflip.config import load_robot_config
+from qpflip.controller import Controller, ControllerConfig
+from qpflip.episodes import run_sim_episode
+from qpflip.robot import FingerRobot
+from qpflip.timing import TimingStats, markdown_table
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--books", default="1,3,5", help="comma-separated books (default 1,3,5)")
+    parser.add_argument("--duration", type=float, default=90.0, help="longest simulated time [s]")
+    args = parser.parse_args(argv)
+    robot = load_robot_config()
+    t0 = time.perf_counter()
+    kin = FingerRobot(robot)
+    startup = time.perf_counter() - t0
+    cycle_times: list[float] = []
+    original = Controller._cycle
+
+    def timed(self, obs, processor):
+        t = time.perf_counter_ns()
+        try:
+            return original(self, obs, processor)
+        finally:
+            cycle_times.append((time.perf_counter_ns() - t) * 1e-9)
+
+    Controller._cycle = timed  # instrument the cycle for this script only
+    rows = []
+    try:
+        for b in [x for x in args.books.split(",") if x]:
+            cycle_times.clear()
+            ep = run_sim_episode(b, robot=robot, kinematics=kin,
+                                 controller_config=ControllerConfig(max_duration=args.duration))
+            s = ep.summary
+            st = TimingStats.from_seconds(np.array(cycle_times))
+            rows.append([ep.book.name, s["outcome"], f"{s['duration_s']:.1f}", f"{s['wall_time_s']:.2f}",
+                         f"{s['real_time_factor']:.0f}x", f"{st.median_us:.0f}", f"{st.p99_us:.0f}",
+                         f"{st.max_us:.0f}", str(int((np.array(cycle_times) > robot.period).sum()))])
+    finally:
+        Controller._cycle = original
+    print(f"Whole simulated episodes at {1 / robot.period:.0f} Hz (model load once: {startup:.2f} s)\n")
+    print(markdown_table(["book", "outcome", "sim s", "wall s", "real-time factor", "cycle median us",
+                          "cycle p99 us", "cycle max us", "cycles > 8 ms"], rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,36 @@
+"""End to end in simulation: one book of each stiffness class through Press -> Rub -> Up.
+
+The controller sees only the simulated rig's observations (joint state, XELA-like frames); the
+judgement reads the logged joint trajectory and the force ceiling afterwards.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from qpflip.controller import ControllerConfig
+from qpflip.episodes import TABLE1_TOLERANCE, run_sim_episode
+from qpflip.robot import FingerRobot
+
+
+@pytest.fixture(scope="module")
+def kinematics(ur5_config):
+    return FingerRobot(ur5_config)
+
+
+@pytest.mark.parametrize("book", [1, 3, 5], ids=["low", "medium", "high"])
+def test_book_flips_with_adaptive_restarts_within_limits(book, ur5_config, kinematics):
+    episode = run_sim_episode(book, robot=ur5_config, kinematics=kinematics,
+                              controller_config=ControllerConfig(max_duration=90.0))
+    s = episode.summary
+    reached = s["stages_reached"]
+    assert reached[:3] == ["press", "rub", "press"] or reached[:2] == ["press", "rub"], reached
+    assert "up" in reached, (s["outcome"], s["reason"])
+    assert s["rub_trials"] >= 2, "the adaptive logic should restart at least once from 0P_des"
+    assert s["joint_limit_violations"] == 0
+    assert s["max_p_s"] <= s["p_max"]
+    assert math.isfinite(s["p_des_1"])
+    assert abs(s["p_des_1_error"]) <= TABLE1_TOLERANCE, s["p_des_1"]
+    assert s["p_des_3"] == pytest.approx(0.5 * s["p_des_1"])

@@ -1,0 +1,96 @@
+"""The simulated rig behaves like the real one at its interface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpflip.backends.base import Backend
+from qpflip.backends.sim import SimBackend, SimConfig
+from qpflip.backends.ur_status import ProtectiveStopError
+from qpflip.errors import BackendError, ShapeError
+from qpflip.sim.books import get_book
+
+
+@pytest.fixture
+def sim(ur5_config, ur5_robot):
+    with SimBackend(ur5_config, get_book(1), kinematics=ur5_robot) as backend:
+        yield backend
+
+
+def test_is_a_backend_and_starts_above_the_page(sim, ur5_config):
+    assert isinstance(sim, Backend)
+    obs = sim.read()
+    assert obs.t == 0.0 and np.allclose(obs.q, ur5_config.q_nominal)
+    assert obs.tactile is not None and obs.tactile.raw.shape == (16, 3)
+    assert obs.image is None  # camera off by default
+    pose = sim.pad_pose()
+    assert pose.y == pytest.approx(SimConfig().press_y) and pose.theta == pytest.approx(0.0, abs=1e-9)
+    assert sim.contact.contact is False
+
+
+def test_command_integrates_one_period(sim, ur5_config):
+    qd = np.array([0.1, -0.1, 0.05, 0.0, 0.02, -0.03])
+    sim.command(qd)
+    obs = sim.read()
+    assert obs.t == pytest.approx(ur5_config.period)
+    assert np.allclose(obs.q, ur5_config.q_nominal + qd * ur5_config.period)
+    assert np.allclose(obs.qd, qd)
+
+
+def test_tactile_frames_are_sampled_at_about_100_hz_and_held(sim):
+    stamps = set()
+    for _ in range(125):  # 1 s at 125 Hz
+        sim.command(np.zeros(6))
+        stamps.add(sim.read().tactile.t)
+    assert 95 <= len(stamps) <= 105
+
+
+def test_joint_limit_is_a_protective_stop_not_a_clip(ur5_config, ur5_robot):
+    sim = SimBackend(ur5_config, get_book(1), kinematics=ur5_robot)
+    qd = np.zeros(6)
+    qd[3] = 1.0  # wrist 1 upward: its upper limit is 0 rad, 1.57 rad away
+    with pytest.raises(ProtectiveStopError, match="joint"):
+        for _ in range(1000):
+            sim.command(qd)
+    q_stop = sim.q.copy()
+    assert q_stop[3] <= ur5_config.limits.q_max[3]
+    with pytest.raises(ProtectiveStopError):
+        sim.read()
+    assert isinstance(sim.fault, BackendError)
+
+
+def test_velocity_lag_is_first_order(ur5_config, ur5_robot):
+    sim = SimBackend(ur5_config, get_book(1), SimConfig(velocity_lag=0.05), kinematics=ur5_robot)
+    qd = np.full(6, 0.1)
+    sim.command(qd)
+    expected = 0.1 * (1 - np.exp(-ur5_config.period / 0.05))
+    assert np.allclose(sim.read().qd, expected)
+
+
+def test_bad_commands_are_refused(sim):
+    with pytest.raises(ShapeError):
+        sim.command(np.zeros(5))
+    with pytest.raises(ProtectiveStopError, match="non-finite"):
+        sim.command(np.array([np.nan, 0, 0, 0, 0, 0]))
+
+
+def test_stop_decelerates_within_the_caps(sim, ur5_config):
+    qd = np.array([0.3, -0.3, 0.3, 0.0, 0.0, 0.0])
+    sim.command(qd)
+    sim.stop()
+    assert not np.any(sim.read().qd)
+    a_dt = ur5_config.limits.acceleration_max * ur5_config.period
+    steps = int(np.ceil(np.max(np.abs(qd) / a_dt)))
+    assert sim.read().t == pytest.approx(ur5_config.period * (1 + steps))
+
+
+def test_camera_frames_at_30_fps_when_enabled(ur5_config, ur5_robot):
+    sim = SimBackend(ur5_config, get_book(1), SimConfig(camera=True), kinematics=ur5_robot)
+    stamps = set()
+    for _ in range(125):
+        sim.command(np.zeros(6))
+        obs = sim.read()
+        stamps.add(obs.image_t)
+        assert obs.image.shape == (480, 640, 3) and obs.image.dtype == np.uint8
+    assert 29 <= len(stamps) <= 32
