@@ -1,0 +1,143 @@
+"""Regime LIFTED: the page under the pad is off the block (docs/page_model.md sec. 5).
+
+The page from the spine to the contact is a cantilever elastica clamped at the spine (tangent
++y_W) and loaded at the contact by the pad's force, with no moment there (the P_dif loop keeps
+the pad perpendicular, so the pad exerts none). The pad is much stiffer than the page, so the
+contact point is where the pad puts it: stuck, the material point s_c is fixed and the tip
+force follows from the tabulated elastica (2 unknowns, 2 position equations); slipping, the
+force lies on the kinetic friction cone and s_c is the third unknown.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import winkler
+from .elastica import CantileverFit
+from .pad import PadPose
+from .page_state import PagePhysics, PageState
+
+
+@dataclass(slots=True)
+class LiftResult:
+    """Forces of one lifted step; ``landed`` asks the caller to go back on the block."""
+
+    n: float
+    t: float
+    contact: tuple[float, float]
+    landed: bool = False
+
+
+def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -> LiftResult | None:
+    """Advance the lifted regime; None when the pad has lost the page."""
+    u_r = winkler.compression(st.n, math.sin(st.rel), ph.a, ph.kb_pad)
+    zy, zz = pose.z_axis
+    cy, cz = pose.y - u_r * zy, pose.z - u_r * zz
+    over_block = 0.5 * ph.a < cy < ph.length - 0.5 * ph.a
+    if over_block and cz < ph.z_top - land_tolerance:
+        return LiftResult(st.n, st.t, (cy, cz), landed=True)
+    fit = _stick(ph, st, cy, cz)
+    if fit is None:
+        return None
+    if fit.root_curvature < 0.0:  # the page would dip into the block at the spine: it lies on it
+        return LiftResult(st.n, st.t, (cy, cz), landed=True)
+    n, t = _forces(ph, st.s_c, fit, pose)
+    bk = ph.book
+    limit = (bk.mu_finger_static if st.stuck else bk.mu_finger_kinetic) * n
+    if n > 0.0 and abs(t) > limit:
+        slid = _slip(ph, st, pose, cy, cz, math.copysign(1.0, t))
+        if slid is None:
+            return None
+        fit, st.s_c = slid
+        n, t = _forces(ph, st.s_c, fit, pose)
+        st.stuck = False
+    else:
+        st.stuck = True
+    if n <= 0.0:
+        return None
+    st.alpha, st.phi_t, st.theta_t = fit.alpha, fit.phi_t, fit.theta_t
+    return LiftResult(n, t, (cy, cz))
+
+
+def enter(ph: PagePhysics, st: PageState, pose: PadPose) -> bool:
+    """Initialise the cantilever at separation (global start on the table, then Newton)."""
+    zy, zz = pose.z_axis
+    u_r = winkler.compression(st.n, math.sin(st.rel), ph.a, ph.kb_pad)
+    target = _target(ph, st.s_c, pose.y - u_r * zy, pose.z - u_r * zz)
+    if target is None:
+        return False
+    fit = ph.cantilever.solve(target, ph.cantilever.nearest(target, rising=True))
+    if not (fit.converged and fit.root_curvature >= 0.0):
+        return False
+    st.alpha, st.phi_t, st.theta_t = fit.alpha, fit.phi_t, fit.theta_t
+    return True
+
+
+def _target(ph: PagePhysics, s: float, cy: float, cz: float) -> tuple[float, float] | None:
+    ty, tz = cy / s, max(cz - ph.z_top, 0.0) / s
+    return None if ty * ty + tz * tz >= 0.998 else (ty, tz)
+
+
+def _stick(ph: PagePhysics, st: PageState, cy: float, cz: float) -> CantileverFit | None:
+    target = _target(ph, st.s_c, cy, cz)
+    if target is None:
+        return None  # the pad is beyond the page's reach: it would have to stretch the page
+    table = ph.cantilever
+    fit = table.solve(target, (st.alpha, st.phi_t))
+    if not fit.converged:
+        fit = table.solve(target, table.nearest(target, rising=True))
+    return fit if fit.converged else None
+
+
+def _forces(ph: PagePhysics, s: float, fit: CantileverFit, pose: PadPose) -> tuple[float, float]:
+    """Pad force on the page in the pad frame: (N along +z_F, T along +y_F)."""
+    f = fit.alpha * ph.b / (s * s)
+    beta = fit.theta_t - fit.phi_t
+    fy, fz = f * math.cos(beta), f * math.sin(beta)
+    (zy, zz), (yy, yz) = pose.z_axis, pose.y_axis
+    return fy * zy + fz * zz, fy * yy + fz * yz
+
+
+def _slip(ph: PagePhysics, st: PageState, pose: PadPose, cy: float, cz: float,
+          sign: float) -> tuple[CantileverFit, float] | None:
+    """Newton on (alpha, phi_t, s_c): tip at the contact, force on the kinetic cone."""
+    (zy, zz), (yy, yz) = pose.z_axis, pose.y_axis
+    mu = ph.book.mu_finger_kinetic
+    beta = math.atan2(zz + sign * mu * yz, zy + sign * mu * yy)
+    beta += 2.0 * math.pi * round((st.theta_t - st.phi_t - beta) / (2.0 * math.pi))
+    table = ph.cantilever
+    a, p, s = st.alpha, st.phi_t, st.s_c
+    hz = cz - ph.z_top
+    length = ph.length
+    for _ in range(12):
+        y, z, th, ((ya, yp), (za, zp), (tha, thp)) = table.lookup(a, p)
+        r = (s * y - cy, s * z - hz, th - p - beta)
+        if abs(r[0]) + abs(r[1]) < 1e-8 and abs(r[2]) < 1e-6:
+            fit = CantileverFit(a, p, (y, z), th, True)
+            return (fit, s) if 0.0 < s < length else None
+        m = ((s * ya, s * yp, y), (s * za, s * zp, z), (tha, thp - 1.0, 0.0))
+        step = _solve3(m, r)
+        if step is None:
+            return None
+        da, dp, ds = step
+        k = min(1.0, 8.0 / max(abs(da), 1e-12), 0.3 / max(abs(dp), 1e-12),
+                0.2 * s / max(abs(ds), 1e-12))
+        a = min(max(a - k * da, 0.0), float(table.alpha[-1]))
+        p = min(max(p - k * dp, 0.0), math.pi)
+        s = s - k * ds
+        if not 0.0 < s < length:
+            return None  # the page slid out from under the pad
+    return None
+
+
+def _solve3(m, r):
+    """Cramer's rule for a 3x3 system (None when singular)."""
+    (a, b, c), (d, e, f), (g, h, i) = m
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if abs(det) < 1e-14:
+        return None
+    x = (r[0] * (e * i - f * h) - b * (r[1] * i - f * r[2]) + c * (r[1] * h - e * r[2])) / det
+    y = (a * (r[1] * i - f * r[2]) - r[0] * (d * i - f * g) + c * (d * r[2] - r[1] * g)) / det
+    z = (a * (e * r[2] - r[1] * h) - b * (d * r[2] - r[1] * g) + r[0] * (d * h - e * g)) / det
+    return x, y, z

@@ -1,0 +1,107 @@
+"""Internal state and derived constants of the page model (used by page.py and its regimes)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from . import winkler
+from .books import Book
+from .elastica import CantileverTable, HumpTable
+from .pad import PadGeometry
+
+
+class Mode(str, Enum):
+    """Contact regime of the page under the pad."""
+
+    FREE = "free"  # no contact; the page lies flat
+    SUPPORTED = "supported"  # the pad presses the page onto the page block
+    LIFTED = "lifted"  # the page under the pad is off the block, held by the pad
+
+
+@dataclass(slots=True)
+class PageState:
+    """Mutable state the model carries from step to step."""
+
+    mode: Mode = Mode.FREE
+    stuck: bool = True  # no relative sliding between pad and page
+    s_c: float = 0.0  # material coordinate (arc length from the spine) under the pad centre [m]
+    d: float = 0.0  # dragged length: page pushed toward the spine, s_c - y_pad [m]
+    phi: float = 0.0  # heel-up tilt of the page segment under the pad (supported) [rad]
+    y_prev: float = math.nan  # pad y at the previous step [m]
+    z_prev: float = math.nan  # pad z at the previous step [m]
+    xi: float = 0.0  # shear of the rubber along y_F (supported) [m]
+    n: float = 0.0  # last normal force [N]
+    t: float = 0.0  # last tangential force along +y_F [N]
+    rel: float = 0.0  # last relative tilt pad - page [rad]
+    alpha: float = 0.0  # lifted: F s^2 / B
+    phi_t: float = 0.5 * math.pi  # lifted: angle force -> tip tangent [rad]
+    theta_t: float = 0.0  # lifted: tip tangent angle [rad]
+
+
+class PagePhysics:
+    """Constants derived from the book, the pad and the scene (SI units), read every step.
+
+    Plain attributes (not properties) because the regimes read them many times per step.
+    """
+
+    __slots__ = ("book", "pad", "z_top", "hump", "cantilever", "a", "b", "kb_pad", "k_pad",
+                 "kt", "k_block", "kb_block", "q", "length")
+
+    def __init__(self, book: Book, pad: PadGeometry, z_top: float, hump: HumpTable,
+                 cantilever: CantileverTable) -> None:
+        self.book, self.pad, self.z_top = book, pad, z_top
+        self.hump, self.cantilever = hump, cantilever
+        self.a = pad.side  # pad side = length of the page segment under the pad [m]
+        self.b = book.flexural_rigidity  # EI of the page [N m^2]
+        self.kb_pad, self.k_pad, self.kt = pad.kb, pad.stiffness, pad.shear_stiffness
+        self.k_block = book.support_modulus * self.a**2  # block stiffness under the pad [N/m]
+        self.kb_block = book.support_modulus * self.a  # per unit length [N/m^2]
+        self.q = book.weight_per_length
+        self.length = book.length
+
+    def euler_load(self, span: float) -> float:
+        """Clamped-clamped Euler load 4 pi^2 EI / span^2 [N] (Timoshenko & Gere eq. 2-30)."""
+        return 4.0 * math.pi**2 * self.b / max(span, 1e-6) ** 2
+
+    def tail_friction(self, s_c: float, mu: float) -> float:
+        """Friction of the page beyond the pad's toe dragged over the block [N]."""
+        return mu * self.q * max(self.length - s_c - 0.5 * self.a, 0.0)
+
+    def normal_force(self, depth: float, s_pad: float, s_block: float, cos_pad: float,
+                     ratio: float, guess: float = 0.0) -> tuple[float, float, float]:
+        """Pad force N and the rubber and block compressions at the pad centre.
+
+        The rubber (along the pad normal, slope ``s_pad``) and the page block (vertical, slope
+        ``s_block``), both tensionless Winkler foundations, are in series:
+        u_r(N) cos(phi) + u_b(ratio N) = depth, where ``depth`` = z_top - z_pad is how far the
+        pad centre is below the unloaded block top, cos(phi) = ``cos_pad`` the cosine of the
+        segment's tilt and ``ratio`` = V / N. Both compressions are monotone in the force, so
+        Newton on N converges in a few steps.
+        """
+        a, kb_r, kb_b = self.a, self.kb_pad, self.kb_block
+        reach = abs(s_pad) * 0.5 * a * cos_pad + abs(s_block) * 0.5 * a
+        if depth + reach <= 0.0:
+            return 0.0, 0.0, 0.0
+        ratio = max(ratio, 1e-3)
+        n = guess if guess > 0.0 else \
+            max(depth, 1e-6) / (cos_pad / self.k_pad + ratio / self.k_block)
+        tol = 1e-9 * max(abs(depth), 1e-6)
+        for _ in range(30):
+            u_r = winkler.compression(n, s_pad, a, kb_r)
+            u_b = winkler.compression(ratio * n, s_block, a, kb_b)
+            err = u_r * cos_pad + u_b - depth
+            if abs(err) < tol:
+                break
+            slope = cos_pad * _dcomp(n, s_pad, a, kb_r) + ratio * _dcomp(ratio * n, s_block, a, kb_b)
+            n = max(n - err / slope, 0.5 * n)
+        return n, u_r, u_b
+
+
+def _dcomp(force: float, s: float, a: float, kb: float) -> float:
+    """d(compression)/d(force) of :func:`winkler.compression`."""
+    full = 1.0 / (kb * a)
+    if force / (kb * a) >= abs(s) * 0.5 * a or force <= 0.0:
+        return full
+    return math.sqrt(abs(s) / (2.0 * kb * force))

@@ -1,0 +1,184 @@
+"""Regime SUPPORTED: the pad presses the page onto the page block (docs/page_model.md sec. 4).
+
+Per step: (1) the normal force N from the penetration of the pad into the page (rubber in series
+with the block); (2) Coulomb stick/slip of the pad on the page, with the force that drags the
+page -- paper-on-block friction, tail friction and the compression P of the hump between the
+spine and the pad -- written in the pad frame; (3) the heel-up tilt phi of the page segment
+under the pad from its moment balance (hump end moment, block and rubber as tensionless
+Winkler foundations). The page separates when the block reaction V under the pad vanishes or
+the segment has no moment equilibrium (it tips about its toe).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import winkler
+from .elastica import HumpState
+from .pad import PadPose
+from .page_state import PagePhysics, PageState
+
+_EPS = 1e-9
+
+
+@dataclass(slots=True)
+class SupportResult:
+    """Forces and geometry of one supported step (pad frame for N, T)."""
+
+    n: float  # pad normal force [N]
+    t: float  # pad tangential force on the page along +y_F [N]
+    v: float  # vertical reaction of the block under the pad [N]
+    hump: HumpState
+    phi: float  # heel-up tilt of the page segment [rad]
+    separated: bool  # the block no longer holds the page under the pad
+    surface: float  # height of the page surface under the pad centre [m]
+
+
+def required_push(p: float, mu: float, f_tail: float, n: float, phi_p: float) -> tuple[float, float]:
+    """Pad force T along +y_F and block reaction V that move the page against P + mu V + f.
+
+    Horizontal balance N sin(phi_p) + T cos(phi_p) = P + mu V + f_tail and vertical
+    V = N cos(phi_p) - T sin(phi_p), phi_p = heel-up tilt of the pad (= -theta). A negative
+    ``mu`` / ``f_tail`` is friction pointing the other way (page moving toward the free edge).
+    """
+    c, s = math.cos(phi_p), math.sin(phi_p)
+    # c + mu s -> 0: the block's friction would wedge the tilted segment (self-locking); the
+    # drag force then grows without bound, which the caller reads as "cannot move that way".
+    t = (p + f_tail + mu * n * c - n * s) / max(c + mu * s, 1e-3)
+    return t, n * c - t * s
+
+
+def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
+    """Advance the supported regime to ``pose``; None when the pad no longer touches the page.
+
+    N depends on the tilt (geometry of the block under the pad) and the tilt on N: N is
+    recomputed once with the new tilt (and T moved along its branch) so that the pair is
+    consistent within the step.
+    """
+    phi_p = -pose.theta
+    n, u_b = _normal(ph, st.phi, pose, phi_p, st.n)
+    if n <= 0.0:
+        return None
+    t, dt_dn = _tangential(ph, st, pose, n, phi_p)
+    hump = _hump(ph, st)
+    m_h, p_h = (hump.moment, hump.force) if st.d > _EPS else (0.0, 0.0)
+    phi = _tilt(ph, st, pose, n, _vertical(n, t, phi_p), m_h, p_h)
+    if phi is not None:
+        n2, u_b = _normal(ph, phi, pose, phi_p, n)
+        if n2 > 0.0:
+            t += dt_dn * (n2 - n)
+            n = n2
+    v = _vertical(n, t, phi_p)
+    separated = st.d > _EPS and (v <= 0.0 or phi is None)
+    return SupportResult(n, t, v, hump, st.phi if phi is None else phi, separated, ph.z_top - u_b)
+
+
+def _vertical(n: float, t: float, phi_p: float) -> float:
+    """Block reaction V = N cos(phi_p) - T sin(phi_p) (vertical balance of the page segment)."""
+    return n * math.cos(phi_p) - t * math.sin(phi_p)
+
+
+def _normal(ph: PagePhysics, phi: float, pose: PadPose, phi_p: float,
+            guess: float = 0.0) -> tuple[float, float]:
+    """Pad force and block compression under the pad for a segment tilt ``phi``.
+
+    The block carries V ~ N cos(phi_p) (the friction's share of the vertical load is left out
+    of the geometry to keep the step explicit)."""
+    n, _, u_b = ph.normal_force(ph.z_top - pose.z, math.sin(pose.theta + phi), math.sin(phi),
+                                math.cos(phi), math.cos(phi_p), guess)
+    return n, u_b
+
+
+def _hump(ph: PagePhysics, st: PageState) -> HumpState:
+    return ph.hump.state(st.d, st.s_c - 0.5 * ph.a, ph.b)
+
+
+def _tangential(ph: PagePhysics, st: PageState, pose: PadPose, n: float,
+                phi_p: float) -> tuple[float, float]:
+    """Elasto-plastic Coulomb contact along the pad tangent y_F; updates st.xi, st.d, st.s_c.
+
+    The pad's displacement along y_F (toward the spine) first shears the rubber, T = K_t xi.
+    The page moves along its own tangent (d grows) once T exceeds the static drag force, and
+    then at the kinetic one; with a hump it springs back once T falls below what holds it; the
+    pad slides over the page (s_c, the page point under the pad, moves) when |T| > mu_f N.
+    Returns T and dT/dN in the branch taken (0 while the page rests: T is the rubber's shear;
+    the drag force's slope while the page moves; +-mu_fk while the pad slides).
+    """
+    bk, kt = ph.book, ph.kt
+    (yy, yz) = pose.y_axis
+    du = 0.0 if math.isnan(st.y_prev) else (pose.y - st.y_prev) * yy + (pose.z - st.z_prev) * yz
+    span = st.s_c - 0.5 * ph.a
+    xi = st.xi + du
+    mu_s, mu_k = bk.mu_paper_static, bk.mu_paper_kinetic
+
+    def push(p: float, mu: float, sign: float) -> float:
+        return required_push(p, sign * mu, sign * ph.tail_friction(st.s_c, mu), n, phi_p)[0]
+
+    cap = (bk.mu_finger_static if st.stuck else bk.mu_finger_kinetic) * n
+    c, s = math.cos(phi_p), math.sin(phi_p)
+    slope, d0 = 0.0, st.d
+    p0 = ph.hump.state(d0, span, ph.b).force if d0 > _EPS else 0.0
+    start = push(p0 if d0 > _EPS else ph.euler_load(span), mu_s, 1.0)  # a flat page must buckle
+    d = d0
+    if kt * xi > start and start <= cap:
+        for _ in range(2):  # the page slides until the shear equals the kinetic drag
+            p = ph.hump.state(d, span, ph.b).force if d > _EPS else p0
+            d = max(d0, d0 + xi - push(p, mu_k, 1.0) / kt)
+        slope = (mu_k * c - s) / (c + mu_k * s)
+    elif d0 > _EPS and kt * xi < push(p0, mu_s, -1.0):
+        for _ in range(2):  # the hump pushes the page back toward the free edge
+            p = ph.hump.state(d, span, ph.b).force if d > _EPS else 0.0
+            d = min(d0, max(d0 + xi - push(p, mu_k, -1.0) / kt, 0.0))
+        slope = (-mu_k * c - s) / (c - mu_k * s)
+    xi -= d - d0
+    t = kt * xi
+    if abs(t) > cap:  # the pad slides: the page point under its centre changes
+        t = math.copysign(bk.mu_finger_kinetic * n, t)
+        slip = xi - t / kt
+        st.s_c -= slip
+        xi = t / kt
+        st.stuck, slope = False, math.copysign(bk.mu_finger_kinetic, t)
+    else:
+        st.stuck = True
+    st.xi, st.d = xi, d
+    return t, slope
+
+
+def _tilt(ph: PagePhysics, st: PageState, pose: PadPose, n: float, v: float,
+          m_hump: float, p_hump: float) -> float | None:
+    """Heel-up tilt phi of the page segment from its moment balance about the pad centre:
+
+        M_hump + P (a/2) sin(phi) + M_block(phi) - M_rubber(phi) = 0,
+
+    the hump's end moment and its thrust P at the raised heel tipping the segment, the block
+    (under it) and the rubber (above it) resisting. Decreasing in phi once the block has
+    lifted off at the heel; bracketed secant from the last phi. None when no phi in
+    [-1.3, 1.3] rad balances it (the segment tips over its toe).
+    """
+    a, kb_s, kb_r = ph.a, ph.kb_block, ph.kb_pad
+    lever = 0.5 * a * p_hump
+
+    def g(phi: float) -> float:
+        return (m_hump + lever * math.sin(phi) + winkler.moment(v, -phi, a, kb_s)
+                - winkler.moment(n, math.sin(pose.theta + phi), a, kb_r))
+
+    lo, hi = -1.3, 1.3
+    tol = 1e-9 * max(m_hump, v * a, n * a, 1e-12)
+    x0 = min(max(st.phi, lo), hi)
+    g0 = g(x0)
+    x1 = min(max(x0 + g0 * 12.0 / ((kb_s + kb_r) * a**3), lo), hi)  # full-contact Newton step
+    for _ in range(40):
+        g1 = g(x1)
+        if abs(g1) < tol:
+            return x1
+        if g1 > 0.0:
+            lo = x1
+        else:
+            hi = x1
+        if hi - lo < 1e-10:
+            break
+        nxt = x1 - g1 * (x1 - x0) / (g1 - g0) if g1 != g0 else 0.5 * (lo + hi)
+        x0, g0 = x1, g1
+        x1 = nxt if lo < nxt < hi else 0.5 * (lo + hi)
+    return None if x1 > 1.3 - 1e-6 else x1

@@ -1,0 +1,131 @@
+"""Synthetic XELA uSkin 4x4 frames from the page model's contact (docs/page_model.md sec. 7).
+
+The rubber layer is a tensionless Winkler foundation under a flat pad: the compression along
+y_F is u(eta) = u_c + eta sin(relative tilt), uniform along x_F. Each taxel column carries the
+force on its strip of the pad (``winkler.interval``); the strips' shares scale the model's normal
+force N and tangential force T (local Coulomb: the shear follows the pressure). A positive
+relative tilt unloads the left columns (-y_F), so P_dif = P_L - P_R measures misalignment.
+
+Counts (what the XELA server streams, see ``qpflip.tactile``): about 32768 at rest per axis plus a
+fixed per-taxel offset; z rises with the force the pad exerts on the object along +z_F, y with
+the force along +y_F, x with the force along +x_F (none in this planar model); one gain
+``counts_per_newton`` for every taxel and axis; Gaussian noise, rounding to integers, clipping
+to 16 bits, and sample-and-hold at ``rate_hz`` (~100 Hz).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError, NonFiniteInputError
+from ..tactile import REST_COUNT, TactileFrame
+from . import winkler
+from .pad import PadGeometry
+
+COUNTS_PER_NEWTON = 10000.0
+"""Raw counts per newton of force summed over the pad (0.1 mN per count); Table I's 2180 /
+5200 / 9500 counts are then 0.22 / 0.52 / 0.95 N (see docs/page_model.md sec. 6 for why)."""
+
+
+@dataclass(frozen=True, slots=True)
+class TaxelConfig:
+    """Counts, noise and timing of the synthetic sensor.
+
+    Attributes:
+        counts_per_newton: Gain for every taxel and axis [counts/N].
+        rest: Nominal raw value of an unloaded axis [counts].
+        offset_sigma: Spread of the fixed per-taxel, per-axis offsets around ``rest`` [counts].
+        noise_sigma: Standard deviation of the white noise per sample and axis [counts].
+        rate_hz: Sample rate; frames are held between samples [Hz].
+    """
+
+    counts_per_newton: float = COUNTS_PER_NEWTON
+    rest: float = REST_COUNT
+    offset_sigma: float = 40.0
+    noise_sigma: float = 3.0
+    rate_hz: float = 100.0
+
+    def __post_init__(self) -> None:
+        ok = (self.counts_per_newton > 0 and self.rate_hz > 0 and self.noise_sigma >= 0
+              and self.offset_sigma >= 0 and 0 < self.rest < 65535)
+        if not ok:
+            raise ConfigError(f"bad taxel config: {self}")
+
+
+class TaxelModel:
+    """Turns :class:`~qpflip.sim.page.ContactState` records into held (16, 3) raw frames.
+
+    Args:
+        pad: The pad geometry (the same one the page model uses).
+        config: Gains, noise, rate.
+        rng: Source of the offsets and noise (seeded by the caller; no global state).
+    """
+
+    def __init__(self, pad: PadGeometry, config: TaxelConfig | None = None,
+                 rng: np.random.Generator | None = None) -> None:
+        if pad.n != 4:
+            raise ConfigError(f"the XELA frame layout needs a 4x4 pad, got n={pad.n}")
+        self.pad = pad
+        self.config = config or TaxelConfig()
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self._edges = pad.column_edges().tolist()
+        self.offsets = self.config.rest + self.rng.normal(0.0, self.config.offset_sigma, (16, 3))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the held frame; the next :meth:`read` samples."""
+        self._next = -math.inf
+        self._held = np.rint(self.offsets).clip(0, 65535)
+        self.sample_time = math.nan
+
+    def forces(self, normal: float, tangential: float, penetration: float,
+               relative_tilt: float) -> np.ndarray:
+        """Noise-free (16, 3) per-taxel forces (x, y, z) [N] in F, in server order."""
+        out = np.zeros((16, 3))
+        if normal > 0.0:
+            per_taxel = np.array(self.column_shares(penetration, relative_tilt) * 4) * 0.25
+            out[:, 1] = tangential * per_taxel  # index 4*row + col; every row alike
+            out[:, 2] = normal * per_taxel
+        return out
+
+    def column_shares(self, penetration: float, relative_tilt: float) -> list[float]:
+        """Fractions of the pad force on columns 0..3 (0 = leftmost, at -y_F)."""
+        s, kb, e = math.sin(relative_tilt), self.pad.kb, self._edges
+        loads = [winkler.interval(penetration, s, e[j], e[j + 1], kb) for j in range(4)]
+        total = loads[0] + loads[1] + loads[2] + loads[3]
+        if total <= 0.0:
+            return [0.25, 0.25, 0.25, 0.25]
+        return [x / total for x in loads]
+
+    def sample(self, contact) -> np.ndarray:
+        """A fresh (16, 3) raw frame for a contact record (offsets + gain x forces + noise)."""
+        n, t = contact.normal_force, contact.tangential_force
+        if not (math.isfinite(n) and math.isfinite(t)):
+            raise NonFiniteInputError(f"contact forces must be finite, got N={n}, T={t}")
+        f = self.forces(n, t, contact.penetration, contact.relative_tilt) if contact.contact \
+            else np.zeros((16, 3))
+        raw = self.offsets + self.config.counts_per_newton * f
+        if self.config.noise_sigma > 0.0:
+            raw += self.rng.normal(0.0, self.config.noise_sigma, (16, 3))
+        np.rint(raw, out=raw)
+        return np.clip(raw, 0.0, 65535.0, out=raw)
+
+    def read(self, t: float, contact) -> np.ndarray:
+        """The frame the sensor shows at time ``t``: resampled every 1 / rate_hz, else held."""
+        if t >= self._next:
+            self._held = self.sample(contact)
+            self.sample_time = t
+            period = 1.0 / self.config.rate_hz
+            self._next = (t if self._next == -math.inf else self._next) + period
+            if self._next <= t:  # a long gap: restart the sample clock
+                self._next = t + period
+        return self._held.copy()
+
+    def frame(self, t: float, contact) -> TactileFrame:
+        """:meth:`read` wrapped as a :class:`~qpflip.tactile.TactileFrame` stamped with its
+        sample time."""
+        raw = self.read(t, contact)
+        return TactileFrame(self.sample_time, raw)
