@@ -63,7 +63,8 @@ def test_tangential_counts_follow_the_force_along_plus_y_f() -> None:
 @pytest.mark.parametrize("tilt", [0.01, 0.05, 0.3])
 def test_positive_relative_tilt_unloads_the_left_columns(tilt: float) -> None:
     # Left columns (p1..p8, server cols 0-1) lie at -y_F; a positive tilt lifts them (pad.py).
-    pos, neg = features(quiet(), Contact(n=0.3, tilt=tilt)), features(quiet(), Contact(n=0.3, tilt=-tilt))
+    pos = features(quiet(), Contact(n=0.3, tilt=tilt))
+    neg = features(quiet(), Contact(n=0.3, tilt=-tilt))
     assert pos.p_dif < 0.0 < neg.p_dif
     assert pos.p_dif == pytest.approx(-neg.p_dif, rel=1e-6)
     assert pos.p_s == pytest.approx(COUNTS_PER_NEWTON * 0.3, abs=16)

@@ -195,13 +195,9 @@ class CantileverTable:
     def lookup(self, alpha: float, phi_t: float):
         """Bilinear (y, z, theta_t) at (alpha, phi_t) and their derivatives as
         ``((dy/dalpha, dy/dphi), (dz/dalpha, dz/dphi), (dtheta/dalpha, dtheta/dphi))``."""
-        fa = min(max(alpha / self._da, 0.0), self._na - 1.000001)
-        fp = min(max(phi_t / self._dp, 0.0), self._np - 1.000001)
-        i, j = int(fa), int(fp)
-        u, v = fa - i, fp - j
-        row0, row1 = self._nodes[i], self._nodes[i + 1]
+        u, v, c00s, c10s, c01s, c11s = self._cell(alpha, phi_t)
         out = []
-        for c00, c10, c01, c11 in zip(row0[j], row1[j], row0[j + 1], row1[j + 1]):
+        for c00, c10, c01, c11 in zip(c00s, c10s, c01s, c11s):
             twist = c11 - c10 - c01 + c00
             out.append((c00 + u * (c10 - c00) + v * (c01 - c00) + u * v * twist,
                         ((c10 - c00) + v * twist) / self._da,
@@ -211,13 +207,17 @@ class CantileverTable:
 
     def root_curvature_at(self, alpha: float, phi_t: float) -> float:
         """Bilinear root curvature x s at (alpha, phi_t) (> 0: the page rises off the root)."""
+        u, v, c00, c10, c01, c11 = self._cell(alpha, phi_t)
+        a, b, c, d = c00[3], c10[3], c01[3], c11[3]
+        return a + u * (b - a) + v * (c - a) + u * v * (d - b - c + a)
+
+    def _cell(self, alpha: float, phi_t: float):
+        """Fractional position (u, v) in the grid cell holding (alpha, phi_t) and its 4 nodes."""
         fa = min(max(alpha / self._da, 0.0), self._na - 1.000001)
         fp = min(max(phi_t / self._dp, 0.0), self._np - 1.000001)
         i, j = int(fa), int(fp)
-        u, v = fa - i, fp - j
         row0, row1 = self._nodes[i], self._nodes[i + 1]
-        c00, c10, c01, c11 = row0[j][3], row1[j][3], row0[j + 1][3], row1[j + 1][3]
-        return c00 + u * (c10 - c00) + v * (c01 - c00) + u * v * (c11 - c10 - c01 + c00)
+        return fa - i, fp - j, row0[j], row1[j], row0[j + 1], row1[j + 1]
 
     def nearest(self, target: tuple[float, float], rising: bool = False) -> tuple[float, float]:
         """Grid node (alpha, phi_t) whose tip lies closest to ``target`` (global start).

@@ -1,4 +1,4 @@
-"""A planar closed loop around the page model, for tests and calibration (docs/page_model.md sec. 8).
+"""A planar closed loop around the page model, for tests and calibration (docs/page_model.md).
 
 Not the controller (that is ``qpflip.stages`` + the QP servo): a kinematic pad whose in-plane
 pose (y, z, theta) is integrated from the paper's three laws computed on synthetic taxel frames,

@@ -151,10 +151,10 @@ class PageModel:
         if not (math.isfinite(dt) and dt >= 0.0):
             raise NonFiniteInputError(f"dt must be finite and >= 0, got {dt}")
         self._t += dt
-        st, ph = self._st, self._ph
-        if st.mode is Mode.FREE and self._touches(pose):
-            st.mode, st.stuck, st.s_c, st.d, st.phi, st.t = Mode.SUPPORTED, True, pose.y, 0.0, 0.0, 0.0
-            st.xi = 0.0
+        st = self._st
+        if st.mode is Mode.FREE and self._touches(pose):  # first touch: the page at rest, flat
+            st.mode, st.stuck, st.s_c, st.d, st.phi, st.t, st.xi = (
+                Mode.SUPPORTED, True, pose.y, 0.0, 0.0, 0.0, 0.0)
         self._y = pose.y
         rec = self._free() if st.mode is Mode.FREE else None
         if st.mode is Mode.SUPPORTED:
@@ -172,7 +172,8 @@ class PageModel:
 
     def _free(self) -> ContactState:
         st = self._st
-        st.mode, st.stuck, st.d, st.phi, st.n, st.t, st.rel = Mode.FREE, True, 0.0, 0.0, 0.0, 0.0, 0.0
+        st.mode, st.stuck, st.d, st.phi, st.n, st.t, st.rel = (
+            Mode.FREE, True, 0.0, 0.0, 0.0, 0.0, 0.0)
         return self._record(0.0, 0.0, 0.0, (math.nan, self.config.z_top), 0.0, 0.0, 0.0)
 
     def _supported(self, pose: PadPose) -> ContactState:

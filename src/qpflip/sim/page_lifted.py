@@ -31,9 +31,7 @@ class LiftResult:
 
 def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -> LiftResult | None:
     """Advance the lifted regime; None when the pad has lost the page."""
-    u_r = winkler.compression(st.n, math.sin(st.rel), ph.a, ph.kb_pad)
-    zy, zz = pose.z_axis
-    cy, cz = pose.y - u_r * zy, pose.z - u_r * zz
+    cy, cz = _contact_point(ph, st, pose)
     over_block = 0.5 * ph.a < cy < ph.length - 0.5 * ph.a
     if over_block and cz < ph.z_top - land_tolerance:
         return LiftResult(st.n, st.t, (cy, cz), landed=True)
@@ -62,9 +60,7 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
 
 def enter(ph: PagePhysics, st: PageState, pose: PadPose) -> bool:
     """Initialise the cantilever at separation (global start on the table, then Newton)."""
-    zy, zz = pose.z_axis
-    u_r = winkler.compression(st.n, math.sin(st.rel), ph.a, ph.kb_pad)
-    target = _target(ph, st.s_c, pose.y - u_r * zy, pose.z - u_r * zz)
+    target = _target(ph, st.s_c, *_contact_point(ph, st, pose))
     if target is None:
         return False
     fit = ph.cantilever.solve(target, ph.cantilever.nearest(target, rising=True))
@@ -72,6 +68,14 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose) -> bool:
         return False
     st.alpha, st.phi_t, st.theta_t = fit.alpha, fit.phi_t, fit.theta_t
     return True
+
+
+def _contact_point(ph: PagePhysics, st: PageState, pose: PadPose) -> tuple[float, float]:
+    """The page point under the pad centre: the pad face pushed in by the rubber's compression
+    (from the last step's force; the rubber is far stiffer than a lifted page)."""
+    u_r = winkler.compression(st.n, math.sin(st.rel), ph.a, ph.kb_pad)
+    zy, zz = pose.z_axis
+    return pose.y - u_r * zy, pose.z - u_r * zz
 
 
 def _target(ph: PagePhysics, s: float, cy: float, cz: float) -> tuple[float, float] | None:
@@ -114,7 +118,7 @@ def _slip(ph: PagePhysics, st: PageState, pose: PadPose, cy: float, cz: float,
         y, z, th, ((ya, yp), (za, zp), (tha, thp)) = table.lookup(a, p)
         r = (s * y - cy, s * z - hz, th - p - beta)
         if abs(r[0]) + abs(r[1]) < 1e-8 and abs(r[2]) < 1e-6:
-            fit = CantileverFit(a, p, (y, z), th, True)
+            fit = CantileverFit(a, p, (y, z), th, True, table.root_curvature_at(a, p))
             return (fit, s) if 0.0 < s < length else None
         m = ((s * ya, s * yp, y), (s * za, s * zp, z), (tha, thp - 1.0, 0.0))
         step = _solve3(m, r)

@@ -94,7 +94,8 @@ class PagePhysics:
             err = u_r * cos_pad + u_b - depth
             if abs(err) < tol:
                 break
-            slope = cos_pad * _dcomp(n, s_pad, a, kb_r) + ratio * _dcomp(ratio * n, s_block, a, kb_b)
+            slope = (cos_pad * _dcomp(n, s_pad, a, kb_r)
+                     + ratio * _dcomp(ratio * n, s_block, a, kb_b))
             n = max(n - err / slope, 0.5 * n)
         return n, u_r, u_b
 

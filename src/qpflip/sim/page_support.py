@@ -35,18 +35,17 @@ class SupportResult:
     surface: float  # height of the page surface under the pad centre [m]
 
 
-def required_push(p: float, mu: float, f_tail: float, n: float, phi_p: float) -> tuple[float, float]:
-    """Pad force T along +y_F and block reaction V that move the page against P + mu V + f.
+def required_push(p: float, mu: float, f_tail: float, n: float, phi_p: float) -> float:
+    """Pad force T along +y_F that moves the page against its thrust, block and tail friction.
 
-    Horizontal balance N sin(phi_p) + T cos(phi_p) = P + mu V + f_tail and vertical
+    Horizontal balance N sin(phi_p) + T cos(phi_p) = P + mu V + f_tail with the vertical
     V = N cos(phi_p) - T sin(phi_p), phi_p = heel-up tilt of the pad (= -theta). A negative
     ``mu`` / ``f_tail`` is friction pointing the other way (page moving toward the free edge).
     """
     c, s = math.cos(phi_p), math.sin(phi_p)
     # c + mu s -> 0: the block's friction would wedge the tilted segment (self-locking); the
     # drag force then grows without bound, which the caller reads as "cannot move that way".
-    t = (p + f_tail + mu * n * c - n * s) / max(c + mu * s, 1e-3)
-    return t, n * c - t * s
+    return (p + f_tail + mu * n * c - n * s) / max(c + mu * s, 1e-3)
 
 
 def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
@@ -113,7 +112,7 @@ def _tangential(ph: PagePhysics, st: PageState, pose: PadPose, n: float,
     mu_s, mu_k = bk.mu_paper_static, bk.mu_paper_kinetic
 
     def push(p: float, mu: float, sign: float) -> float:
-        return required_push(p, sign * mu, sign * ph.tail_friction(st.s_c, mu), n, phi_p)[0]
+        return required_push(p, sign * mu, sign * ph.tail_friction(st.s_c, mu), n, phi_p)
 
     cap = (bk.mu_finger_static if st.stuck else bk.mu_finger_kinetic) * n
     c, s = math.cos(phi_p), math.sin(phi_p)
