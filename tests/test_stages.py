@@ -48,6 +48,7 @@ CFG = StageConfig(
     p_des_0=1000.0, dp=150.0, ineffective_interval=0.1, slide_threshold=1.45 * MM,
     v_t_rub=0.005, v_t_up=0.005, press_settle_time=0.1, shape_duration=0.2,
     press_timeout=2.0, rub_timeout=2.0, up_timeout=3.0, tilt_gains=TILT,
+    return_to_start=False,  # the paper's literal restart (Return has its own test below)
 )
 
 
@@ -395,3 +396,48 @@ def test_reset_starts_a_new_episode() -> None:
     out = m.update(0.0, TactileFeatures.from_sums(0.0, 0.0, 0.0, 0.0, THRESHOLD),
                    FingerPose(np.zeros(3), np.eye(3)))
     assert out.events[0].kind is EventKind.START and out.p_des == CFG.p_des_0
+
+
+# -- Return: lift off and go back to the rub start before pressing again ---------------------
+
+
+def test_restart_lifts_off_goes_back_and_presses_at_the_same_place() -> None:
+    """A plant with height: contact only while the finger is down; rubbing never effective."""
+    cfg = replace(CFG, return_to_start=True, slide_threshold=2 * MM, p_des_0=1000.0, dp=150.0)
+    m = StageMachine(cfg)
+    y = z = alpha = 0.0  # tangential position, height above the page, turn about x_F
+    p_des = cfg.p_des_0
+    press_starts, rub_starts, outs = [], [], []
+    for k in range(round(12.0 / DT)):
+        t = k * DT
+        contact = z <= 0.0
+        p = p_des if contact else 0.0  # the force follows its reference while touching
+        p_dif = 5000.0 * alpha if contact else 0.0  # misalignment shows while touching
+        f = TactileFeatures.from_sums(t, (p + p_dif) / 2, (p - p_dif) / 2, 0.9 * p, THRESHOLD)
+        out = m.update(t, f, FingerPose(np.array([0.0, y, -z]), rx(alpha)))
+        outs.append(out)
+        for e in out.events:
+            if e.kind is EventKind.TRANSITION and e.to_stage is Stage.PRESS:
+                press_starts.append(y)
+            if e.kind is EventKind.TRANSITION and e.to_stage is Stage.RUB:
+                rub_starts.append((y, alpha))
+        if out.stop or len(rub_starts) >= 3:
+            break
+        p_des = out.p_des
+        y += out.refs.v_t * DT
+        z = max(z - out.refs.v_v * DT, 0.0) if not (contact and out.refs.v_v > 0) else 0.0
+        alpha += out.refs.omega_x * DT + (2e-5 if out.stage is Stage.RUB else 0.0)  # a slight turn
+    kinds = transitions(m)
+    assert (Stage.RUB, Stage.RETURN) in kinds and (Stage.RETURN, Stage.PRESS) in kinds
+    assert (Stage.RUB, Stage.PRESS) not in kinds
+    assert m.fault is None, m.fault  # leaving the page in Return is not a contact-loss fault
+    returning = [o for o in outs if o.stage is Stage.RETURN]
+    assert returning[0].refs.v_v < 0  # first it lifts off
+    assert any(o.refs.v_t < 0 for o in returning)  # then goes back (the rub ran along +y_F)
+    assert len(rub_starts) >= 2
+    for y_start, _ in rub_starts[1:]:  # every later rub starts where the first did
+        # (the return is judged along the turned y_F of a lifted finger: allow twice the tolerance)
+        assert y_start == pytest.approx(rub_starts[0][0], abs=2 * cfg.return_tolerance)
+    backs = [e for e in m.events if e.from_stage is Stage.RETURN and e.to_stage is Stage.PRESS]
+    assert backs and all(abs(e.values["along"]) <= cfg.return_tolerance for e in backs)
+    assert all(abs(e.values["angle"]) <= 10 * cfg.return_tolerance for e in backs)  # turned back

@@ -13,7 +13,7 @@ import numpy as np
 
 from .log import EpisodeLog
 
-STAGE_COLOURS = {"press": "#dbe9f6", "rub": "#fde0c5", "up": "#d9f0d3", "shape": "#eadcf2",
+STAGE_COLOURS = {"press": "#dbe9f6", "rub": "#fde0c5", "return": "#fff5b8", "up": "#d9f0d3", "shape": "#eadcf2",
                  "done": "#eeeeee", "fault": "#f8c8c8", "stopping": "#f0f0f0"}
 
 

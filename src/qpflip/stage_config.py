@@ -28,7 +28,9 @@ def _press_gains() -> PIDGains:
 
 def _tilt_gains() -> PIDGains:
     # omega_x = +PID(P_dif), eq. (3)-(4): 1000 counts of imbalance -> 0.02 rad/s, capped at 0.2.
-    return PIDGains(kp=2e-5, ki=0.0, kd=0.0, out_min=-0.2, out_max=0.2, d_tau=0.02, reverse=True)
+    # The simulated pad gives ~94000 counts of P_dif per rad of misalignment: 5e-4 closes the
+    # loop with a ~20 ms time constant (94000 * 5e-4 = 47 /s), inside 125 Hz (unstable above ~1e-3).
+    return PIDGains(kp=5e-4, ki=0.0, kd=0.0, out_min=-0.2, out_max=0.2, d_tau=0.02, reverse=True)
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,17 @@ class StageConfig:
         up_min_margin: A local minimum needs a fall of this much from the running maximum, then
             a rise of this much above the running minimum.
         up_min_window: ... the rise held for this long [s].
+    Restart (after the ineffective-rubbing counter trips; the paper restarts "from stage 1"):
+        return_to_start: Lift off and go back to where the rub started, turned back to the
+            trial's orientation, before pressing again. Without it each restart presses where
+            the finger slid to: nearer the spine, where the page needs more force, so trials
+            would not measure the same critical force.
+        v_lift: Normal velocity away from the page while lifting [m/s].
+        lift_time: Keep lifting this long after contact is lost [s].
+        v_return: Largest tangential velocity going back [m/s].
+        return_gain: Proportional gain on the distance / angle left [1/s].
+        return_tolerance: Back at the start within this distance [m] (and 10x this in rad).
+        return_timeout: Fault when going back takes longer [s].
     Shape control:
         shape_duration: Time in Shape Control before Done [s].
         shape_p_des_min: Lower bound on P_des in Shape Control [counts].
@@ -75,11 +88,11 @@ class StageConfig:
     """
 
     p_des_0: float = 1000.0
-    dp: float = 150.0
+    dp: float = 100.0
     ineffective_interval: float = 0.1
     delta_alpha_c: float = math.radians(2.0)
-    slide_threshold: float = 0.01
-    max_rub_trials: int = 20
+    slide_threshold: float = 0.004
+    max_rub_trials: int = 40
     p_des_limit: float = 12000.0
     k_up: float = 0.5
     v_approach: float = 0.002
@@ -93,6 +106,13 @@ class StageConfig:
     up_mu_tau: float = 0.05
     up_min_margin: float = 0.02
     up_min_window: float = 0.05
+    return_to_start: bool = True
+    v_lift: float = 0.004
+    lift_time: float = 0.3
+    v_return: float = 0.01
+    return_gain: float = 3.0
+    return_tolerance: float = 3e-4
+    return_timeout: float = 10.0
     shape_duration: float = 10.0
     shape_p_des_min: float = 300.0
     p_max: float = 15000.0
@@ -106,6 +126,8 @@ class StageConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if isinstance(value, bool):
+                continue
             if isinstance(value, float | int) and not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"StageConfig.{f.name} must be finite and > 0, got {value}")
         if not self.p_des_0 < self.p_des_limit < self.p_max:
@@ -126,6 +148,7 @@ class Stage(str, Enum):
 
     PRESS = "press"
     RUB = "rub"
+    RETURN = "return"  # lift off and go back to the rub's start before pressing again
     UP = "up"
     SHAPE = "shape"
     DONE = "done"

@@ -10,7 +10,8 @@ a brief loss) V_v = v_approach and omega_x = 0, and both PIDs restart on contact
 Transitions (parameters in :class:`~qpflip.stage_config.StageConfig`; the full rules, signs
 and choices are in docs/control_logic.md):
 - Press -> Rub: |P_s - P_des| <= press_tolerance held for press_settle_time.
-- Rub -> Press (restart, :mod:`qpflip.adaptive`) or, once rubbing is effective, Rub -> Up when
+- Rub -> Return -> Press (restart, :mod:`qpflip.adaptive`; Return lifts off and goes back to
+  where the rub started, unless ``return_to_start`` is off: then Rub -> Press directly) or, once rubbing is effective, Rub -> Up when
   |mu| <= mu_zero_eps held for mu_zero_hold (1P_des := P_des).
 - Up (P_des := k 1P_des) -> Shape: local minimum of the EMA-filtered |mu|, or |mu| back to 0.
 - Shape -> Done after shape_duration. Any stage -> Fault: P_s > p_max, contact lost after the
@@ -130,9 +131,9 @@ class StageMachine:
         self._tilt_pid = PID(self.config.tilt_gains)
         cfg = self.config
         self._timeouts = {Stage.PRESS: cfg.press_timeout, Stage.RUB: cfg.rub_timeout,
-                          Stage.UP: cfg.up_timeout}
+                          Stage.UP: cfg.up_timeout, Stage.RETURN: cfg.return_timeout}
         self._handlers = {Stage.PRESS: self._press, Stage.RUB: self._rub, Stage.UP: self._up,
-                          Stage.SHAPE: self._shape}
+                          Stage.SHAPE: self._shape, Stage.RETURN: self._return}
         self.reset()
 
     def reset(self) -> None:
@@ -150,6 +151,9 @@ class StageMachine:
         self._touched = False
         self._p_des, self._v_t = self.adaptive.p_des, 0.0
         self._trial_rot = self._stage_rot = self._stage_pos = None
+        self._rub_start_pos = self._rub_start_rot = None
+        self._return_refs = STOP
+        self._lifted_since = math.nan
         self._settled = HoldTimer(cfg.press_settle_time)
         self._mu_zero = HoldTimer(cfg.mu_zero_hold)
         self._mu_ema = Ema(cfg.up_mu_tau)
@@ -193,6 +197,8 @@ class StageMachine:
             self._measure(finger)  # report against the new stage's start
         if self.stage in HALTED:
             refs = STOP
+        elif self.stage is Stage.RETURN:
+            refs = self._return_refs
         else:
             if f.contact:
                 v_v = self._press_pid.update(self._p_des, f.p_s, dt)
@@ -241,9 +247,28 @@ class StageMachine:
             self._to_fault(t, f"too many rub trials (max_rub_trials={cfg.max_rub_trials})", vals)
         elif step.restart:
             a.restart()
-            self._enter(Stage.PRESS, t, finger, "ineffective-rubbing counter tripped", vals)
+            to = Stage.RETURN if cfg.return_to_start else Stage.PRESS
+            self._enter(to, t, finger, "ineffective-rubbing counter tripped", vals)
         elif self._mu_zero.update(t, a.effective and f.contact and abs(f.mu) <= cfg.mu_zero_eps):
             self._enter(Stage.UP, t, finger, "mu reached 0", {"mu": f.mu, **vals})
+
+    def _return(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        """Lift off, then turn back and slide back to the rub's start, then press again."""
+        cfg = self.config
+        if f.contact or math.isnan(self._lifted_since):
+            self._lifted_since = math.nan if f.contact else t
+        lifting = f.contact or t - self._lifted_since < cfg.lift_time
+        y_f = finger.rotation[:, 1]  # y_F in the world
+        along = float(y_f @ (self._rub_start_pos - finger.position))  # distance left along y_F
+        angle = rotation_about_x(self._rub_start_rot, finger.rotation)  # turned since the rub start
+        if lifting:
+            self._return_refs = TaskReferences(0.0, -cfg.v_lift, 0.0)
+            return
+        v_t = min(max(cfg.return_gain * along, -cfg.v_return), cfg.v_return)
+        self._return_refs = TaskReferences(v_t, 0.0, -cfg.return_gain * angle)
+        if abs(along) <= cfg.return_tolerance and abs(angle) <= 10 * cfg.return_tolerance:
+            self._enter(Stage.PRESS, t, finger, "back at the rub start",
+                        {"along": along, "angle": angle, "p_des": self._p_des})
 
     def _up(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
         if not f.contact:
@@ -276,7 +301,7 @@ class StageMachine:
 
     def _check_faults(self, t: float, f: TactileFeatures) -> None:
         cfg = self.config
-        if f.contact:
+        if f.contact and self.stage is not Stage.RETURN:  # leaving the page is Return's job
             self._touched, self._last_contact = True, t
         if f.p_s > cfg.p_max:
             self._to_fault(t, f"P_s above p_max={cfg.p_max}", {"p_s": f.p_s, "p_des": self._p_des})
@@ -306,6 +331,14 @@ class StageMachine:
         elif stage is Stage.RUB:
             a.begin_rub(t)
             self._v_t = cfg.v_t_rub
+            if self._rub_start_pos is None and finger is not None:  # where trial 1's rub began
+                self._rub_start_pos, self._rub_start_rot = finger.position, finger.rotation
+        elif stage is Stage.RETURN:
+            self._v_t, self._lifted_since = 0.0, math.nan
+            self._return_refs = TaskReferences(0.0, -cfg.v_lift, 0.0)  # first, lift off
+            self._touched = False  # leaving the page is the point: re-arm contact-loss on touch
+            self._press_pid.reset()
+            self._tilt_pid.reset()
         elif stage is Stage.UP:
             self._p_des, self._v_t = a.finish_rub(), cfg.v_t_up
             self._mu_ema = Ema(cfg.up_mu_tau)
