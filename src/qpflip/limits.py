@@ -106,6 +106,7 @@ class JointVelocityBox:
         self._x = np.zeros(2 * NQ)  # zeros, not empty: denormal garbage slows the first products
         self._slack = np.zeros(4 * NQ)
         self.conflict = np.zeros(NQ, dtype=bool)
+        self.any_conflict = False  # whether ``conflict`` has any True entry (read without numpy)
         # One matrix-vector product per cycle, on x = [q; qd_prev; 1], gives
         #   rows 0..11:  [qd_prev - a dt; qd_prev + a dt]   (then clipped to +-v_max: lb and ub)
         #   rows 12..35: slack, >= 0 everywhere iff every joint is far from its limits and
@@ -158,7 +159,9 @@ class JointVelocityBox:
         np.maximum(bounds, self._neg_v_max, out=bounds)
         np.minimum(bounds, self.v_max, out=bounds)
         if np.minimum.reduce(self._slack) >= 0.0:
-            self.conflict[:] = False
+            if self.any_conflict:
+                self.conflict[:] = False
+                self.any_conflict = False
             return self.lb, self.ub
         return self._compute_near_limits(q, qd_prev)
 
@@ -178,6 +181,7 @@ class JointVelocityBox:
         np.minimum(ub, p_hi, out=ub)
         lb[conflict] = point[conflict]
         ub[conflict] = point[conflict]
+        self.any_conflict = bool(conflict.any())
         return lb, ub
 
     def explain(self, q: np.ndarray, qd_prev: np.ndarray, qd: np.ndarray, lb: np.ndarray, ub: np.ndarray,

@@ -120,8 +120,10 @@ class QPServo:
         self._posture_scale = s.posture_weight * s.posture_gain / c
         self._posture_offset = -self._posture_scale * np.asarray(config.q_nominal, dtype=float)
         self._G = np.empty((NQ + 1, NQ + 1))
-        self._H = self._G[:NQ, :NQ]  # a view (solvers that need contiguous data copy it)
-        self._f = np.zeros(NQ)  # contiguous: some bindings read vectors as raw contiguous memory
+        self._H = self._G[:NQ, :NQ]  # views: the solver wrappers that need contiguous data copy them
+        self._f = self._G[:NQ, NQ]
+        self._no_conflict = np.zeros(NQ, dtype=bool)
+        self._no_conflict.setflags(write=False)
 
     def build(self, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> tuple[np.ndarray, np.ndarray]:
         """Cost ``(H, f)`` of the QP at ``q`` for Jacobian ``J`` and finite references (owned buffers).
@@ -138,7 +140,6 @@ class QPServo:
         np.multiply(q, self._posture_scale, out=self._posture_col)
         self._posture_col += self._posture_offset
         np.matmul(M.T, M, out=self._G)
-        np.copyto(self._f, self._G[:NQ, NQ])
         return self._H, self._f
 
     def step(self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences) -> tuple[np.ndarray, ServoDiagnostics]:
@@ -168,7 +169,7 @@ class QPServo:
         result = self.solver.solve(H, f, lb, ub)
         if result.ok:  # project onto the box: no solver tolerance can leak into a violation
             qd = np.maximum(result.x, lb)
-            if status == "ok" and self.box.conflict.any():
+            if status == "ok" and self.box.any_conflict:
                 status = "conflict"
         else:  # the box point closest to rest: the hardest allowed deceleration
             qd = np.maximum(0.0, lb)
@@ -177,6 +178,7 @@ class QPServo:
         step_time = (time.perf_counter_ns() - t0) * 1e-9
         diag = ServoDiagnostics(
             status, self.solver.name, result.solve_time, step_time, result.iterations,
-            self.box.conflict.copy(), J, refs, qd, q, qd_prev, lb.copy(), ub.copy(), self.box,
+            self.box.conflict.copy() if self.box.any_conflict else self._no_conflict,
+            J, refs, qd, q, qd_prev, lb.copy(), ub.copy(), self.box,
         )
         return qd, diag

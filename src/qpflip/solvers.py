@@ -39,7 +39,9 @@ class SolveResult:
 class BoxQPSolver(ABC):
     """A persistent solver for ``min 1/2 x'Hx + f'x, lb <= x <= ub`` of fixed size ``n``.
 
-    ``H`` may be a strided view; ``f``, ``lb`` and ``ub`` are contiguous.
+    ``H`` and ``f`` may be strided views (daqp reads them as they are; the other wrappers copy
+    them to contiguous arrays, since some bindings read vectors as raw contiguous memory);
+    ``lb`` and ``ub`` are contiguous.
     """
 
     name: str = ""
@@ -97,6 +99,7 @@ class OsqpSolver(BoxQPSolver):
 
     def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = time.perf_counter_ns()
+        f = np.ascontiguousarray(f)
         if self._ready:
             self._osqp.update(Px=H[self._px_index], q=f, l=lb, u=ub)
         else:
@@ -128,7 +131,7 @@ class ProxqpSolver(BoxQPSolver):
 
     def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = time.perf_counter_ns()
-        H = np.ascontiguousarray(H)
+        H, f = np.ascontiguousarray(H), np.ascontiguousarray(f)
         if self._ready:
             self._qp.update(H=H, g=f, l_box=lb, u_box=ub)
         else:
@@ -152,7 +155,7 @@ class QpsolversSolver(BoxQPSolver):
 
     def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = time.perf_counter_ns()
-        x = self._solve_qp(np.ascontiguousarray(H), f, lb=lb, ub=ub, solver=self.name)
+        x = self._solve_qp(np.ascontiguousarray(H), np.ascontiguousarray(f), lb=lb, ub=ub, solver=self.name)
         dt = (time.perf_counter_ns() - t0) * 1e-9
         ok = x is not None and bool(np.all(np.isfinite(x)))
         return SolveResult(x if ok else np.full(self.n, np.nan), ok, dt)
