@@ -290,3 +290,39 @@ def test_harness_is_deterministic_for_a_seed() -> None:
     a = PlanarLoop(BOOKS[1], cfg, seed=4).find_critical_force(p_des_0=1800.0)
     b = PlanarLoop(BOOKS[1], cfg, seed=4).find_critical_force(p_des_0=1800.0)
     assert a == b
+
+
+@pytest.mark.parametrize("n", [1, 7])
+def test_up_mu_has_a_local_minimum_while_the_pad_stays_on_the_lifted_page(n: int) -> None:
+    # Up (paper sec. III-D) on the model: after the rub has separated the page and mu has come
+    # back to 0, the pad presses at half the critical force and moves on tangentially at
+    # 3 mm/s, kept perpendicular by the P_dif loop. The page is a cantilever from the spine
+    # loaded by the pad and by its tail (half the weight of the lifted part, friction of the
+    # part on the block). As the pad turns with the page, mu = T / N falls, passes a local
+    # minimum and rises again -- from the elastica's force balance, no timer, no stage flag.
+    book = BOOKS[n]
+    loop = PlanarLoop(book)
+    p1 = 1.3 * counts(critical_press_force(book))
+    loop.rub_trial(p1)
+    for _ in range(2000):
+        loop.cycle("rub", p1, loop.config.v_rub)
+        if loop.contact.separated and abs(loop.contact.mu) <= loop.config.mu_eps:
+            break
+    assert loop.contact.separated and abs(loop.contact.mu) <= loop.config.mu_eps
+    up = loop.hold(0.5 * counts(critical_press_force(book)), 8.0, v_t=0.003, stage="up")
+    n_on = next((i for i, s in enumerate(up) if not s.contact.contact), len(up))
+    dt = loop.config.dt
+    assert n_on * dt >= 2.0  # the pad stays on the page
+    on = up[:n_on]
+    assert all(s.contact.separated and s.contact.support_reaction == 0.0 for s in on)
+    settled = on[: n_on - round(0.5 / dt)]  # the last 0.5 s: the page curls over the spine
+    assert max(abs(s.contact.relative_tilt) for s in settled) < math.radians(2.0)  # perpendicular
+    mu = np.array([s.contact.mu for s in on])
+    i = int(np.argmin(mu))
+    assert 0.5 <= i * dt and i < len(mu) - round(0.5 / dt)  # interior, not at either end
+    assert mu[i] < mu[0] - 0.05 and mu[i:].max() > mu[i] + 0.03  # falls, then rises
+    # what the taxels show (0.1 s moving average) has the same minimum
+    k = round(0.1 / dt)
+    seen = np.convolve([s.mu for s in on], np.ones(k) / k, mode="valid")
+    j = int(np.argmin(seen))
+    assert abs(j + k // 2 - i) * dt < 0.5 and seen[j:].max() > seen[j] + 0.02

@@ -38,6 +38,8 @@ class PageState:
     alpha: float = 0.0  # lifted: F s^2 / B
     phi_t: float = 0.5 * math.pi  # lifted: angle force -> tip tangent [rad]
     theta_t: float = 0.0  # lifted: tip tangent angle [rad]
+    f_tail: float = 0.0  # lifted: block friction on the tail's lying part, along +y_W [N]
+    y_edge: float = math.nan  # lifted: y of the free edge (tail on the block) last step [m]
 
 
 class PagePhysics:
