@@ -115,6 +115,7 @@ def _print_episode(episode, paths) -> None:
     print(f"  stages: {' -> '.join(s['stages_reached'])}; rub trials: {s.get('rub_trials')}")
     print(f"  1P_des found: {s.get('p_des_1')} counts (paper: {s['paper_p_des_1']}, "
           f"error {100 * s['p_des_1_error']:+.1f} %); 3P_des: {s.get('p_des_3')}")
+    print(f"  P_des when rubbing turned effective: {s['p_des_effective']} ({100 * s['p_des_effective_error']:+.1f} %)")
     print(f"  joint-limit violations: {s['joint_limit_violations']}; max P_s {s['max_p_s']:.0f} (P_max {s['p_max']:.0f})")
     print(f"  {s['duration_s']:.1f} s simulated in {s['wall_time_s']:.1f} s ({s['real_time_factor']:.0f}x real time)")
     print("  files: " + ", ".join(str(p) for p in paths.values()))
@@ -138,20 +139,23 @@ def _cmd_table1(args: argparse.Namespace) -> int:
     from .timing import markdown_table
 
     out = check_output_dir(args.out)
-    rows, csv_rows = [], [["book", "stiffness", "paper_p_des_1", "found_p_des_1", "error_pct", "rub_trials",
-                          "stages", "joint_limit_violations", "pass"]]
+    rows, csv_rows = [], [["book", "stiffness", "paper_p_des_1", "found_p_des_1", "error_pct",
+                          "p_des_effective", "effective_error_pct", "rub_trials", "stages",
+                          "joint_limit_violations", "pass"]]
     for n, book in BOOKS.items():
         episode, _ = _sim_episode(book, out, book.name, args.duration, args.seed, f"book {n}/7")
         s = episode.summary
         err = 100 * s["p_des_1_error"]
         ok = bool(s["table1_pass"]) and s["joint_limit_violations"] == 0
+        stages = " -> ".join(dict.fromkeys(x for x in s["stages_reached"] if x != "stopping"))
         cells = [book.name, book.stiffness_class, f"{s['paper_p_des_1']:.0f}", f"{s['p_des_1']:.0f}",
-                 f"{err:+.1f}", str(s.get("rub_trials")), " -> ".join(x for x in s["stages_reached"] if x != "stopping"),
-                 str(s["joint_limit_violations"]), "pass" if ok else "FAIL"]
+                 f"{err:+.1f}", f"{s['p_des_effective']:.0f}", f"{100 * s['p_des_effective_error']:+.1f}",
+                 str(s.get("rub_trials")), stages, str(s["joint_limit_violations"]), "pass" if ok else "FAIL"]
         rows.append(cells)
         csv_rows.append(cells)
-    header = ["book", "stiffness", "paper 1P_des", "found 1P_des", "error %", "rub trials", "stages",
-              "limit violations", f"within +-{100 * TABLE1_TOLERANCE:.0f} %"]
+    header = ["book", "stiffness", "paper 1P_des", "found 1P_des (end of Rub)", "error %",
+              "P_des when rubbing turned effective", "error %", "rub trials", "stages", "limit violations",
+              f"1P_des within +-{100 * TABLE1_TOLERANCE:.0f} %"]
     table = markdown_table(header, rows)
     (out / "table1.md").write_text("# Table I in simulation\n\n" + table + "\n")
     import csv

@@ -67,12 +67,15 @@ def summarize(book: Book, result: EpisodeResult, config: RobotConfig, stage_conf
         "p_max": stage_config.p_max,
         "real_time_factor": result.duration / result.wall_time if result.wall_time > 0 else math.nan,
     })
+    effective = [e["values"].get("p_des") for e in log.events if e["kind"] == "effective"]
+    s["p_des_effective"] = effective[0] if effective else math.nan  # P_des when rubbing turned effective
     paper = s["paper_p_des_1"]
     if paper and math.isfinite(p1):
         s["p_des_1_error"] = (p1 - paper) / paper
         s["table1_pass"] = abs(s["p_des_1_error"]) <= TABLE1_TOLERANCE
     else:
         s["p_des_1_error"], s["table1_pass"] = math.nan, False
+    s["p_des_effective_error"] = (s["p_des_effective"] - paper) / paper if paper else math.nan
     return s
 
 
