@@ -42,3 +42,28 @@ def test_bench_runs_as_a_command(tmp_path):
     assert result.returncode == 0, result.stderr
     text = out.read_text()
     assert "daqp: whole step" in text and "floor: bare daqp.solve" in text
+
+
+def test_sim_refuses_an_unknown_book_and_an_unwritable_folder(tmp_path, capsys):
+    assert main(["sim", "--book", "9", "--out", str(tmp_path)]) == 2
+    assert "unknown book '9'" in capsys.readouterr().err
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["sim", "--book", "1", "--out", str(blocker / "x")]) == 2
+    assert "not writable" in capsys.readouterr().err
+
+
+def test_sim_writes_log_summary_events_and_figure(tmp_path, capsys):
+    import json
+
+    main(["sim", "--book", "1", "--out", str(tmp_path), "--duration", "6"])
+    out = capsys.readouterr().out
+    assert "joint-limit violations: 0" in out
+    for name in ("book1.csv", "book1_events.json", "book1_summary.json", "book1.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    summary = json.loads((tmp_path / "book1_summary.json").read_text())
+    assert summary["book"] == "book1" and summary["joint_limit_violations"] == 0
+    header = (tmp_path / "book1.csv").read_text().splitlines()[0].split(",")
+    for column in ("t", "q0", "qd_cmd5", "stage", "p_s", "p_dif", "t_s", "mu", "p_des", "alpha",
+                   "delta_alpha", "v_t", "solve_us", "binding", "events"):
+        assert column in header
