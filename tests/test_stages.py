@@ -49,6 +49,8 @@ CFG = StageConfig(
     v_t_rub=0.005, v_t_up=0.005, press_settle_time=0.1, shape_duration=0.2,
     press_timeout=2.0, rub_timeout=2.0, up_timeout=3.0, tilt_gains=TILT,
     return_to_start=False,  # the paper's literal restart (Return has its own test below)
+    # a press loop that stays unsaturated on this scripted plant (the default is tuned for the sim)
+    press_gains=PIDGains(kp=2e-6, ki=2e-6, out_min=-0.005, out_max=0.005, d_tau=0.02),
 )
 
 

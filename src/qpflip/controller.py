@@ -169,7 +169,8 @@ class Controller:
             pose = self.servo.robot.finger_pose(obs.q)
         in_shape = self.stages.stage == Stage.SHAPE
         trip = self.guard.check(obs.t, obs, features.p_s if features else None,
-                                pose.translation if pose is not None else None, camera_needed=in_shape)
+                                pose.translation if pose is not None else None,
+                                camera_needed=in_shape and self.shape_sensor is not None)
         if trip is not None:
             self._log(obs, features, pose, None, *self._stop_step(obs))
             return "tripped", trip.reason

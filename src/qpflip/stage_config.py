@@ -22,8 +22,10 @@ from .tasks import TaskReferences
 
 
 def _press_gains() -> PIDGains:
-    # V_v = PID(P_des - P_s), eq. (5): 1000 counts of error -> 2 mm/s, capped at 5 mm/s.
-    return PIDGains(kp=2e-6, ki=2e-6, kd=0.0, out_min=-0.005, out_max=0.005, d_tau=0.02)
+    # V_v = PID(P_des - P_s), eq. (5): 1000 counts of error -> 16 mm/s, capped at 5 mm/s. On the
+    # simulated pad (~1.5e7 counts per m of travel) kp closes ~20 % of the error per 8 ms cycle:
+    # the force must hold while the hump grows and the page turns, or the pad slips off it.
+    return PIDGains(kp=1.6e-5, ki=4e-6, kd=0.0, out_min=-0.005, out_max=0.005, d_tau=0.02)
 
 
 def _tilt_gains() -> PIDGains:
