@@ -96,13 +96,17 @@ def _progress(label: str):
     return update, lambda: bar(last[0], last[0])
 
 
-def _sim_episode(book, out: Path, stem: str, duration: float, seed: int, label: str):
+def _sim_episode(book, out: Path, stem: str, duration: float, seed: int, label: str, p_des_0: float | None = None):
+    from dataclasses import replace
+
     from .backends.sim import SimConfig
     from .controller import ControllerConfig
     from .episodes import run_sim_episode, write_episode
+    from .stage_config import StageConfig
 
+    stage_config = StageConfig() if p_des_0 is None else replace(StageConfig(), p_des_0=p_des_0)
     update, finish = _progress(label)
-    episode = run_sim_episode(book, sim_config=SimConfig(seed=seed),
+    episode = run_sim_episode(book, sim_config=SimConfig(seed=seed), stage_config=stage_config,
                               controller_config=ControllerConfig(max_duration=duration), progress=update)
     finish()
     paths = write_episode(episode, out, stem)
@@ -127,7 +131,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
     book = get_book(args.book)  # unknown book -> error before any work
     out = check_output_dir(args.out)
-    episode, paths = _sim_episode(book, out, f"{book.name}", args.duration, args.seed, book.name)
+    episode, paths = _sim_episode(book, out, f"{book.name}", args.duration, args.seed, book.name, args.p_des_0)
     _print_episode(episode, paths)
     return 0 if episode.summary["joint_limit_violations"] == 0 else 1
 
@@ -221,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, default=Path("runs/sim"), help="output folder (default runs/sim)")
     sim.add_argument("--duration", type=float, default=120.0, help="longest simulated time [s] (default 120)")
     sim.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sim.add_argument("--p-des-0", type=float, default=None, help="initial press force 0P_des [counts] (default 1000)")
     sim.set_defaults(func=_cmd_sim)
 
     table1 = sub.add_parser("table1", help="the paper's Table I in simulation: all seven books",

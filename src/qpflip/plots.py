@@ -61,8 +61,9 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
         if y2 is not None:
             _twin(ax, t, y2, label2, "tab:red")
     axes[-1].set_xlabel("t [s]")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[s]) for s in ("press", "rub", "up", "shape")]
-    axes[0].legend(handles, ["Press", "Rub", "Up", "Shape"], loc="upper left", ncol=4, fontsize=8)
+    names = ("press", "rub", "return", "up", "shape")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[s]) for s in names]
+    axes[0].legend(handles, [n.capitalize() for n in names], loc="upper left", ncol=5, fontsize=8)
     fig.suptitle(title or "Press, Rub, Up (paper Fig. 4.2 analogue)")
     fig.tight_layout()
     path = Path(path)
