@@ -173,11 +173,16 @@ def _cmd_table1(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .log import check_output_dir
+    from .sim.books import get_book
 
+    get_book(args.book)
     out = check_output_dir(args.out)
-    episode, paths = _sim_episode(args.book, out, "demo", args.duration, args.seed, "demo")
+    episode, paths = _sim_episode(args.book, out, "demo", args.duration, args.seed, "demo", args.p_des_0)
     _print_episode(episode, paths)
-    return 0 if episode.summary["joint_limit_violations"] == 0 and episode.result.outcome == "done" else 1
+    s = episode.summary
+    safe = s["joint_limit_violations"] == 0 and s["max_p_s"] <= s["p_max"]
+    print("safe run: zero joint-limit violations, P_s within P_max" if safe else "UNSAFE run")
+    return 0 if safe else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -210,9 +215,13 @@ def build_parser() -> argparse.ArgumentParser:
     safety.set_defaults(func=_cmd_safety)
 
     demo = sub.add_parser("demo", help="the main job: one simulated book through all four stages",
-                          description="Simulate one book (default: book 1) through Press, Rub, Up and Shape "
-                                      "Control; writes the log, summary and figure.")
+                          description="Simulate book 1 pressing from 0P_des = 2840 counts through Press, Rub, "
+                                      "Up and Shape Control (held); writes the log, summary and figure. "
+                                      "Exit 0 when the run was safe.")
     demo.add_argument("--book", default="1", help="book 1..7 (default 1)")
+    demo.add_argument("--p-des-0", type=float, default=2840.0,
+                      help="initial press force 0P_des [counts] (default 2840; the adaptive search from 1000 "
+                           "is 'qpflip sim')")
     demo.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
     demo.add_argument("--duration", type=float, default=120.0, help="longest simulated time [s] (default 120)")
     demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
