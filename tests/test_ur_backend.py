@@ -95,6 +95,26 @@ def test_p_controller_tracks_a_joint_target(fake: Callable[..., FakeUR], version
         "speed_stop") < kinds.index("stop_script")
 
 
+@pytest.mark.parametrize("version, period", [(CB3, 0.008), (E_SERIES, 0.002)])
+def test_each_cycle_reads_a_new_data_package(fake: Callable[..., FakeUR], version: tuple,
+                                             period: float) -> None:
+    """1 s of cycles: no package is read twice (a PC-timed loop repeated 5-15 % of them)."""
+    fake(version=version)
+    with URBackend(URConfig(host=HOST)) as backend:
+        result = run_loop(backend, lambda obs: np.zeros(6), duration=1.0)
+    assert result.ok, result.reason
+    steps = np.diff(result.arrays()["t"])
+    assert result.cycles == round(1.0 / period)
+    assert int(np.sum(steps <= 0.0)) == 0, "a data package was read twice"
+    # Skipped packages are not the loop's: ur_rtde keeps only the newest of two buffered
+    # packages, and the fake streams in late bursts when the host is loaded (0-20 a second at
+    # 500 Hz here, and some even for a bare timestamp poller). The bound only catches a loop
+    # that falls behind the stream for good.
+    skipped = int(np.sum(np.round(steps / period) - 1))
+    assert skipped <= 0.2 * result.cycles, f"{skipped} packages skipped"
+    assert backend.torn_reads == 0
+
+
 def test_servoj_mode_clamps_targets_to_the_joint_box(fake: Callable[..., FakeUR]) -> None:
     controller = fake(version=E_SERIES)
     q_max = tuple(Q0 + 0.05)

@@ -1,9 +1,18 @@
 """The UR5 backend on ur_rtde 1.6.5 (``pip install qpflip[hardware]``).
 
-One cycle: :meth:`URBackend.read` waits for the end of the previous period (``waitPeriod``),
-opens the next (``initPeriod``), reads the joint state and polls robot mode, safety mode,
-protective stop, program state, speed scaling and data freshness; :meth:`URBackend.command`
-kicks the watchdog and sends ``speedJ(qd, a, period)`` (or a clamped ``servoJ``).
+One cycle: :meth:`URBackend.read` sleeps (``waitPeriod``) until shortly before the next RTDE
+data package is due, polls ``getTimestamp()`` until that package is there, reads the joint state
+from it and polls robot mode, safety mode, protective stop, program state, speed scaling and data
+freshness; :meth:`URBackend.command` kicks the watchdog and sends ``speedJ(qd, a, period)`` (or a
+clamped ``servoJ``).
+
+Pacing. The loop is paced by the controller's data stream, not by the PC clock: a loop timed
+only by ``initPeriod``/``waitPeriod`` drifts in phase against the stream and, on 5-15 % of the
+cycles, reads the package it read the cycle before (and misses one later). So each period is
+anchored at the moment the last new package was seen, the sleep ends ``_WAKE_EARLY`` (0.3 ms)
+before the next one is due, and the rest is a poll with short sleeps (``_POLL_SLEEP``: the GIL
+is released, so the XELA reader thread keeps running). ``read()`` never returns
+the same package twice: no new package within ``stale_timeout`` is a :class:`StaleDataError`.
 
 Any fault stops the robot *before* the typed :class:`RobotFault` is raised, so a controller only
 has to catch :class:`~qpflip.errors.BackendError` and leave. The stop is ``speedStop`` then, on
@@ -20,7 +29,8 @@ import threading
 import time
 from collections import deque
 from contextlib import contextmanager
-from typing import Any, Callable, Iterator
+from datetime import timedelta
+from typing import Any, Callable, Iterator, NoReturn
 
 import numpy as np
 
@@ -38,6 +48,16 @@ log = logging.getLogger(__name__)
 RECEIVE_VARIABLES = ["timestamp", "actual_q", "actual_qd", "robot_mode", "safety_mode",
                      "runtime_state", "safety_status_bits", "robot_status_bits", "speed_scaling",
                      "target_speed_fraction"]
+
+#: read() wakes this long [s] before the next data package is due, then polls. It covers the
+#: packages' arrival jitter (a package that comes earlier is only seen at the wake-up). Kept
+#: short: ur_rtde's waitPeriod busy-waits its last few ms (releasing the GIL), so every
+#: 0.1 ms taken from it is polled instead (at 125 Hz, 0.3 ms costs ~5 % of a core, 2 ms ~30 %).
+_WAKE_EARLY = 0.3e-3
+#: Sleep between two timestamp polls [s] (Linux rounds 50 us up to about 60-150 us).
+_POLL_SLEEP = 50e-6
+#: Attempts at reading timestamp, q, qd and the timestamp again from one package.
+_CONSISTENT_READ_ATTEMPTS = 3
 
 TactileSource = Callable[[], TactileFrame | None]
 CameraSource = Callable[[], tuple[np.ndarray, float] | None]
@@ -84,6 +104,8 @@ class URBackend:
         self._status: URStatus | None = None
         self._q: np.ndarray | None = None
         self._last_t, self._last_change = -1.0, time.monotonic()
+        self._obs_t: float | None = None  # timestamp of the package read() last returned
+        self.torn_reads = 0  # reads whose package changed under all attempts (diagnostics)
         self._speed_scaling_logged = -1.0
         self.dry_commands: deque[tuple[float, np.ndarray]] = deque(maxlen=10_000)
         self.version: ControllerVersion = probe_controller(
@@ -151,23 +173,39 @@ class URBackend:
         return self._fault
 
     def read(self) -> Observation:
-        """Finish the current period, start the next, return the state; RobotFault on a fault."""
+        """Wait for the next data package, return its state; RobotFault on a fault.
+
+        The returned ``t``, ``q`` and ``qd`` come from one package, and never from the package
+        the previous call returned (see the module docstring, *Pacing*).
+        """
         self._check_usable()
         # No local may hold a ur_rtde object: a fault's traceback would keep it (and its
         # sockets) alive after close().
         if self._cycle is not None:
-            self._timer().waitPeriod(self._cycle)
-        self._cycle = self._timer().initPeriod()
-        status, fault = self._diagnose()
-        try:
-            q, qd = self._rtde_r.getActualQ(), self._rtde_r.getActualQd()
-        except RuntimeError as e:
-            fault = fault or ConnectionLostError(f"reading the joint state failed: {e}")
-        if fault is not None or status is None:
+            early = timedelta(seconds=min(_WAKE_EARLY, 0.25 * self.period))
+            self._timer().waitPeriod(self._cycle - early)
+        fresh = self._wait_new_package()
+        self._cycle = self._timer().initPeriod()  # anchor the next period on this package
+        state: tuple[float, Any, Any] | None = None
+        fault: RobotFault | None = None
+        if fresh:
+            try:
+                state = self._read_joint_state()
+            except RuntimeError as e:
+                fault = ConnectionLostError(f"reading the joint state failed: {e}")
+        status, status_fault = self._diagnose()
+        fault = fault or status_fault
+        if fault is None and not fresh:
+            fault = StaleDataError(
+                f"no new data package within {self.config.stale_timeout:g} s (controller "
+                f"timestamp stuck at {self._obs_t:.3f} s: data frozen)", status)
+        if fault is not None or status is None or state is None:
             self._fail(fault or ConnectionLostError("no status"))
+        t, q, qd = state
+        self._obs_t = t
         self._q = np.asarray(q, dtype=float)
         image = self._camera() if self._camera is not None else None
-        return Observation(t=status.t, q=np.array(q, dtype=float), qd=np.asarray(qd, dtype=float),
+        return Observation(t=t, q=np.array(q, dtype=float), qd=np.asarray(qd, dtype=float),
                            tactile=self._tactile() if self._tactile is not None else None,
                            image=None if image is None else image[0],
                            image_t=None if image is None else image[1])
@@ -247,6 +285,51 @@ class URBackend:
         if self._fault is not None:
             raise self._fault
 
+    def _wait_new_package(self) -> bool:
+        """Poll the timestamp until a package newer than the last returned one is there.
+
+        False when none came within ``stale_timeout`` of the last change seen, or the link is
+        down (the caller diagnoses which); link errors are left to the caller too.
+        """
+        r = self._rtde_r
+        if self._obs_t is None:
+            return True  # first read: the current package is new to the caller
+        try:
+            while True:
+                t = r.getTimestamp()
+                now = time.monotonic()
+                if t != self._obs_t:  # a new package (timestamps only grow)
+                    if t != self._last_t:
+                        self._last_t, self._last_change = t, now
+                    return True
+                if now - self._last_change > self.config.stale_timeout or not r.isConnected():
+                    return False
+                time.sleep(_POLL_SLEEP)
+        except RuntimeError:
+            return False
+
+    def _read_joint_state(self) -> tuple[float, Any, Any]:
+        """Timestamp, actual q and qd of one package.
+
+        ur_rtde 1.6.5 writes a whole received package under one lock (RTDE::receiveData) and
+        each getter takes that lock, so one getter never sees half a package. Two getters can
+        straddle an update, so the timestamp is read before and after q and qd, and the read
+        is retried if it moved.
+        """
+        r = self._rtde_r
+        for _ in range(_CONSISTENT_READ_ATTEMPTS):
+            t = r.getTimestamp()
+            q, qd = r.getActualQ(), r.getActualQd()
+            t_after = r.getTimestamp()
+            if t_after == t:
+                return t, q, qd
+        # Packages 2-8 ms apart changed under each of a few microsecond-long reads: keep the
+        # last one, stamped with the later time (q is at most one package older than t says).
+        self.torn_reads += 1
+        log.warning("joint state read across a package update %d times in a row",
+                    _CONSISTENT_READ_ATTEMPTS)
+        return t_after, q, qd
+
     def _timer(self) -> Any:
         return self._rtde_c if self._rtde_c is not None else self._rtde_r
 
@@ -289,7 +372,7 @@ class URBackend:
             return None, ConnectionLostError(f"reading the robot status failed: {e}")
         return status, classify(status, program_expected=self._rtde_c is not None)
 
-    def _fail(self, fault: RobotFault) -> None:
+    def _fail(self, fault: RobotFault) -> NoReturn:
         """Latch the fault, stop the robot, raise."""
         self._fault = fault
         log.error("fault: %s", fault.reason)

@@ -15,24 +15,36 @@ _UR5_Q_LIMIT = 2 * math.pi
 class URConfig:
     """How to drive the real UR5.
 
+    On the rig, build it with :func:`~.ur_from_robot.ur_config_from_robot`: the robot file is
+    then the single source of ``q_min``/``q_max``, ``qd_limit``, ``acceleration`` and
+    ``stop_deceleration``. The defaults below serve a ``URConfig`` built by hand (tests); they
+    do not describe the rig.
+
     Attributes:
         host: Controller IP address.
         dry_run: Read the robot and log the commands it would send; send none (no control
             script is uploaded).
         mode: "speedj" (joint velocity) or "servoj" (joint target q + qd * period, clamped).
-        acceleration: speedJ acceleration [rad/s^2]; >= the servo's own acceleration limit so
-            the arm follows the commanded profile.
-        stop_deceleration: speedStop / servoStop deceleration [rad/s^2].
-        qd_limit: A command above this speed [rad/s] is refused as a fault (last-line guard
-            behind the QP's own caps): one value for all joints, or six. Keep it above
-            ``velocity_max`` of ``robots/ur5.toml``.
-        q_min, q_max: Joint box [rad] the servoJ targets are clamped to.
+        acceleration: speedJ acceleration [rad/s^2] (of the leading axis); >= the servo's own
+            acceleration limits so the arm follows the commanded profile
+            (``ur_config_from_robot``: the largest ``acceleration_max``).
+        stop_deceleration: speedStop / servoStop deceleration [rad/s^2] of the leading axis
+            (``ur_config_from_robot``: the smallest ``acceleration_max``).
+        qd_limit: A command strictly above this speed [rad/s] is refused as a fault (last-line
+            guard behind the QP's own caps); a command equal to it is sent. One value for all
+            joints, or six. ``ur_config_from_robot`` sets it *equal* to the robot file's
+            ``velocity_max``, joint by joint: the servo never commands more, so anything above
+            is a bug upstream. Setting it lower than ``velocity_max`` makes the servo's faster
+            commands faults; lower ``velocity_max`` to run slower.
+        q_min, q_max: Joint box [rad] the servoJ targets are clamped to
+            (``ur_config_from_robot``: the robot file's limits inside ``position_margin``).
         servo_lookahead: servoJ lookahead time [s], in [0.03, 0.2].
         servo_gain: servoJ gain, in [100, 2000].
         watchdog_min_frequency: The controller stops the program when no command arrives for
             1 / this [Hz].
         connect_timeout: Bound on each connection step of the pre-connection probe [s].
-        stale_timeout: Fault when the controller timestamp has not advanced for this long [s].
+        stale_timeout: Fault when no new data package (the controller timestamp has not
+            advanced) came for this long [s]; also the bound on each read's wait for one.
         stop_timeout: Bound on a blocking speedStop / stopScript [s].
     """
 
