@@ -63,7 +63,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     robot = load_robot_config(args.config)
     out = check_output_dir(args.out)
     clock = OffsetClock()
-    xela_url = args.xela or f"ws://{args.robot_host_for_xela or args.robot}:5000"
+    xela_url = args.xela  # the XELA server runs on this PC, not on the robot
     with XelaClient(xela_url, clock=clock) as xela:
         ur_config = ur_config_from_robot(robot, args.robot, dry_run=args.dry_run, mode=args.mode)
         with URBackend(ur_config, tactile=xela.latest) as backend:
@@ -250,14 +250,16 @@ def build_parser() -> argparse.ArgumentParser:
                                      "websocket for the pad. See docs/hardware.md first.")
     run.add_argument("--config", default=None, help="robot file (default: robots/ur5.toml)")
     run.add_argument("--robot", required=True, metavar="HOST", help="UR controller address")
-    run.add_argument("--xela", default=None, metavar="URL", help="XELA server (default ws://HOST:5000)")
+    run.add_argument("--xela", default="ws://127.0.0.1:5000", metavar="URL",
+                     help="XELA server on this PC (default ws://127.0.0.1:5000; pass its LAN address if it "
+                          "listens only there)")
     run.add_argument("--dry-run", action="store_true", help="read the robot and sensors, log the commands, send none")
     run.add_argument("--mode", choices=("speedj", "servoj"), default="speedj", help="UR command (default speedj)")
     run.add_argument("--duration", type=float, default=120.0, help="longest run [s] (default 120)")
     run.add_argument("--latency-cycles", type=int, default=2,
                      help="commands not yet visible in the measured joints (default 2; see docs/hardware.md)")
     run.add_argument("--out", type=Path, default=Path("runs/rig"), help="output folder (default runs/rig)")
-    run.set_defaults(func=_cmd_run, robot_host_for_xela=None)
+    run.set_defaults(func=_cmd_run)
     return parser
 
 

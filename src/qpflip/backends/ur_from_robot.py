@@ -20,8 +20,11 @@ URConfig field         from the robot file
 
 Caveat on the stop: speedStop brakes all joints to rest in the same time, so a slow joint
 close to its limit brakes more gently than the servo's braking bound assumes (it travels
-``|v_i| max|v| / (2 stop_deceleration)``). Like the 2-3 periods of latency between a command and
-the streamed state, this is absorbed by ``position_margin``, not by the QP.
+``|v_i| max|v| / (2 stop_deceleration)``). The controller therefore brings the arm to rest
+through the QP with zero references before it calls ``stop()`` (only a robot fault skips that;
+then ``position_margin`` absorbs it). The 2-3 periods of latency between a command and the
+streamed state are compensated in the controller (``ControllerConfig.latency_cycles``: the
+servo is given the predicted joint state).
 
 The control period is not part of ``URConfig``: the backend reads it from the controller
 version (``URBackend.period``); build the servo with ``robot.with_period(backend.period)``.
