@@ -62,7 +62,15 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
     t, dt_dn = _tangential(ph, st, pose, n, phi_p)
     hump = _hump(ph, st)
     m_h, p_h = (hump.moment, hump.force) if st.d > _EPS else (0.0, 0.0)
-    phi = _tilt(ph, st, pose, n, _vertical(n, t, phi_p), m_h, p_h)
+    normal_at = None
+    if st.d > _EPS:
+        # A turning segment presses its raised heel into the rubber: at the given pad pose N
+        # grows with the tilt. Holding N at its last value would bound the rubber's moment by
+        # N a/2 and report a spurious tipping (docs sec. 4.3). Solve with N(phi), V(phi).
+        def normal_at(x: float) -> tuple[float, float]:
+            nx = _normal(ph, x, pose, phi_p, n)[0]
+            return nx, _vertical(nx, t, phi_p)
+    phi = _tilt(ph, st, pose, n, _vertical(n, t, phi_p), m_h, p_h, normal_at)
     if phi is not None:
         n2, u_b = _normal(ph, phi, pose, phi_p, n)
         if n2 > 0.0:
@@ -145,7 +153,7 @@ def _tangential(ph: PagePhysics, st: PageState, pose: PadPose, n: float,
 
 
 def _tilt(ph: PagePhysics, st: PageState, pose: PadPose, n: float, v: float,
-          m_hump: float, p_hump: float) -> float | None:
+          m_hump: float, p_hump: float, normal_at=None) -> float | None:
     """Heel-up tilt phi of the page segment from its moment balance about the pad centre:
 
         M_hump + P (a/2) sin(phi) + M_block(phi) - M_rubber(phi) = 0,
@@ -153,14 +161,17 @@ def _tilt(ph: PagePhysics, st: PageState, pose: PadPose, n: float, v: float,
     the hump's end moment and its thrust P at the raised heel tipping the segment, the block
     (under it) and the rubber (above it) resisting. Decreasing in phi once the block has
     lifted off at the heel; bracketed secant from the last phi. None when no phi in
-    [-1.3, 1.3] rad balances it (the segment tips over its toe).
+    [-1.3, 1.3] rad balances it (the segment tips over its toe). ``normal_at(phi)``, when
+    given, returns (N, V) at the tilt phi for the fixed pad pose (the rubber's force follows
+    the tilt); otherwise N and V are held at ``n``, ``v``.
     """
     a, kb_s, kb_r = ph.a, ph.kb_block, ph.kb_pad
     lever = 0.5 * a * p_hump
 
     def g(phi: float) -> float:
-        return (m_hump + lever * math.sin(phi) + winkler.moment(v, -phi, a, kb_s)
-                - winkler.moment(n, math.sin(pose.theta + phi), a, kb_r))
+        nn, vv = (n, v) if normal_at is None else normal_at(phi)
+        return (m_hump + lever * math.sin(phi) + winkler.moment(vv, -phi, a, kb_s)
+                - winkler.moment(nn, math.sin(pose.theta + phi), a, kb_r))
 
     lo, hi = -1.3, 1.3
     tol = 1e-9 * max(m_hump, v * a, n * a, 1e-12)
