@@ -48,19 +48,9 @@ def p_controller(target: np.ndarray, gain: float = 3.0, qd_max: float = 0.5,
 
 
 @pytest.fixture
-def fake() -> Iterator[Callable[..., FakeUR]]:
-    """Start fake controllers on demand; every one is ended and checked gone afterwards."""
-    started: list[FakeUR] = []
-
-    def start(**kw: object) -> FakeUR:
-        f = FakeUR(FakeURConfig(max_lifetime=30.0, **kw)).start()  # type: ignore[arg-type]
-        started.append(f)
-        return f
-
-    yield start
-    for f in started:
-        f.close()
-        assert f.returncode is not None, "fake controller process left behind"
+def fake(fake_ur) -> Callable[..., FakeUR]:
+    """Start fake controllers on demand (keyword options of FakeURConfig); ended afterwards."""
+    return lambda **kw: fake_ur(FakeURConfig(max_lifetime=30.0, **kw))  # type: ignore[arg-type]
 
 
 def _messages(caplog: pytest.LogCaptureFixture) -> list[str]:

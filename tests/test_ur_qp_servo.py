@@ -54,19 +54,9 @@ LIMIT_DRIVE = TaskReferences(omega_x=1.0)  # 20x nominal: drives wrist 1 into it
 
 
 @pytest.fixture
-def fake() -> Iterator[Callable[..., FakeUR]]:
+def fake(fake_ur) -> Callable[..., FakeUR]:
     """Start fake controllers on demand; every one is ended and checked gone afterwards."""
-    started: list[FakeUR] = []
-
-    def start(config: FakeURConfig) -> FakeUR:
-        f = FakeUR(config).start()
-        started.append(f)
-        return f
-
-    yield start
-    for f in started:
-        f.close()
-        assert f.returncode is not None, "fake controller process left behind"
+    return fake_ur
 
 
 def fake_config_for(robot: RobotConfig, version: tuple[int, ...]) -> FakeURConfig:

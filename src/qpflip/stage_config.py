@@ -32,7 +32,9 @@ def _tilt_gains() -> PIDGains:
     # omega_x = +PID(P_dif), eq. (3)-(4): 1000 counts of imbalance -> 0.02 rad/s, capped at 0.2.
     # The simulated pad gives ~94000 counts of P_dif per rad of misalignment: 5e-4 closes the
     # loop with a ~20 ms time constant (94000 * 5e-4 = 47 /s), inside 125 Hz (unstable above ~1e-3).
-    return PIDGains(kp=5e-4, ki=0.0, kd=0.0, out_min=-0.2, out_max=0.2, d_tau=0.02, reverse=True)
+    # Clamp at 1 rad/s: the page under the pad turns up to ~0.5 rad/s near separation, and a
+    # finger that falls behind it loses the pad's grip (0.2 rad/s did, for the stiffer books).
+    return PIDGains(kp=5e-4, ki=0.0, kd=0.0, out_min=-1.0, out_max=1.0, d_tau=0.02, reverse=True)
 
 
 @dataclass(frozen=True)
