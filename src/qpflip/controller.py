@@ -25,7 +25,7 @@ from .adaptive import FingerPose
 from .backends.base import Backend, Observation
 from .errors import BackendError, ConfigError, NonFiniteInputError, QpflipError, SensorError
 from .log import EpisodeLog
-from .safety import SafetyConfig, SafetyGuard
+from .safety import SafetyConfig, SafetyGuard, Trip
 from .servo import QPServo
 from .stages import Stage, StageMachine
 from .tactile import TactileConfig, TactileFrame, TactileProcessor, tare
@@ -163,7 +163,7 @@ class Controller:
         try:
             features = processor.features(obs.tactile) if obs.tactile is not None else None
         except NonFiniteInputError as exc:
-            self.guard.trip = self.guard.trip or _trip(obs.t, f"tactile frame not finite: {exc}")
+            self.guard.trip = self.guard.trip or Trip(obs.t, f"tactile frame not finite: {exc}")
         pose = None
         if math.isfinite(float(obs.q @ obs.q)):
             pose = self.servo.robot.finger_pose(obs.q)
@@ -267,9 +267,3 @@ class Controller:
             row.update(solve_us=diag.solve_time * 1e6, step_us=diag.step_time * 1e6, servo_status=diag.status,
                        binding=";".join(f"{i}:{b}" for i, b in enumerate(binding) if b) or None)
         self.log.append(row, np.asarray(obs.q, dtype=float), np.asarray(qd, dtype=float))
-
-
-def _trip(t: float, reason: str):
-    from .safety import Trip
-
-    return Trip(t, reason)

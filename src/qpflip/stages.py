@@ -32,6 +32,7 @@ from typing import Any
 from .adaptive import AdaptivePressForce, FingerPose, distance, rotation_about_x
 from .errors import NonFiniteInputError, SensorError
 from .pid import PID
+from .signals import Ema, HoldTimer, LocalMinimum
 from .stage_config import (
     HALTED,
     EventKind,
@@ -48,74 +49,6 @@ __all__ = [
     "EventKind", "FingerPose", "ShapeController", "Stage", "StageConfig", "StageEvent",
     "StageMachine", "StageOutput",
 ]
-
-
-class HoldTimer:
-    """True once a condition has held without a break for ``hold`` seconds."""
-
-    __slots__ = ("hold", "_since")
-
-    def __init__(self, hold: float) -> None:
-        self.hold = hold
-        self._since: float | None = None
-
-    def reset(self) -> None:
-        """Forget when the condition started holding."""
-        self._since = None
-
-    def update(self, t: float, condition: bool) -> bool:
-        """Feed the condition at time t; True once it has held for ``hold`` seconds."""
-        if not condition:
-            self._since = None
-            return False
-        if self._since is None:
-            self._since = t
-        return t - self._since >= self.hold
-
-
-class Ema:
-    """First-order low-pass ``y += dt/(tau + dt) (x - y)``; the first sample initialises it."""
-
-    __slots__ = ("tau", "value", "_t")
-
-    def __init__(self, tau: float) -> None:
-        self.tau = tau
-        self.value = math.nan
-        self._t = math.nan
-
-    def update(self, t: float, x: float) -> float:
-        """Filter sample x taken at time t and return the filtered value."""
-        if math.isnan(self.value):
-            self.value = x
-        else:
-            dt = t - self._t
-            self.value += dt / (self.tau + dt) * (x - self.value)
-        self._t = t
-        return self.value
-
-
-class LocalMinimum:
-    """Confirms a local minimum: a fall of ``margin`` from the running maximum, then a rise of
-    ``margin`` above the running minimum held for ``window`` seconds."""
-
-    __slots__ = ("margin", "peak", "trough", "_descended", "_rise")
-
-    def __init__(self, margin: float, window: float) -> None:
-        self.margin = margin
-        self.peak = -math.inf
-        self.trough = math.inf
-        self._descended = False
-        self._rise = HoldTimer(window)
-
-    def update(self, t: float, y: float) -> bool:
-        """Feed sample y at time t; True once the minimum is confirmed."""
-        if not self._descended:
-            self.peak = max(self.peak, y)
-            if y <= self.peak - self.margin:
-                self._descended, self.trough = True, y
-            return False
-        self.trough = min(self.trough, y)
-        return self._rise.update(t, y >= self.trough + self.margin)
 
 
 class StageMachine:
