@@ -120,3 +120,10 @@ def test_stage_config_rejects_inconsistent_values() -> None:
         StageConfig(k_up=1.5)
     with pytest.raises(ConfigError, match="max_rub_trials"):
         StageConfig(max_rub_trials=2.5)
+
+
+def test_trusted_pose_holds_the_arrays_as_given() -> None:
+    p, r = np.array([0.1, 0.2, 0.3]), np.eye(3)
+    pose = FingerPose.trusted(p, r)
+    assert pose.position is p and pose.rotation is r
+    assert pose == FingerPose(p, r)

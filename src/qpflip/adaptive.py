@@ -52,6 +52,15 @@ class FingerPose:
         object.__setattr__(self, "rotation", r)
 
     @classmethod
+    def trusted(cls, position: np.ndarray, rotation: np.ndarray) -> FingerPose:
+        """Wrap float arrays already known to be a finite (3,) and (3, 3) (e.g. from forward
+        kinematics of a finite joint state) without re-checking them: the per-cycle path."""
+        pose = object.__new__(cls)
+        object.__setattr__(pose, "position", position)
+        object.__setattr__(pose, "rotation", rotation)
+        return pose
+
+    @classmethod
     def from_matrix(cls, transform: np.ndarray) -> FingerPose:
         """Build from a (4, 4) homogeneous transform world <- F."""
         m = np.asarray(transform, dtype=float)

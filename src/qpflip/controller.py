@@ -174,7 +174,7 @@ class Controller:
         if trip is not None:
             self._log(obs, features, pose, None, *self._stop_step(obs))
             return "tripped", trip.reason
-        finger = FingerPose(pose.translation.copy(), pose.rotation.copy())
+        finger = FingerPose.trusted(pose.translation.copy(), pose.rotation.copy())  # FK of a finite q
         shape = self._shape(obs) if in_shape else None
         out = self.stages.update(obs.t, features, finger, shape)
         self.last_output = out
