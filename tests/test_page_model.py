@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from qpflip.errors import ConfigError, NonFiniteInputError
-from qpflip.sim import winkler
+from qpflip.sim import page_lifted, winkler
 from qpflip.sim.books import BOOKS, D_RANGE, NOMINAL_PRESS_Y, Book, get_book
 from qpflip.sim.elastica import cantilever_curve, cantilever_table, hump_curve, hump_table
 from qpflip.sim.harness import LoopConfig, PlanarLoop
@@ -326,3 +326,47 @@ def test_up_mu_has_a_local_minimum_while_the_pad_stays_on_the_lifted_page(n: int
     seen = np.convolve([s.mu for s in on], np.ones(k) / k, mode="valid")
     j = int(np.argmin(seen))
     assert abs(j + k // 2 - i) * dt < 0.5 and seen[j:].max() > seen[j] + 0.02
+
+
+def test_held_page_reproduces_the_clamped_hump() -> None:
+    # The lifted page is held by the pad: clamped at the spine AND at the pad (tip force and
+    # tip moment). Put its end where the symmetric hump puts its heel (level, on the block,
+    # chord l - d): it must carry the hump's thrust P = 16 K^2 B / l^2 and end moment
+    # M = 8 k K B / l, the loads the supported regime had at the switch.
+    book = BOOKS[1]
+    model = PageModel(book)
+    ph = model._ph
+    l = 0.06
+    for d in (0.002, 0.006, 0.012):
+        hump = ph.hump.state(d, l, ph.b)
+        kk = math.sqrt(hump.force * l * l / (16.0 * ph.b))
+        guess = (kk * kk, hump.max_slope - math.pi, 0.25 * l)
+        sol = page_lifted.held(ph, l, l - d, ph.z_top, 0.0, guess, iters=40)
+        assert sol is not None
+        cl = sol[0]
+        assert -cl.force * math.cos(cl.beta) == pytest.approx(hump.force, rel=0.03)
+        assert abs(cl.force * math.sin(cl.beta)) < 0.03 * hump.force  # no shear: symmetric
+        assert cl.moment == pytest.approx(hump.moment, rel=0.05)
+
+
+@pytest.mark.parametrize("n", [1, 7])
+def test_separation_keeps_the_contact_point_and_the_page_angle(n: int) -> None:
+    # At the switch supported -> lifted the held page starts where the pad holds it: the contact
+    # point moves < 1 mm (the rubber's relaxation, u_r = N / (K_r) with the drop of N) and the
+    # page's angle at the pad < 3 deg in the step. (The normal force is NOT continuous yet: the
+    # switch is the 1.3 rad tilt bound with the block still carrying V > 0, docs sec. 10.)
+    book = BOOKS[n]
+    loop = PlanarLoop(book)
+    p = 1.3 * counts(critical_press_force(book))
+    loop.rub_trial(p)
+    prev = loop.contact
+    for _ in range(3000):
+        loop.cycle("rub", p, loop.config.v_rub)
+        if loop.contact.separated:
+            break
+        prev = loop.contact
+    c = loop.contact
+    assert c.separated and not prev.separated
+    jump = math.dist(c.contact_point, prev.contact_point)
+    assert jump < 1e-3
+    assert abs(c.page_angle - prev.page_angle) < math.radians(3.0)

@@ -183,7 +183,7 @@ class PageModel:
             return self._free()
         st.phi, st.n, st.t = res.phi, res.n, res.t
         st.rel = pose.theta + res.phi
-        if res.separated and page_lifted.enter(ph, st, pose):
+        if res.separated and page_lifted.enter(ph, st, pose, res.hump):
             st.mode = Mode.LIFTED
         point = (pose.y, res.surface)
         return self._record(res.n, res.t, res.v, point, res.hump.height, res.hump.force, -res.phi)
@@ -207,7 +207,8 @@ class PageModel:
         st, ph = self._st, self._ph
         if st.mode is Mode.LIFTED:
             return PageShape("lifted", ph.z_top, self.book.length, ph.a, st.s_c,
-                             alpha=st.alpha, phi_t=st.phi_t)
+                             alpha=st.alpha * (st.s_c / max(st.s1, 1e-9)) ** 2,
+                             phi_t=st.phi_t, s1=st.s1, psi=st.theta_t)
         if st.mode is Mode.SUPPORTED:
             k = ph.hump.state(st.d, st.s_c - 0.5 * ph.a, ph.b).k if st.d > 0.0 else 0.0
             return PageShape("supported", ph.z_top, self.book.length, ph.a, st.s_c,

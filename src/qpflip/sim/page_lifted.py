@@ -1,11 +1,12 @@
-"""Regime LIFTED: the page under the pad is off the block (docs/page_model.md sec. 5).
+"""Regime LIFTED: the page under the pad is off the block (docs/page_model.md sec. 3.2, 5).
 
-The page from the spine to the contact is a cantilever elastica clamped at the spine (tangent
-+y_W) and loaded at the contact by the pad's force, with no moment there (the P_dif loop keeps
-the pad perpendicular, so the pad exerts none). The pad is much stiffer than the page, so the
-contact point is where the pad puts it: stuck, the material point s_c is fixed and the tip
-force follows from the tabulated elastica (2 unknowns, 2 position equations); slipping, the
-force lies on the kinetic friction cone and s_c is the third unknown.
+The page from the spine to the contact is an elastica clamped at the spine (tangent +y_W) and
+held by the pad: the rubber, far stiffer than the page, fixes the contact point and the page's
+angle there (up to the rubber's own tilt under the page's end moment), so the page carries a
+tip force AND a tip moment -- at separation it inherits the hump's end moment. It is solved as
+two moment-free table cantilevers of one pendulum trajectory (``clamped``): 3 unknowns
+(a1, p, s1) when the pad sticks, the contact's arc s_c a fourth when it slides on the kinetic
+friction cone.
 
 The tail (the page beyond the contact, toward the free edge) is a heavy elastica lifted at the
 contact without moment and lying on the block beyond its touchdown (docs/page_model.md sec.
@@ -20,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 from . import winkler
-from .elastica import CantileverFit
 from .pad import PadPose
 from .page_state import PagePhysics, PageState
 
@@ -41,30 +41,76 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
     over_block = 0.5 * ph.a < cy < ph.length - 0.5 * ph.a
     if over_block and cz < ph.z_top - land_tolerance:
         return LiftResult(st.n, st.t, (cy, cz), landed=True)
-    fit = _stick(ph, st, cy, cz)
-    if fit is None:
+    if _target(ph, st.s_c, cy, cz) is None:
+        return None  # the pad is beyond the page's reach: it would have to stretch the page
+    psi = pose.theta - _rubber_tilt(ph, st, pose)
+    sol = _hold(ph, st, cy, cz, psi)
+    if sol is None:
         return None
-    if fit.root_curvature < 0.0:  # the page would dip into the block at the spine: it lies on it
+    cl = sol[0]
+    if cl.root_curvature < 0.0:  # the page would dip into the block at the spine: it lies on it
         return LiftResult(st.n, st.t, (cy, cz), landed=True)
     tail = tail_force(ph, st, st.s_c, cy, cz)
-    n, t = _forces(ph, st.s_c, fit, pose, tail)
+    n, t = _pad_forces(cl, pose, tail)
     bk = ph.book
     limit = (bk.mu_finger_static if st.stuck else bk.mu_finger_kinetic) * n
     if n > 0.0 and abs(t) > limit:
-        slid = _slip(ph, st, pose, cy, cz, math.copysign(1.0, t), tail)
+        sign = math.copysign(1.0, t)
+        (zy, zz), (yy, yz) = pose.z_axis, pose.y_axis
+        mu = bk.mu_finger_kinetic
+        cone = math.atan2(zz + sign * mu * yz, zy + sign * mu * yy)
+        cone += 2.0 * math.pi * round((cl.beta - cone) / (2.0 * math.pi))
+        slid = held(ph, st.s_c, cy, cz, psi, (cl.a1, cl.p, cl.s1), cone=cone, tail=tail)
         if slid is None:
             return None
-        fit, st.s_c = slid
+        cl, st.s_c = slid
         tail = tail_force(ph, st, st.s_c, cy, cz)
-        n, t = _forces(ph, st.s_c, fit, pose, tail)
+        n, t = _pad_forces(cl, pose, tail)
         st.stuck = False
     else:
         st.stuck = True
     if n <= 0.0:
         return None
-    st.alpha, st.phi_t, st.theta_t = fit.alpha, fit.phi_t, fit.theta_t
+    _keep(st, cl, psi)
     st.f_tail, st.y_edge = tail[2], cy + ph.length - st.s_c
     return LiftResult(n, t, (cy, cz))
+
+
+def _hold(ph: PagePhysics, st: PageState, cy: float, cz: float, psi: float):
+    """The held page from the last step's solution, else from the moment-free table start."""
+    sol = held(ph, st.s_c, cy, cz, psi, (st.alpha, st.phi_t, st.s1))
+    if sol is None:
+        target = _target(ph, st.s_c, cy, cz)
+        if target is None:
+            return None
+        a, p = ph.cantilever.nearest(target, rising=True)
+        sol = held(ph, st.s_c, cy, cz, psi, (a, p, st.s_c), iters=24)
+    return sol
+
+
+def _keep(st: PageState, cl: "Clamped", psi: float) -> None:
+    st.alpha, st.phi_t, st.s1, st.m_pad, st.theta_t = cl.a1, cl.p, cl.s1, cl.pad_moment, psi
+
+
+def held(ph: PagePhysics, s_c: float, cy: float, cz: float, psi: float,
+         guess: tuple[float, float, float], cone: float | None = None,
+         tail: tuple[float, float, float] | None = None, iters: int = 14):
+    """The page held by the pad: the elastica from the spine to the contact (cy, cz) at arc
+    s_c, clamped there at the angle psi by the rubber (``pad_moment`` = the page's end moment,
+    which the rubber carries). Returns (Clamped, s_c) or None."""
+    sol = clamped(ph, s_c, cy, cz, psi, guess, cone, tail, iters)
+    if sol is not None:
+        sol[0].pad_moment = sol[0].moment
+    return sol
+
+
+def _pad_forces(cl: "Clamped", pose: PadPose, tail: tuple[float, float, float]) -> tuple[float, float]:
+    """Pad force on the page in the pad frame (N along +z_F, T along +y_F): the page's end
+    force minus the tail's."""
+    fy = cl.force * math.cos(cl.beta) - tail[0]
+    fz = cl.force * math.sin(cl.beta) - tail[1]
+    (zy, zz), (yy, yz) = pose.z_axis, pose.y_axis
+    return fy * zy + fz * zz, fy * yy + fz * yz
 
 
 def tail_force(ph: PagePhysics, st: PageState, s_c: float, cy: float,
@@ -92,15 +138,30 @@ def tail_force(ph: PagePhysics, st: PageState, s_c: float, cy: float,
 _TAIL_SLIP = 1e-4  # pre-sliding displacement of the tail's friction on the block [m]
 
 
-def enter(ph: PagePhysics, st: PageState, pose: PadPose) -> bool:
-    """Initialise the cantilever at separation (global start on the table, then Newton)."""
-    target = _target(ph, st.s_c, *_contact_point(ph, st, pose))
-    if target is None:
+def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
+    """Initialise the held page at separation (Newton from the hump, else a table start).
+
+    The page keeps the supported regime's end angle psi = -phi at the pad (the rubber held the
+    segment there) and its end moment: the lifted page starts as the hump it was."""
+    cy, cz = _contact_point(ph, st, pose)
+    if _target(ph, st.s_c, cy, cz) is None:
         return False
-    fit = ph.cantilever.solve(target, ph.cantilever.nearest(target, rising=True))
-    if not (fit.converged and fit.root_curvature >= 0.0):
+    psi = pose.theta - st.rel
+    sol = None
+    span = st.s_c - 0.5 * ph.a
+    if hump is not None and hump.k > 0.0 and span > 0.0:
+        # Piece 1 = spine to the hump's first inflection point (arc l/4): alpha = K^2, the
+        # thrust along -y_W, phi = (slope there) - pi.
+        kk = math.sqrt(max(hump.force, 1e-12) * span * span / (16.0 * ph.b))
+        sol = held(ph, st.s_c, cy, cz, psi, (kk * kk, hump.max_slope - math.pi, 0.25 * span),
+                   iters=30)
+    if sol is None:
+        st.alpha, st.phi_t, st.s1 = 0.0, 0.5 * math.pi, st.s_c
+        st.alpha, st.phi_t = ph.cantilever.nearest(_target(ph, st.s_c, cy, cz), rising=True)
+        sol = held(ph, st.s_c, cy, cz, psi, (st.alpha, st.phi_t, st.s_c), iters=30)
+    if sol is None or sol[0].root_curvature < 0.0:
         return False
-    st.alpha, st.phi_t, st.theta_t = fit.alpha, fit.phi_t, fit.theta_t
+    _keep(st, sol[0], psi)
     # The tail was being dragged toward the spine with the page (supported regime): its
     # friction starts at the kinetic value if the page moved, else at rest.
     moving = st.d > 0.0 and st.stuck
@@ -122,68 +183,156 @@ def _target(ph: PagePhysics, s: float, cy: float, cz: float) -> tuple[float, flo
     return None if ty * ty + tz * tz >= 0.998 else (ty, tz)
 
 
-def _stick(ph: PagePhysics, st: PageState, cy: float, cz: float) -> CantileverFit | None:
-    target = _target(ph, st.s_c, cy, cz)
-    if target is None:
-        return None  # the pad is beyond the page's reach: it would have to stretch the page
+# --- The page held by the pad: tip force AND tip moment (docs/page_model.md sec. 5.3) -------
+
+
+@dataclass(slots=True)
+class Clamped:
+    """Page from the spine to the pad as two moment-free pieces of one elastica.
+
+    Piece 1 (spine -> its moment-free tip, arc ``s1``) is a table cantilever (``a1``, ``p``).
+    With e = s1 - s_c, piece 2 (arc |e|, same force, same tip angle ``p``) is rooted at the
+    pad: for e < 0 it runs back from the pad to piece 1's tip (an inflection point of the page),
+    for e > 0 it is the virtual continuation of the page beyond the pad to the point of zero
+    moment. The page's moment at the pad is then B * kappa2 / e.
+    """
+
+    a1: float
+    p: float
+    s1: float
+    theta1: float  # tangent angle at piece 1's tip (world) [rad]
+    root_curvature: float  # piece 1's root curvature x s1 (>= 0: the page rises off the spine)
+    force: float  # |F| [N]
+    beta: float  # direction of the tip force on the page (world) [rad]
+    moment: float  # the page's bending moment at its clamped end, B theta'(s) [N m]
+    pad_moment: float = 0.0  # moment about the pad centre carried by the rubber [N m]
+
+
+def _signed(table, a: float, p: float):
+    """Table look-up extended to p in [-pi, 0) by the mirror z -> -z."""
+    if p >= 0.0:
+        return table.lookup(a, p)
+    y, z, th, ((ya, yp), (za, zp), (tha, thp)) = table.lookup(a, -p)
+    return y, -z, -th, ((ya, -yp), (-za, zp), (-tha, thp))
+
+
+def _signed_curvature(table, a: float, p: float) -> float:
+    """Root curvature x s, mirrored for p < 0."""
+    return table.root_curvature_at(a, p) if p >= 0.0 else -table.root_curvature_at(a, -p)
+
+
+def _wrap(x: float) -> float:
+    return x - 2.0 * math.pi * round(x / (2.0 * math.pi))
+
+
+def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
+            guess: tuple[float, float, float], cone: float | None = None,
+            tail: tuple[float, float, float] | None = None, iters: int = 14):
+    """Newton for the page from the spine (clamped, tangent +y_W) to the contact (cy, cz) at arc
+    ``s`` with the tangent ``psi`` there (the pad holds the page's end at its own angle).
+
+    Unknowns (a1, p, s1); with ``cone`` (the pad slides: the pad's force lies on the kinetic
+    cone of direction ``cone``, corrected for the tail's force ``tail``) the contact's arc s is
+    a fourth unknown. Returns (Clamped, s) or None.
+    """
     table = ph.cantilever
-    fit = table.solve(target, (st.alpha, st.phi_t))
-    if not fit.converged:
-        fit = table.solve(target, table.nearest(target, rising=True))
-    return fit if fit.converged else None
-
-
-def _forces(ph: PagePhysics, s: float, fit: CantileverFit, pose: PadPose,
-            tail: tuple[float, float, float]) -> tuple[float, float]:
-    """Pad force on the page in the pad frame: (N along +z_F, T along +y_F).
-
-    The cantilever's tip force (alpha B / s^2 along beta) is the pad's plus the tail's."""
-    f = fit.alpha * ph.b / (s * s)
-    beta = fit.theta_t - fit.phi_t
-    fy, fz = f * math.cos(beta) - tail[0], f * math.sin(beta) - tail[1]
-    (zy, zz), (yy, yz) = pose.z_axis, pose.y_axis
-    return fy * zy + fz * zz, fy * yy + fz * yz
-
-
-def _slip(ph: PagePhysics, st: PageState, pose: PadPose, cy: float, cz: float,
-          sign: float, tail: tuple[float, float, float]) -> tuple[CantileverFit, float] | None:
-    """Newton on (alpha, phi_t, s_c): tip at the contact, pad force on the kinetic cone.
-
-    The tip force is the pad's (on the cone, direction beta_c) plus the tail's F_t: its
-    direction is beta = beta_c - asin((F_t x e_c) / F), F from the current iterate (the tail is
-    a small correction, so this fixed point converges with the Newton iterations)."""
-    (zy, zz), (yy, yz) = pose.z_axis, pose.y_axis
-    mu = ph.book.mu_finger_kinetic
-    cone = math.atan2(zz + sign * mu * yz, zy + sign * mu * yy)
-    cone += 2.0 * math.pi * round((st.theta_t - st.phi_t - cone) / (2.0 * math.pi))
-    ey, ez = math.cos(cone), math.sin(cone)
-    cross = tail[0] * ez - tail[1] * ey
-    beta = cone
-    table = ph.cantilever
-    a, p, s = st.alpha, st.phi_t, st.s_c
+    amax = float(table.alpha[-1])
     hz = cz - ph.z_top
-    length = ph.length
-    for _ in range(12):
-        if cross != 0.0 and a > 0.0:
-            beta = cone - math.asin(min(max(cross * s * s / (a * ph.b), -1.0), 1.0))
-        y, z, th, ((ya, yp), (za, zp), (tha, thp)) = table.lookup(a, p)
-        r = (s * y - cy, s * z - hz, th - p - beta)
-        if abs(r[0]) + abs(r[1]) < 1e-8 and abs(r[2]) < 1e-6:
-            fit = CantileverFit(a, p, (y, z), th, True, table.root_curvature_at(a, p))
-            return (fit, s) if 0.0 < s < length else None
-        m = ((s * ya, s * yp, y), (s * za, s * zp, z), (tha, thp - 1.0, 0.0))
-        step = _solve3(m, r)
+    c, sn = math.cos(psi), math.sin(psi)
+    a1, p, s1 = guess
+    b = ph.b
+    cross = 0.0 if tail is None or cone is None else \
+        tail[0] * math.sin(cone) - tail[1] * math.cos(cone)
+    for _ in range(iters):
+        e = s1 - s
+        q = e / s1
+        a2 = a1 * q * q
+        y1, z1, t1, ((y1a, y1p), (z1a, z1p), (t1a, t1p)) = _signed(table, a1, p)
+        y2, z2, t2, ((y2a, y2p), (z2a, z2p), (t2a, t2p)) = _signed(table, a2, p)
+        ry, rz = c * y2 - sn * z2, sn * y2 + c * z2
+        res = [s1 * y1 - cy - e * ry, s1 * z1 - hz - e * rz, _wrap(t1 - psi - t2)]
+        if cone is not None:
+            f = a1 * b / (s1 * s1)
+            target = cone - (math.asin(min(max(cross / f, -1.0), 1.0)) if f > 0.0 else 0.0)
+            res.append(_wrap(t1 - p - target))
+        if abs(res[0]) + abs(res[1]) < 2e-7 and all(abs(r) < 2e-6 for r in res[2:]):
+            k1 = _signed_curvature(table, a1, p)
+            k2 = _signed_curvature(table, a2, p)
+            # curvature at the pad: k2 / |e| along piece 2, whose arc runs back for e < 0
+            moment = b * k2 / e if abs(e) > 1e-9 else 0.0
+            return Clamped(a1, p, s1, t1, k1, a1 * b / (s1 * s1), t1 - p, moment), s
+        rya, rza = c * y2a - sn * z2a, sn * y2a + c * z2a
+        ryp, rzp = c * y2p - sn * z2p, sn * y2p + c * z2p
+        d_a = q * q  # d a2 / d a1
+        d_s1 = 2.0 * a1 * e * s / s1**3  # d a2 / d s1
+        rows = [[s1 * y1a - e * rya * d_a, s1 * y1p - e * ryp, y1 - ry - e * rya * d_s1],
+                [s1 * z1a - e * rza * d_a, s1 * z1p - e * rzp, z1 - rz - e * rza * d_s1],
+                [t1a - t2a * d_a, t1p - t2p, -t2a * d_s1]]
+        if cone is not None:
+            d_s = -2.0 * a1 * e / (s1 * s1)  # d a2 / d s
+            rows[0].append(ry - e * rya * d_s)
+            rows[1].append(rz - e * rza * d_s)
+            rows[2].append(-t2a * d_s)
+            rows.append([t1a, t1p - 1.0, 0.0, 0.0])
+        step = _solve(rows, res) if cone is not None else _solve3(rows, res)
         if step is None:
             return None
-        da, dp, ds = step
+        da, dp, ds1 = step[0], step[1], step[2]
+        ds = step[3] if cone is not None else 0.0
         k = min(1.0, 8.0 / max(abs(da), 1e-12), 0.3 / max(abs(dp), 1e-12),
-                0.2 * s / max(abs(ds), 1e-12))
-        a = min(max(a - k * da, 0.0), float(table.alpha[-1]))
-        p = min(max(p - k * dp, 0.0), math.pi)
+                0.1 * s / max(abs(ds1), 1e-12), 0.1 * s / max(abs(ds), 1e-12))
+        a1 = min(max(a1 - k * da, 0.0), amax)
+        p = min(max(p - k * dp, -math.pi), math.pi)
+        s1 = max(s1 - k * ds1, 0.02 * s)
         s = s - k * ds
-        if not 0.0 < s < length:
-            return None  # the page slid out from under the pad
+        if not 0.0 < s < ph.length:
+            return None
     return None
+
+
+def _solve(m, r):
+    """Gaussian elimination with partial pivoting for a small dense system (None if singular)."""
+    n = len(r)
+    a = [list(row) + [rv] for row, rv in zip(m, r)]
+    for i in range(n):
+        piv = max(range(i, n), key=lambda j: abs(a[j][i]))
+        if abs(a[piv][i]) < 1e-14:
+            return None
+        a[i], a[piv] = a[piv], a[i]
+        for j in range(i + 1, n):
+            f = a[j][i] / a[i][i]
+            if f:
+                for k in range(i, n + 1):
+                    a[j][k] -= f * a[i][k]
+    x = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        x[i] = (a[i][n] - sum(a[i][k] * x[k] for k in range(i + 1, n))) / a[i][i]
+    return x
+
+
+def _rubber_tilt(ph: PagePhysics, st: PageState, pose: PadPose) -> float:
+    """Relative tilt pad - page at the pad: the rubber (tensionless Winkler, moment
+    M_r(N, sin(rel))) carries the page's end moment M_p. One linearised step on
+    M_r(rel) = M_p(psi), psi = theta - rel, from the last step's page angle and moment:
+
+        rel = rel0 + (M_p - M_r(rel0)) / (k_r + k_p),   rel0 = theta - psi_last,
+
+    k_r = dM_r/drel (kb a^3 / 12 in full contact, falling to 0 as the resultant reaches the
+    pad's edge), k_p = 8 B / s (twice the clamped end's 4 B / s: a stable over-estimate).
+    Where the rubber cannot carry the moment (|M_p| -> N a/2) the page turns against the pad."""
+    a, kb = ph.a, ph.kb_pad
+    rel0 = pose.theta - st.theta_t
+    n = st.n
+    m0 = winkler.moment(n, math.sin(rel0), a, kb)
+    h = 1e-4
+    k_r = (winkler.moment(n, math.sin(rel0 + h), a, kb)
+           - winkler.moment(n, math.sin(rel0 - h), a, kb)) / (2.0 * h)
+    k_p = 8.0 * ph.b / max(st.s_c, 1e-3)
+    rel = rel0 + (st.m_pad - m0) / (max(k_r, 0.0) + k_p)
+    return min(max(rel, -_REL_MAX), _REL_MAX)
+
+
+_REL_MAX = 0.6  # bound on the pad-vs-page tilt in the lifted regime [rad]
 
 
 def _solve3(m, r):

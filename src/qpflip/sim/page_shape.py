@@ -24,7 +24,9 @@ class PageShape:
         pad_side: Pad side a [m]. s_c: Arc length of the point under the pad centre [m].
         y_pad: Pad centre y (supported) [m]. k, d: Hump modulus and dragged length.
         phi: Heel-up tilt of the segment under the pad (supported) [rad].
-        alpha, phi_t: Lifted cantilever parameters (elastica.CantileverTable).
+        alpha: Lifted: the load parameter F s_c^2 / B of the page's end force.
+        phi_t, s1, psi: Lifted page (page_lifted.Clamped): angle force -> tangent at piece 1's
+            tip, piece 1's arc (spine -> zero-moment point), the page's angle at the pad.
     """
 
     mode: str
@@ -38,6 +40,8 @@ class PageShape:
     phi: float = 0.0
     alpha: float = 0.0
     phi_t: float = 0.5 * math.pi
+    s1: float = 0.0
+    psi: float = 0.0
 
     def curve(self, n: int = 64) -> np.ndarray:
         """(about n, 2) points (y, z) [m] along the page from the spine to the free edge."""
@@ -66,7 +70,7 @@ class PageShape:
         return np.vstack([hump, toe, end])
 
     def _lifted(self, n: int) -> np.ndarray:
-        body = cantilever_curve(self.alpha, self.phi_t, max(n - 8, 8)) * self.s_c
+        body = self._held(max(n - 8, 8))
         tip = body[-1]
         d = body[-1] - body[-2]
         d = d / max(float(np.hypot(*d)), 1e-12)
@@ -83,3 +87,30 @@ class PageShape:
             rest[over] = land + np.column_stack([flat * (steps[over] - reach),
                                                  np.zeros(over.sum())])
         return np.vstack([body, rest])
+
+    def _held(self, n: int) -> np.ndarray:
+        """Spine -> pad: piece 1 (cut at s_c when it runs on beyond the pad), then piece 2 run
+        back from piece 1's tip to the pad (page_lifted.Clamped)."""
+        s = self.s_c
+        s1 = self.s1 if self.s1 > 0.0 else s
+        p, a1 = self.phi_t, self.alpha * (s1 / self.s_c) ** 2
+        e = s1 - s
+        one = _signed_curve(a1, p, n) * s1
+        if e >= 0.0:
+            arc = np.linspace(0.0, s1, len(one))
+            keep = arc < s
+            end = np.array([np.interp(s, arc, one[:, 0]), np.interp(s, arc, one[:, 1])])
+            return np.vstack([one[keep], end])
+        two = _signed_curve(a1 * (e / s1) ** 2, p, n) * (-e)
+        c, sn = math.cos(self.psi + math.pi), math.sin(self.psi + math.pi)
+        two = np.column_stack([c * two[:, 0] - sn * two[:, 1], sn * two[:, 0] + c * two[:, 1]])
+        two = two - two[-1] + one[-1]  # its tip on piece 1's tip, its root at the pad
+        return np.vstack([one, two[-2::-1]])
+
+
+def _signed_curve(alpha: float, phi_t: float, n: int) -> np.ndarray:
+    """cantilever_curve extended to phi_t < 0 by the mirror z -> -z."""
+    pts = cantilever_curve(alpha, abs(phi_t), n)
+    if phi_t < 0.0:
+        pts[:, 1] = -pts[:, 1]
+    return pts

@@ -35,9 +35,11 @@ class PageState:
     n: float = 0.0  # last normal force [N]
     t: float = 0.0  # last tangential force along +y_F [N]
     rel: float = 0.0  # last relative tilt pad - page [rad]
-    alpha: float = 0.0  # lifted: F s^2 / B
-    phi_t: float = 0.5 * math.pi  # lifted: angle force -> tip tangent [rad]
-    theta_t: float = 0.0  # lifted: tip tangent angle [rad]
+    alpha: float = 0.0  # lifted: F s1^2 / B of piece 1
+    phi_t: float = 0.5 * math.pi  # lifted: angle force -> tangent at piece 1's tip [rad]
+    theta_t: float = 0.0  # lifted: page tangent angle at the pad [rad]
+    s1: float = 0.0  # lifted: arc of piece 1 (spine -> zero-moment point) [m]
+    m_pad: float = 0.0  # lifted: moment about the pad centre carried by the rubber [N m]
     f_tail: float = 0.0  # lifted: block friction on the tail's lying part, along +y_W [N]
     y_edge: float = math.nan  # lifted: y of the free edge (tail on the block) last step [m]
 
