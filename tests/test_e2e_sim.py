@@ -1,13 +1,7 @@
-"""End to end in simulation: one book of each stiffness class through the real controller.
+"""End to end in simulation: one book of each stiffness class through Press -> Rub -> Up.
 
 The controller sees only the simulated rig's observations (joint state, XELA-like frames); the
-judgement reads the logged joint trajectory and the force ceiling afterwards.
-
-What this asserts is what the closed loop achieves today: Press -> Rub with adaptive restarts
-(Return to the rub start between trials), rubbing turning effective, zero joint-limit
-violations, P_s never above P_max, and the episode ending with the arm at rest. Rub -> Up
-(mu reaching 0 at separation) does not yet happen in the closed loop, and the force at which
-rubbing turns effective overshoots Table I; both are open work (docs/results.md).
+judgement reads the logged joint trajectory, the events and the force ceiling afterwards.
 """
 
 from __future__ import annotations
@@ -16,7 +10,7 @@ import numpy as np
 import pytest
 
 from qpflip.controller import ControllerConfig
-from qpflip.episodes import run_sim_episode
+from qpflip.episodes import TABLE1_TOLERANCE, run_sim_episode
 from qpflip.robot import FingerRobot
 
 
@@ -26,16 +20,18 @@ def kinematics(ur5_config):
 
 
 @pytest.mark.parametrize("book", [1, 3, 5], ids=["low", "medium", "high"])
-def test_book_rubs_with_adaptive_restarts_within_limits(book, ur5_config, kinematics):
+def test_book_flips_with_adaptive_restarts_within_limits(book, ur5_config, kinematics):
     episode = run_sim_episode(book, robot=ur5_config, kinematics=kinematics,
-                              controller_config=ControllerConfig(max_duration=60.0))
+                              controller_config=ControllerConfig(max_duration=200.0))
     s = episode.summary
     reached = s["stages_reached"]
     assert reached[:3] == ["press", "rub", "return"], reached
+    assert "up" in reached, (s["outcome"], s["reason"])
+    rub_end = [e for e in episode.log.events if e["from"] == "rub" and e["to"] == "up"]
+    assert rub_end and rub_end[0]["reason"] == "mu reached 0"
     assert s["rub_trials"] >= 2, "the adaptive logic should restart at least once from 0P_des"
-    assert s["p_des_0"] > 1000.0  # 0P_des := the latest P_des at each restart
-    assert any(e["kind"] == "effective" for e in episode.log.events) or book != 1
+    assert abs(s["p_des_1_error"]) <= TABLE1_TOLERANCE, (s["p_des_1"], s["paper_p_des_1"])
+    assert s["p_des_3"] == pytest.approx(0.5 * s["p_des_1"])
     assert s["joint_limit_violations"] == 0
     assert s["max_p_s"] <= s["p_max"]
-    assert episode.result.outcome in ("done", "fault", "timeout")
     assert not np.any(episode.backend.read().qd)  # brought to rest, then stopped

@@ -222,13 +222,11 @@ def build_parser() -> argparse.ArgumentParser:
     safety.set_defaults(func=_cmd_safety)
 
     demo = sub.add_parser("demo", help="the main job: one simulated book through all four stages",
-                          description="Simulate book 1 pressing from 0P_des = 2840 counts through Press, Rub, "
-                                      "Up and Shape Control (held); writes the log, summary and figure. "
-                                      "Exit 0 when the run was safe.")
+                          description="Simulate book 1 through Press, Rub (adaptive press force, Return "
+                                      "between trials), Up and Shape Control (held); writes the log, summary "
+                                      "and figure. Exit 0 when the run was safe.")
     demo.add_argument("--book", default="1", help="book 1..7 (default 1)")
-    demo.add_argument("--p-des-0", type=float, default=2840.0,
-                      help="initial press force 0P_des [counts] (default 2840; the adaptive search from 1000 "
-                           "is 'qpflip sim')")
+    demo.add_argument("--p-des-0", type=float, default=None, help="initial press force 0P_des [counts] (default 1000)")
     _add_sim_options(demo, "runs/demo", "longest simulated time [s] (default 120)")
     demo.set_defaults(func=_cmd_demo)
 

@@ -92,11 +92,11 @@ class StageConfig:
     """
 
     p_des_0: float = 1000.0
-    dp: float = 100.0
-    ineffective_interval: float = 0.1
+    dp: float = 75.0
+    ineffective_interval: float = 0.2
     delta_alpha_c: float = math.radians(2.0)
     slide_threshold: float = 0.004
-    max_rub_trials: int = 40
+    max_rub_trials: int = 60
     p_des_limit: float = 12000.0
     k_up: float = 0.5
     v_approach: float = 0.002
