@@ -188,7 +188,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _add_sim_options(parser: argparse.ArgumentParser, out: str, duration_help: str) -> None:
     """The options every simulated command shares: output folder, duration, seed."""
     parser.add_argument("--out", type=Path, default=Path(out), help=f"output folder (default {out})")
-    parser.add_argument("--duration", type=float, default=120.0, help=duration_help)
+    parser.add_argument("--duration", type=float, default=250.0, help=duration_help)
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
 
@@ -227,21 +227,21 @@ def build_parser() -> argparse.ArgumentParser:
                                       "and figure. Exit 0 when the run was safe.")
     demo.add_argument("--book", default="1", help="book 1..7 (default 1)")
     demo.add_argument("--p-des-0", type=float, default=None, help="initial press force 0P_des [counts] (default 1000)")
-    _add_sim_options(demo, "runs/demo", "longest simulated time [s] (default 120)")
+    _add_sim_options(demo, "runs/demo", "longest simulated time [s] (default 250)")
     demo.set_defaults(func=_cmd_demo)
 
     sim = sub.add_parser("sim", help="simulate one book of Table I",
                          description="One simulated episode of book N: log (CSV), events and summary (JSON), "
                                      "and the paper's Fig. 4.2 analogue (PNG).")
     sim.add_argument("--book", required=True, help="book 1..7 (paper Table I)")
-    _add_sim_options(sim, "runs/sim", "longest simulated time [s] (default 120)")
+    _add_sim_options(sim, "runs/sim", "longest simulated time [s] (default 250)")
     sim.add_argument("--p-des-0", type=float, default=None, help="initial press force 0P_des [counts] (default 1000)")
     sim.set_defaults(func=_cmd_sim)
 
     table1 = sub.add_parser("table1", help="the paper's Table I in simulation: all seven books",
                             description="Run the seven books and write the Table I analogue (paper value, found "
                                         "value, trials, pass/fail) as Markdown and CSV.")
-    _add_sim_options(table1, "runs/table1", "longest simulated time per book [s] (default 120)")
+    _add_sim_options(table1, "runs/table1", "longest simulated time per book [s] (default 250; book 7 needs ~130)")
     table1.set_defaults(func=_cmd_table1)
 
     run = sub.add_parser("run", help="run on the real UR5 + XELA pad (with --dry-run: read only, send nothing)",
