@@ -4,7 +4,8 @@ Run: ``python benchmarks/episode_rtf.py [--books 1,3,5] [--duration 90]``. For e
 full episode (tare, Press, Rub with adaptive restarts, Up, ...) through the real controller,
 QP servo, stage machine and the simulated rig; reports simulated time / wall time, and the
 per-cycle wall time (median, p99, max, overruns of the 8 ms period), measured around each
-``Controller`` cycle. Start-up (URDF parsing, elastica tables) is excluded and reported apart.
+``Controller`` cycle. The wall time covers the whole episode (set-up of the rig, tare, cycles,
+settling, building the log rows and the summary); loading the robot model is reported apart.
 Nothing is asserted.
 """
 
@@ -47,12 +48,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for b in [x for x in args.books.split(",") if x]:
             cycle_times.clear()
+            t_ep = time.perf_counter()
             ep = run_sim_episode(b, robot=robot, kinematics=kin,
                                  controller_config=ControllerConfig(max_duration=args.duration))
+            _ = ep.log.rows  # the per-cycle log rows are built after the run: count them too
+            wall = time.perf_counter() - t_ep
             s = ep.summary
             st = TimingStats.from_seconds(np.array(cycle_times))
-            rows.append([ep.book.name, s["outcome"], f"{s['duration_s']:.1f}", f"{s['wall_time_s']:.2f}",
-                         f"{s['real_time_factor']:.0f}x", f"{st.median_us:.0f}", f"{st.p99_us:.0f}",
+            rows.append([ep.book.name, s["outcome"], f"{s['duration_s']:.1f}", f"{wall:.2f}",
+                         f"{s['duration_s'] / wall:.0f}x", f"{st.median_us:.0f}", f"{st.p99_us:.0f}",
                          f"{st.max_us:.0f}", str(int((np.array(cycle_times) > robot.period).sum()))])
     finally:
         Controller._cycle = original
