@@ -12,7 +12,9 @@ failed frame (``ok=False``) holds P_des (increment 0) and sets V_t = 0.
 Signs. Bending the page lowers Theta (a straight cubic has 360 deg), and pressing harder bends
 it more, so Theta above its target asks for more force: the Theta loop is reverse acting
 (``dP = +k (Theta - Theta_des)``). Which way +y_F moves the page in the image depends on the
-camera and the rig: ``x_c_reverse`` says whether X_c above its target asks for V_t > 0.
+camera and the rig: with the default camera (image right = +y_W) and the finger rubbing toward
+the spine (+y_F = -y_W), V_t > 0 lowers X_c, so X_c above its target asks for V_t > 0 and the
+X_c loop is reverse acting too (``x_c_gains.reverse``; flip it for a rig that sees it mirrored).
 """
 
 from __future__ import annotations
@@ -31,8 +33,9 @@ def _theta_gains() -> PIDGains:
 
 
 def _x_c_gains() -> PIDGains:
-    # m/s of V_t per pixel of X_c error.
-    return PIDGains(kp=2e-5, ki=1e-5, out_min=-0.01, out_max=0.01, reverse=True)
+    # m/s of V_t per pixel of X_c error. The default camera sees ~1370 px/m, so moving the page
+    # by dy shifts X_c (four control points) by ~5500 px/m: kp = 2e-4 gives a ~1 s time constant.
+    return PIDGains(kp=2e-4, ki=5e-5, out_min=-0.01, out_max=0.01, reverse=True)
 
 
 @dataclass(frozen=True)
