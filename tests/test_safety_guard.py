@@ -98,3 +98,13 @@ def test_a_trip_mid_motion_decelerates_within_limits_then_stops(ur5_config, ur5_
     assert np.all(np.abs(np.diff(qd, axis=0)) <= a_dt + 1e-9)  # never a jump beyond a_max
     assert not np.any(backend.read().qd)  # at rest, stopped
     assert result.log.column("stage")[-1] == "stopping"
+
+
+def test_after_a_trip_a_new_run_can_start_on_the_same_rig(ur5_config, ur5_robot):
+    backend = FreezingTactile(ur5_config, get_book(1), kinematics=ur5_robot)
+    servo = QPServo(ur5_config, robot=ur5_robot.clone())
+    first = Controller(backend, servo, StageMachine(), config=ControllerConfig(max_duration=10)).run()
+    assert first.outcome == "tripped"
+    backend.t_freeze = float("inf")  # the pad streams again
+    second = Controller(backend, servo, StageMachine(), config=ControllerConfig(max_duration=3)).run()
+    assert second.outcome == "timeout" and second.cycles > 100  # ran its course, nothing latched
