@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from .adaptive import FingerPose
 from .backends.base import Backend, Observation
@@ -164,9 +165,10 @@ class Controller:
             features = processor.features(obs.tactile) if obs.tactile is not None else None
         except NonFiniteInputError as exc:
             self.guard.trip = self.guard.trip or Trip(obs.t, f"tactile frame not finite: {exc}")
-        pose = None
-        if math.isfinite(float(obs.q @ obs.q)):
-            pose = self.servo.robot.finger_pose(obs.q)
+        pose = J = None
+        if math.isfinite(float(obs.q @ obs.q)):  # one kinematics pass: pose for the stages, J for the QP
+            pose, J = self.servo.robot.kinematics(obs.q)
+            pose = pin.SE3(pose)  # Pinocchio's own object is overwritten by the next pass
         in_shape = self.stages.stage == Stage.SHAPE
         trip = self.guard.check(obs.t, obs, features.p_s if features else None,
                                 pose.translation if pose is not None else None,
@@ -182,7 +184,8 @@ class Controller:
             self.log.events.append({"t": e.t, "kind": e.kind.value, "from": e.from_stage.value,
                                     "to": e.to_stage.value, "reason": e.reason, "values": dict(e.values)})
         refs = STOP if out.stop else out.refs
-        qd, diag = self.servo.step(self._predicted_q(obs.q), self._qd, refs)
+        q_servo = self._predicted_q(obs.q)
+        qd, diag = self.servo.step(q_servo, self._qd, refs, jacobian=J if q_servo is obs.q else None)
         self._send(qd)
         self._log(obs, features, pose, out, qd, diag, shape)
         if out.stop:

@@ -95,16 +95,6 @@ class JointVelocityBox:
         self.a_dt = self.a_max * self.dt
         # Distance beyond which b(d) >= v_max + a dt, so the position box cannot bind.
         self.d_far = (2.0 * (self.v_max + self.a_dt) + self.a_dt) ** 2 / (8.0 * self.a_max)
-        # One matrix product tells whether every joint is far from its limits and
-        # |qd_prev| <= v_max + a dt (then no box can conflict and the position box cannot bind):
-        # slack = A [q; qd_prev] + c >= 0 row by row.
-        eye = np.eye(NQ)
-        zero = np.zeros((NQ, NQ))
-        self._slack_A = np.block([[eye, zero], [-eye, zero], [zero, eye], [zero, -eye]])
-        v_reach = self.v_max + self.a_dt
-        self._slack_c = np.concatenate([-(self.q_lo + self.d_far), self.q_hi - self.d_far, v_reach, v_reach])
-        self._x = np.zeros(2 * NQ)  # zeros, not empty: denormal garbage slows the first products
-        self._slack = np.zeros(4 * NQ)
         self.conflict = np.zeros(NQ, dtype=bool)
         self.any_conflict = False  # whether ``conflict`` has any True entry (read without numpy)
         # One matrix-vector product per cycle, on x = [q; qd_prev; 1], gives

@@ -142,13 +142,16 @@ class QPServo:
         np.matmul(M.T, M, out=self._G)
         return self._H, self._f
 
-    def step(self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences) -> tuple[np.ndarray, ServoDiagnostics]:
+    def step(self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences,
+             jacobian: np.ndarray | None = None) -> tuple[np.ndarray, ServoDiagnostics]:
         """One cycle: kinematics, limit box, QP build and solve.
 
         Args:
             q: (6,) measured joint positions [rad].
             qd_prev: (6,) the previous velocity *command* [rad/s] (zeros at start from rest).
             refs: Task references (V_t, V_v, omega_x) from the stage machine.
+            jacobian: F's LOCAL Jacobian at ``q`` if the caller already computed it this cycle
+                (``robot.kinematics(q)``), to skip a second kinematics pass.
 
         Returns:
             ``(qd, diagnostics)``: a new (6,) command that respects the velocity and acceleration
@@ -164,7 +167,7 @@ class QPServo:
         status = "ok"
         if not refs.is_finite():
             refs, status = STOP, "nonfinite_reference"
-        J = self.robot.jacobian_unchecked(q)
+        J = self.robot.jacobian_unchecked(q) if jacobian is None else jacobian
         H, f = self.build(q, J, refs)
         result = self.solver.solve(H, f, lb, ub)
         if result.ok:  # project onto the box: no solver tolerance can leak into a violation
