@@ -49,6 +49,7 @@ CFG = StageConfig(
     v_t_rub=0.005, v_t_up=0.005, press_settle_time=0.1, shape_duration=0.2,
     press_timeout=2.0, rub_timeout=2.0, up_timeout=3.0, tilt_gains=TILT,
     return_to_start=False,  # the paper's literal restart (Return has its own test below)
+    up_zero_arm_time=1.0,  # these profiles hold mu = 0 for 0.2 s after separation, then rise
     # a press loop that stays unsaturated on this scripted plant (the default is tuned for the sim)
     press_gains=PIDGains(kp=2e-6, ki=2e-6, out_min=-0.005, out_max=0.005, d_tau=0.02),
 )
@@ -226,6 +227,17 @@ def test_up_ends_when_mu_returns_to_zero() -> None:
     m, _ = run(Rig(x_crit=1000.0, profile=TO_ZERO))
     up_end = next(e for e in m.events if e.from_stage is Stage.UP)
     assert up_end.reason == "mu reached 0" and up_end.to_stage is Stage.SHAPE
+
+
+def test_up_ends_when_mu_stays_at_zero_after_the_pressure_drop() -> None:
+    # The simulated page is already off the block when Rub ends on mu = 0: mu stays in the zero
+    # band, so "mu reaches 0" counts once up_zero_arm_time has passed (then mu_zero_hold).
+    cfg = replace(CFG, up_zero_arm_time=0.1)
+    m, _ = run(Rig(x_crit=1000.0, profile=DIP), StageMachine(cfg))
+    up_start = next(e for e in m.events if e.to_stage is Stage.UP)
+    up_end = next(e for e in m.events if e.from_stage is Stage.UP)
+    assert up_end.reason == "mu reached 0"
+    assert cfg.up_zero_arm_time <= up_end.t - up_start.t <= cfg.up_zero_arm_time + cfg.mu_zero_hold + 0.02
 
 
 def test_tilt_and_press_signs() -> None:

@@ -67,6 +67,8 @@ class StageConfig:
         up_min_margin: A local minimum needs a fall of this much from the running maximum, then
             a rise of this much above the running minimum.
         up_min_window: ... the rise held for this long [s].
+        up_zero_arm_time: In Up, "mu reaches 0" counts once this long has passed since the
+            pressure was reduced to 3P_des, or once |mu| has left the zero band [s].
     Restart (after the ineffective-rubbing counter trips; the paper restarts "from stage 1"):
         return_to_start: Lift off and go back to where the rub started, turned back to the
             trial's orientation, before pressing again. Without it each restart presses where
@@ -110,6 +112,7 @@ class StageConfig:
     up_mu_tau: float = 0.05
     up_min_margin: float = 0.02
     up_min_window: float = 0.05
+    up_zero_arm_time: float = 0.1
     return_to_start: bool = True
     v_lift: float = 0.004
     lift_time: float = 0.3

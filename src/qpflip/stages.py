@@ -13,7 +13,9 @@ and choices are in docs/control_logic.md):
 - Rub -> Return -> Press (restart, :mod:`qpflip.adaptive`; Return lifts off and goes back to
   where the rub started, unless ``return_to_start`` is off: then Rub -> Press directly) or, once rubbing is effective, Rub -> Up when
   |mu| <= mu_zero_eps held for mu_zero_hold (1P_des := P_des).
-- Up (P_des := k 1P_des) -> Shape: local minimum of the EMA-filtered |mu|, or |mu| back to 0.
+- Up (P_des := k 1P_des) -> Shape: local minimum of the EMA-filtered (signed) mu, or |mu| in
+  the zero band once armed (after up_zero_arm_time, or after |mu| left the band). Shape starts
+  from the force the page carries (P_des := min(filtered P_s, 3P_des)).
 - Shape -> Done after shape_duration. Any stage -> Fault: P_s > p_max, contact lost after the
   first contact, stage timeout, too many rub trials, adaptive P_des above its limit.
 Done and Fault command a stop (zero references, ``stop=True``) and are latched until reset().
@@ -90,6 +92,8 @@ class StageMachine:
         self._settled = HoldTimer(cfg.press_settle_time)
         self._mu_zero = HoldTimer(cfg.mu_zero_hold)
         self._mu_ema = Ema(cfg.up_mu_tau)
+        self._p_s_ema = Ema(cfg.up_mu_tau)
+        self._p_s_up = math.nan
         self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
         self._zero_armed = False
         self._alpha = self._d_alpha = self._slide = 0.0
@@ -207,14 +211,16 @@ class StageMachine:
         if not f.contact:
             self._mu_zero.reset()
             return
-        cfg, m = self.config, abs(f.mu)
-        y = self._mu_ema.update(t, m)
-        self._zero_armed = self._zero_armed or y > cfg.mu_zero_eps + cfg.up_min_margin
+        cfg = self.config
+        y = self._mu_ema.update(t, f.mu)  # signed: "mu reaches its local minimum" (sec. III-C)
+        self._p_s_up = self._p_s_ema.update(t, f.p_s)
+        self._zero_armed = (self._zero_armed or abs(y) > cfg.mu_zero_eps + cfg.up_min_margin
+                            or t - self._t0 >= cfg.up_zero_arm_time)
         vals = {"mu": f.mu, "mu_filtered": y, "p_des": self._p_des}
         if self._mu_min.update(t, y):
             vals["mu_min"] = self._mu_min.trough
             self._enter(Stage.SHAPE, t, finger, "mu local minimum", vals)
-        elif self._mu_zero.update(t, self._zero_armed and m <= cfg.mu_zero_eps):
+        elif self._mu_zero.update(t, self._zero_armed and abs(y) <= cfg.mu_zero_eps):
             self._enter(Stage.SHAPE, t, finger, "mu reached 0", vals)
 
     def _shape(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
@@ -275,10 +281,14 @@ class StageMachine:
         elif stage is Stage.UP:
             self._p_des, self._v_t = a.finish_rub(), cfg.v_t_up
             self._mu_ema = Ema(cfg.up_mu_tau)
+            self._p_s_ema = Ema(cfg.up_mu_tau)
+            self._p_s_up = math.nan
             self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
             self._zero_armed = False
         elif stage is Stage.SHAPE:
             self._v_t = 0.0
+            if math.isfinite(self._p_s_up):  # bumpless: start from the force the page carries
+                self._p_des = min(max(self._p_s_up, cfg.shape_p_des_min), self._p_des)
             reset = getattr(self.shape_controller, "reset", None)
             if callable(reset):
                 reset()
