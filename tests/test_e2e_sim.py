@@ -1,4 +1,5 @@
-"""End to end in simulation: one book of each stiffness class through Press -> Rub -> Up.
+"""End to end in simulation: one book of each stiffness class through Press -> Rub -> Up ->
+Shape Control (the lifted page held until Done).
 
 The controller sees only the simulated rig's observations (joint state, XELA-like frames); the
 judgement reads the logged joint trajectory, the events and the force ceiling afterwards.
@@ -12,6 +13,7 @@ import pytest
 from qpflip.controller import ControllerConfig
 from qpflip.episodes import TABLE1_TOLERANCE, run_sim_episode
 from qpflip.robot import FingerRobot
+from qpflip.stage_config import StageConfig
 
 
 @pytest.fixture(scope="module")
@@ -35,3 +37,12 @@ def test_book_flips_with_adaptive_restarts_within_limits(book, ur5_config, kinem
     assert s["joint_limit_violations"] == 0
     assert s["max_p_s"] <= s["p_max"]
     assert not np.any(episode.backend.read().qd)  # brought to rest, then stopped
+    # Up hands over to Shape Control, which holds the lifted page (no shape hook: P_des held)
+    # for shape_duration, in contact on every cycle, and ends Done.
+    assert s["outcome"] == "done", (s["outcome"], s["reason"])
+    stage = episode.log.column("stage")
+    in_shape = np.array([x == "shape" for x in stage])
+    assert in_shape.sum() * episode.backend.period >= 0.95 * StageConfig().shape_duration
+    contact = episode.log.column("contact")[in_shape]
+    assert np.all(contact.astype(bool)), "the pad lost the page during Shape Control"
+    assert episode.backend.contact.separated, "the page must still be off the block at the end"

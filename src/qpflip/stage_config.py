@@ -83,6 +83,8 @@ class StageConfig:
     Shape control:
         shape_duration: Time in Shape Control before Done [s].
         shape_p_des_min: Lower bound on P_des in Shape Control [counts].
+        shape_p_lead: In Shape Control P_des stays within this of the measured P_s [counts]
+            (anti-windup: the increments of eq. 8 cannot run away from what the page carries).
     Safety (every stage):
         p_max: Fault when P_s exceeds this [counts].
         contact_loss_timeout: Fault when contact is lost longer than this after first contact [s].
@@ -122,6 +124,7 @@ class StageConfig:
     return_timeout: float = 10.0
     shape_duration: float = 10.0
     shape_p_des_min: float = 300.0
+    shape_p_lead: float = 300.0
     p_max: float = 15000.0
     contact_loss_timeout: float = 0.2
     press_timeout: float = 15.0

@@ -231,7 +231,10 @@ class StageMachine:
                 raise NonFiniteInputError(
                     f"shape controller returned dP_des={dp}, V_t={v_t}; fix the hook"
                 )
-            self._p_des = min(max(self._p_des + dp, cfg.shape_p_des_min), cfg.p_des_limit)
+            # P_des leads the measured force by at most shape_p_lead: a page at its buckling
+            # plateau cannot carry more, and a reference far beyond it only winds the loops up.
+            p_des = min(max(self._p_des + dp, f.p_s - cfg.shape_p_lead), f.p_s + cfg.shape_p_lead)
+            self._p_des = min(max(p_des, cfg.shape_p_des_min), cfg.p_des_limit)
             self._v_t = min(max(v_t, -cfg.shape_v_t_max), cfg.shape_v_t_max)
         if t - self._t0 >= cfg.shape_duration:
             self._enter(Stage.DONE, t, finger, "shape control time elapsed", {"p_des": self._p_des})

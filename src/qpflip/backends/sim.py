@@ -26,7 +26,7 @@ from ..config import NQ, RobotConfig
 from ..errors import BackendError, ShapeError
 from ..robot import FingerRobot
 from ..sim.books import NOMINAL_PRESS_Y, Book
-from ..sim.camera import SyntheticCamera
+from ..sim.camera import CameraConfig, SyntheticCamera
 from ..sim.pad import PadPose
 from ..sim.page import ContactState, PageConfig, PageModel
 from ..sim.taxels import TaxelConfig, TaxelModel
@@ -44,6 +44,9 @@ class SimConfig:
         clearance: Height of the pad above the page at the start [m].
         velocity_lag: Time constant of the joints' response to a velocity command [s] (0: none).
         camera: Render camera frames (30 fps); off, ``Observation.image`` stays None.
+        camera_config: Camera intrinsics, pose and markers (None: ``CameraConfig()``).
+        camera_only_lifted: Render frames only while the page is off the block (the rest of the
+            episode has no use for them; rendering costs ~20 ms per frame).
         seed: Seed of every random source (taxel offsets and noise, camera noise).
         page: Page scene (pad geometry, block height).
         taxels: Pad sensor model (gain, noise, rate).
@@ -53,6 +56,8 @@ class SimConfig:
     clearance: float = 0.004
     velocity_lag: float = 0.0
     camera: bool = False
+    camera_config: CameraConfig | None = None
+    camera_only_lifted: bool = True
     seed: int = 0
     page: PageConfig = field(default_factory=PageConfig)
     taxels: TaxelConfig = field(default_factory=TaxelConfig)
@@ -85,7 +90,7 @@ class SimBackend:
         self._rng = np.random.default_rng(config.seed)
         self.page = PageModel(book, config.page)
         self.taxels = TaxelModel(config.page.pad, config.taxels, np.random.default_rng(config.seed + 1))
-        self.camera = SyntheticCamera() if config.camera else None
+        self.camera = SyntheticCamera(config.camera_config) if config.camera else None
         self._q_min, self._q_max = robot.limits.q_min, robot.limits.q_max
         self.origin, self.R_bw = book_frame(self._kin, robot.q_nominal, config.press_y,
                                             config.page.z_top + config.clearance)
@@ -188,7 +193,10 @@ class SimBackend:
         self._sample_camera()
 
     def _sample_camera(self) -> None:
-        if self.camera is not None and self.camera.frame_due(self.t):
+        # Frames are rendered (~20 ms each) only while the page is off the block: the controller
+        # uses images in Shape Control only, and a frame of a flat page carries nothing for it.
+        if self.camera is not None and self.camera.frame_due(self.t) and (
+                self.contact.separated or not self.config.camera_only_lifted):
             self._image = self.camera.render(self.contact.curve(), self.t, self._rng, self.finger_silhouette())
             self._image_t = self.t
 

@@ -58,6 +58,7 @@ class CameraConfig:
     fps: float = 30.0
     n_markers: int = 7
     marker_radius_m: float = 0.004
+    marker_span_m: float | None = None
     marker_bgr: tuple[int, int, int] = (40, 40, 215)
     edge_bgr: tuple[int, int, int] = (235, 240, 240)
     edge_thickness_px: int = 2
@@ -170,14 +171,16 @@ def _fixed(px: np.ndarray) -> np.ndarray:
     return np.round(px * _SCALE).astype(np.int32).reshape(-1, 1, 2)
 
 
-def marker_points(edge_yz: np.ndarray, n_markers: int) -> np.ndarray:
-    """(n_markers, 2) points at equal arc-length fractions 0, 1/(n-1), ..., 1 of the edge."""
+def marker_points(edge_yz: np.ndarray, n_markers: int, span_m: float | None = None) -> np.ndarray:
+    """(n_markers, 2) points at equal arc-length fractions 0, 1/(n-1), ..., 1 of the edge, or
+    of its first ``span_m`` metres (markers stuck on the part of the edge the finger shapes)."""
     edge = _as_yz(edge_yz, "edge_yz", 2)
     seg = np.hypot(*np.diff(edge, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     if s[-1] <= 0.0:
         raise ShapeError("edge_yz has zero length; pass distinct points from spine to free edge")
-    targets = np.linspace(0.0, s[-1], n_markers)
+    end = s[-1] if span_m is None else min(span_m, s[-1])
+    targets = np.linspace(0.0, end, n_markers)
     return np.column_stack([np.interp(targets, s, edge[:, 0]), np.interp(targets, s, edge[:, 1])])
 
 
@@ -190,6 +193,8 @@ class SyntheticCamera:
         c = self.config
         if c.n_markers < 2 or c.width <= 0 or c.height <= 0 or c.fps <= 0:
             raise ConfigError("CameraConfig needs n_markers >= 2, a positive frame size and fps")
+        if c.marker_span_m is not None and not c.marker_span_m > 0.0:
+            raise ConfigError(f"marker_span_m must be > 0 or None, got {c.marker_span_m}")
         self._pos = np.asarray(c.position_m, float)
         self._rot = _look_at(self._pos, np.asarray(c.target_m, float), np.asarray(c.up, float))
         self.clock = FrameClock(c.fps)
@@ -226,7 +231,8 @@ class SyntheticCamera:
     def _markers(self, edge_yz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Marker centres (n, 2) [px] and radii (n,) [px]: discs drawn as circles of radius
         f r / depth (exact when the camera looks along x_W, as by default)."""
-        px, depth = self._project_yz(marker_points(edge_yz, self.config.n_markers))
+        px, depth = self._project_yz(marker_points(edge_yz, self.config.n_markers,
+                                                   self.config.marker_span_m))
         f = math.sqrt(self.config.fx * self.config.fy)
         return px, self.config.marker_radius_m * f / depth
 
