@@ -20,16 +20,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from .adaptive import FingerPose
 from .backends.base import Backend, Observation
 from .errors import BackendError, ConfigError, NonFiniteInputError, QpflipError, SensorError
-from .log import EpisodeLog
+from .log import SCALAR_COLUMNS, EpisodeLog
 from .safety import SafetyConfig, SafetyGuard, Trip
-from .servo import QPServo
-from .stages import Stage, StageMachine
-from .tactile import TactileConfig, TactileFrame, TactileProcessor, tare
+from .servo import QPServo, ServoDiagnostics
+from .stages import Stage, StageMachine, StageOutput
+from .tactile import TactileConfig, TactileFeatures, TactileFrame, TactileProcessor, tare
 from .tasks import STOP
 
 log = logging.getLogger(__name__)
@@ -165,18 +164,19 @@ class Controller:
             features = processor.features(obs.tactile) if obs.tactile is not None else None
         except NonFiniteInputError as exc:
             self.guard.trip = self.guard.trip or Trip(obs.t, f"tactile frame not finite: {exc}")
-        pose = J = None
+        position = rotation = J = None
         if math.isfinite(float(obs.q @ obs.q)):  # one kinematics pass: pose for the stages, J for the QP
             pose, J = self.servo.robot.kinematics(obs.q)
-            pose = pin.SE3(pose)  # Pinocchio's own object is overwritten by the next pass
+            # A fresh (4, 4) array: Pinocchio's own pose object is overwritten by the next pass.
+            placement = pose.homogeneous
+            position, rotation = placement[:3, 3], placement[:3, :3]
         in_shape = self.stages.stage == Stage.SHAPE
-        trip = self.guard.check(obs.t, obs, features.p_s if features else None,
-                                pose.translation if pose is not None else None,
+        trip = self.guard.check(obs.t, obs, features.p_s if features is not None else None, position,
                                 camera_needed=in_shape and self.shape_sensor is not None)
         if trip is not None:
-            self._log(obs, features, pose, None, *self._stop_step(obs))
+            self._log(obs, features, position, None, *self._stop_step(obs))
             return "tripped", trip.reason
-        finger = FingerPose.trusted(pose.translation.copy(), pose.rotation.copy())  # FK of a finite q
+        finger = FingerPose.trusted(position, rotation)  # FK of a finite q
         shape = self._shape(obs) if in_shape else None
         out = self.stages.update(obs.t, features, finger, shape)
         self.last_output = out
@@ -187,7 +187,7 @@ class Controller:
         q_servo = self._predicted_q(obs.q)
         qd, diag = self.servo.step(q_servo, self._qd, refs, jacobian=J if q_servo is obs.q else None)
         self._send(qd)
-        self._log(obs, features, pose, out, qd, diag, shape)
+        self._log(obs, features, position, out, qd, diag, shape)
         if out.stop:
             return ("done", "stage machine reached Done") if out.fault is None else ("fault", out.fault)
         return None
@@ -249,24 +249,47 @@ class Controller:
         self._pending.clear()
 
     # --- logging ----------------------------------------------------------------------------
-    def _log(self, obs, features, pose, out, qd, diag, shape=None) -> None:
-        row = {"t": obs.t}
+    def _log(self, obs: Observation, features: TactileFeatures | None, position: np.ndarray | None,
+             out: StageOutput | None, qd: np.ndarray, diag: ServoDiagnostics | None, shape: object = None) -> None:
+        """Append this cycle's row (columns of :data:`qpflip.log.COLUMNS`; blanks are None).
+
+        The row is built straight in column order (``_ROW_COLUMNS``), with no per-cycle dict.
+        """
+        theta = x_c = None
         measured = getattr(shape, "features", None)
         if measured is not None and getattr(measured, "ok", False):
-            row.update(theta=measured.theta_deg, x_c=measured.x_c_px)
+            theta, x_c = measured.theta_deg, measured.x_c_px
         if features is not None:
-            row.update(p_s=features.p_s, p_dif=features.p_dif, t_s=features.t_s, mu=features.mu,
-                       contact=int(features.contact))
-        if pose is not None:
-            row.update(finger_x=pose.translation[0], finger_y=pose.translation[1], finger_z=pose.translation[2])
-        if out is not None:
-            row.update(stage=out.stage.value, p_des=out.p_des, alpha=out.alpha, delta_alpha=out.delta_alpha,
-                       slide=out.slide, v_t=out.refs.v_t, v_v=out.refs.v_v, omega_x=out.refs.omega_x,
-                       trial=out.trial, events=";".join(e.reason for e in out.events) or None)
+            tactile = (features.p_s, features.p_dif, features.t_s, features.mu, int(features.contact))
         else:
-            row.update(stage="stopping")
+            tactile = _NO_TACTILE
+        if out is not None:
+            refs = out.refs
+            stage = (out.stage.value,) + tactile + (
+                out.p_des, out.alpha, out.delta_alpha, out.slide, refs.v_t, refs.v_v, refs.omega_x, out.trial)
+            events = ";".join([e.reason for e in out.events]) or None if out.events else None
+        else:
+            stage = ("stopping",) + tactile + _NO_STAGE
+            events = None
+        finger = tuple(position.tolist()) if position is not None else _NO_FINGER
         if diag is not None:
-            binding = diag.binding
-            row.update(solve_us=diag.solve_time * 1e6, step_us=diag.step_time * 1e6, servo_status=diag.status,
-                       binding=";".join(f"{i}:{b}" for i, b in enumerate(binding) if b) or None)
-        self.log.append(row, np.asarray(obs.q, dtype=float), np.asarray(qd, dtype=float))
+            binding = ";".join([f"{i}:{b}" for i, b in enumerate(diag.binding) if b]) or None
+            servo = (diag.solve_time * 1e6, diag.step_time * 1e6, diag.status, binding)
+        else:
+            servo = _NO_SERVO
+        self.log.append_row(obs.t, np.asarray(obs.q, dtype=float), np.asarray(qd, dtype=float),
+                            stage + finger + (theta, x_c) + servo + (events,))
+
+
+# The scalar columns after "t", in the order _log builds them (checked against the log's own).
+_ROW_COLUMNS = (
+    "stage", "p_s", "p_dif", "t_s", "mu", "contact", "p_des", "alpha", "delta_alpha", "slide", "v_t", "v_v",
+    "omega_x", "trial", "finger_x", "finger_y", "finger_z", "theta", "x_c", "solve_us", "step_us",
+    "servo_status", "binding", "events",
+)
+if _ROW_COLUMNS != SCALAR_COLUMNS[1:]:  # pragma: no cover - a programming error, caught at import
+    raise ImportError(f"controller row layout {_ROW_COLUMNS} does not match qpflip.log {SCALAR_COLUMNS[1:]}")
+_NO_TACTILE = (None,) * 5
+_NO_STAGE = (None,) * 8
+_NO_FINGER = (None,) * 3
+_NO_SERVO = (None,) * 4

@@ -58,6 +58,10 @@ class Bound(IntEnum):
     CONFLICT = 4  # boxes did not intersect: resolved by the priority above
 
 
+_CONFLICT, _POSITION, _VELOCITY, _ACCELERATION = (
+    b.name.lower() for b in (Bound.CONFLICT, Bound.POSITION, Bound.VELOCITY, Bound.ACCELERATION))
+
+
 def braking_velocity(d: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
     """Discrete braking bound ``b(d)`` of the module docstring; ``d / dt`` where ``d < 0``.
 
@@ -93,6 +97,9 @@ class JointVelocityBox:
         self._neg_v_max = -self.v_max
         self.a_max = np.asarray(limits.acceleration_max, dtype=float)
         self.a_dt = self.a_max * self.dt
+        # Plain-float copies for :meth:`explain` (per-joint scalar arithmetic, no numpy calls).
+        self._q_lo_l, self._q_hi_l = self.q_lo.tolist(), self.q_hi.tolist()
+        self._v_max_l, self._a_max_l = self.v_max.tolist(), self.a_max.tolist()
         # Distance beyond which b(d) >= v_max + a dt, so the position box cannot bind.
         self.d_far = (2.0 * (self.v_max + self.a_dt) + self.a_dt) ** 2 / (8.0 * self.a_max)
         self.conflict = np.zeros(NQ, dtype=bool)
@@ -183,20 +190,34 @@ class JointVelocityBox:
         Returns:
             Six strings: ``""`` (free), or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``.
         """
-        at_lo, at_hi = qd <= lb + tol, qd >= ub - tol
+        # Called once per logged cycle: plain floats, and the position box only for the binding
+        # joints (the same IEEE operations as :meth:`position_box`, so the same answers).
+        q_l, qd_l = np.asarray(q, dtype=float).tolist(), np.asarray(qd, dtype=float).tolist()
+        lb_l, ub_l = np.asarray(lb, dtype=float).tolist(), np.asarray(ub, dtype=float).tolist()
         names = [""] * NQ
-        if not (at_lo.any() or at_hi.any()):
-            return names
-        p_lo, p_hi = self.position_box(q)
-        for i in np.flatnonzero(at_lo | at_hi):
-            side, bound, p = ("lower", lb[i], p_lo[i]) if at_lo[i] else ("upper", ub[i], p_hi[i])
-            if conflict[i]:
-                kind = Bound.CONFLICT
-            elif abs(bound - p) <= tol:
-                kind = Bound.POSITION
-            elif abs(abs(bound) - self.v_max[i]) <= tol:
-                kind = Bound.VELOCITY
+        for i in range(NQ):
+            v = qd_l[i]
+            if v <= lb_l[i] + tol:
+                side, bound, p = "lower", lb_l[i], -self._braking(q_l[i] - self._q_lo_l[i], i) * self._SAFETY
+            elif v >= ub_l[i] - tol:
+                side, bound, p = "upper", ub_l[i], self._braking(self._q_hi_l[i] - q_l[i], i) * self._SAFETY
             else:
-                kind = Bound.ACCELERATION
-            names[i] = f"{side}:{kind.name.lower()}"
+                continue
+            if conflict[i]:
+                kind = _CONFLICT
+            elif abs(bound - p) <= tol:
+                kind = _POSITION
+            elif abs(abs(bound) - self._v_max_l[i]) <= tol:
+                kind = _VELOCITY
+            else:
+                kind = _ACCELERATION
+            names[i] = f"{side}:{kind}"
         return names
+
+    def _braking(self, d: float, i: int) -> float:
+        """:func:`braking_velocity` of joint ``i`` for one float distance (same operations)."""
+        a, dt = self._a_max_l[i], self.dt
+        if d < 0.0:
+            return d / dt
+        a_dt = a * dt
+        return max(0.5 * (math.sqrt(8.0 * a * d) - a_dt), min(d / dt, a_dt))

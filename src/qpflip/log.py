@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, ShapeError
 
 JOINT_COLUMNS = tuple(f"q{i}" for i in range(6)) + tuple(f"qd_cmd{i}" for i in range(6))
 SCALAR_COLUMNS = (
@@ -25,6 +25,7 @@ SCALAR_COLUMNS = (
     "servo_status", "binding", "events",
 )
 COLUMNS = SCALAR_COLUMNS[:1] + JOINT_COLUMNS + SCALAR_COLUMNS[1:]
+_N_SCALARS = len(SCALAR_COLUMNS) - 1
 
 
 def check_output_dir(path: str | Path) -> Path:
@@ -56,6 +57,21 @@ class EpisodeLog:
         """Add one cycle (``values`` holds the scalar columns; missing ones are blank)."""
         row = [values.get("t")] + q.tolist() + qd_cmd.tolist() + [values.get(c) for c in SCALAR_COLUMNS[1:]]
         self.rows.append(tuple(row))
+
+    def append_row(self, t: float, q: np.ndarray, qd_cmd: np.ndarray, scalars: tuple) -> None:
+        """Add one cycle from values already in column order: the per-cycle path of the controller.
+
+        Args:
+            t: The cycle's time [s].
+            q, qd_cmd: (6,) float arrays.
+            scalars: One value (or None) per column of ``SCALAR_COLUMNS[1:]``, in that order.
+
+        Raises:
+            ShapeError: ``scalars`` does not have one value per scalar column.
+        """
+        if len(scalars) != _N_SCALARS:
+            raise ShapeError(f"a log row needs {_N_SCALARS} scalar values after t, got {len(scalars)}")
+        self.rows.append((t, *q.tolist(), *qd_cmd.tolist(), *scalars))
 
     def column(self, name: str) -> np.ndarray:
         """One column as an array (floats where possible)."""

@@ -81,6 +81,16 @@ class TactileFrame:
         object.__setattr__(self, "raw", raw)
 
     @classmethod
+    def trusted(cls, t: float, raw: np.ndarray) -> TactileFrame:
+        """Wrap a (16, 3) float64 array of finite counts and a finite timestamp without
+        re-checking them: for producers that guarantee both (the simulated pad, per cycle).
+        Anything from outside (a server, a file, a user) goes through the checked constructor."""
+        frame = object.__new__(cls)
+        object.__setattr__(frame, "t", t)
+        object.__setattr__(frame, "raw", raw)
+        return frame
+
+    @classmethod
     def from_flat(cls, t: float, values: Sequence[float] | np.ndarray) -> TactileFrame:
         """Build a frame from the server's flat list ``[x0, y0, z0, x1, ..., z15]`` (48 values)."""
         flat = np.asarray(values, dtype=float)

@@ -79,6 +79,7 @@ class TaxelModel:
         """Forget the held frame; the next :meth:`read` samples."""
         self._next = -math.inf
         self._held = np.rint(self.offsets).clip(0, 65535)
+        self._held_finite = bool(np.isfinite(self._held).all())
         self.sample_time = math.nan
 
     def forces(self, normal: float, tangential: float, penetration: float,
@@ -102,21 +103,40 @@ class TaxelModel:
 
     def sample(self, contact) -> np.ndarray:
         """A fresh (16, 3) raw frame for a contact record (offsets + gain x forces + noise)."""
+        return self._sample(contact)[0]
+
+    def _sample(self, contact) -> tuple[np.ndarray, bool]:
+        """:meth:`sample`, and whether the frame is finite (known from the forces, no scan).
+
+        The same floating-point operations as ``offsets + counts_per_newton * forces(...)``
+        (every row alike, the x axis unloaded), without the (16, 3) force temporaries.
+        """
         n, t = contact.normal_force, contact.tangential_force
         if not (math.isfinite(n) and math.isfinite(t)):
             raise NonFiniteInputError(f"contact forces must be finite, got N={n}, T={t}")
-        f = self.forces(n, t, contact.penetration, contact.relative_tilt) if contact.contact \
-            else np.zeros((16, 3))
-        raw = self.offsets + self.config.counts_per_newton * f
-        if self.config.noise_sigma > 0.0:
-            raw += self.rng.normal(0.0, self.config.noise_sigma, (16, 3))
+        cfg = self.config
+        raw = self.offsets.copy()
+        finite = True
+        if contact.contact and n > 0.0:
+            shares = self.column_shares(contact.penetration, contact.relative_tilt)
+            # Finite shares and forces give finite (or overflowing, then clipped) counts; a NaN
+            # share (NaN penetration or tilt) would make a NaN frame, rejected by TactileFrame.
+            finite = math.isfinite(shares[0] + shares[1] + shares[2] + shares[3])
+            gain = cfg.counts_per_newton
+            by_column = raw.reshape(4, 4, 3)  # [row, col, axis]: server index 4*row + col
+            by_column[:, :, 1] += [gain * (t * (x * 0.25)) for x in shares]
+            by_column[:, :, 2] += [gain * (n * (x * 0.25)) for x in shares]
+        if cfg.noise_sigma > 0.0:
+            raw += self.rng.normal(0.0, cfg.noise_sigma, (16, 3))
         np.rint(raw, out=raw)
-        return np.clip(raw, 0.0, 65535.0, out=raw)
+        np.maximum(raw, 0.0, out=raw)  # clip to 16 bits (NaN stays NaN, as with np.clip)
+        np.minimum(raw, 65535.0, out=raw)
+        return raw, finite
 
     def read(self, t: float, contact) -> np.ndarray:
         """The frame the sensor shows at time ``t``: resampled every 1 / rate_hz, else held."""
         if t >= self._next:
-            self._held = self.sample(contact)
+            self._held, self._held_finite = self._sample(contact)
             self.sample_time = t
             period = 1.0 / self.config.rate_hz
             self._next = (t if self._next == -math.inf else self._next) + period
@@ -126,6 +146,12 @@ class TaxelModel:
 
     def frame(self, t: float, contact) -> TactileFrame:
         """:meth:`read` wrapped as a :class:`~qpflip.tactile.TactileFrame` stamped with its
-        sample time."""
+        sample time.
+
+        Raises:
+            NonFiniteInputError: the frame or its time is not finite (checked constructor).
+        """
         raw = self.read(t, contact)
+        if self._held_finite and math.isfinite(self.sample_time):
+            return TactileFrame.trusted(self.sample_time, raw)  # (16, 3) finite float counts
         return TactileFrame(self.sample_time, raw)
