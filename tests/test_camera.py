@@ -152,3 +152,18 @@ def test_look_at_allows_other_poses():
     cam = SyntheticCamera(cfg)  # looking slightly down at the page edge
     px = cam.project_yz([[0.0, 0.03], [0.0, 0.16]])
     assert px[0, 1] > px[1, 1]
+
+
+def test_marker_span_puts_the_markers_on_the_first_part_of_the_edge():
+    edge = bent_edge(0.22, 90.0, 120.0)
+    pts = marker_points(edge, 7, span_m=0.06)
+    seg = np.hypot(*np.diff(edge, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    s_at = [s[np.argmin(np.hypot(*(edge - p).T))] for p in pts]
+    assert pts[0] == pytest.approx(edge[0])
+    assert np.diff(s_at) == pytest.approx(np.full(6, 0.01), abs=1e-3)
+    assert marker_points(edge, 7, span_m=1.0) == pytest.approx(marker_points(edge, 7))  # capped
+    cam = SyntheticCamera(CameraConfig(marker_span_m=0.06))
+    assert cam.marker_truth(edge).pixels == pytest.approx(cam.project_yz(pts))
+    with pytest.raises(ConfigError, match="marker_span_m"):
+        SyntheticCamera(CameraConfig(marker_span_m=0.0))

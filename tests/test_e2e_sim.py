@@ -44,5 +44,5 @@ def test_book_flips_with_adaptive_restarts_within_limits(book, ur5_config, kinem
     in_shape = np.array([x == "shape" for x in stage])
     assert in_shape.sum() * episode.backend.period >= 0.95 * StageConfig().shape_duration
     contact = episode.log.column("contact")[in_shape]
-    assert np.all(contact.astype(bool)), "the pad lost the page during Shape Control"
+    assert np.all(contact == 1.0), "the pad lost the page during Shape Control"
     assert episode.backend.contact.separated, "the page must still be off the block at the end"

@@ -86,7 +86,8 @@ def test_stop_decelerates_within_the_caps(sim, ur5_config):
 
 
 def test_camera_frames_at_30_fps_when_enabled(ur5_config, ur5_robot):
-    sim = SimBackend(ur5_config, get_book(1), SimConfig(camera=True), kinematics=ur5_robot)
+    config = SimConfig(camera=True, camera_only_lifted=False)
+    sim = SimBackend(ur5_config, get_book(1), config, kinematics=ur5_robot)
     stamps = set()
     for _ in range(125):
         sim.command(np.zeros(6))
@@ -94,3 +95,8 @@ def test_camera_frames_at_30_fps_when_enabled(ur5_config, ur5_robot):
         stamps.add(obs.image_t)
         assert obs.image.shape == (480, 640, 3) and obs.image.dtype == np.uint8
     assert 29 <= len(stamps) <= 32
+    # by default frames are rendered only while the page is off the block (flat page here)
+    lazy = SimBackend(ur5_config, get_book(1), SimConfig(camera=True), kinematics=ur5_robot)
+    for _ in range(30):
+        lazy.command(np.zeros(6))
+        assert lazy.read().image is None

@@ -292,6 +292,40 @@ def test_shape_hook_drives_p_des_and_v_t_then_done() -> None:
     assert done.to_stage is Stage.DONE and done.t - shape_rows[0].t >= CFG.shape_duration - DT
 
 
+def record(p_s: list[float]) -> Tamper:
+    """A tamper that changes nothing and keeps every cycle's P_s."""
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        p_s.append(f.p_s)
+        return f
+    return tamper
+
+
+def test_shape_p_des_never_leads_the_measured_force_by_more_than_the_lead() -> None:
+    class Greedy:  # asks for ever more force, as the Theta loop does at a page's buckling plateau
+        def update(self, t: float, shape: object | None) -> tuple[float, float]:
+            return 400.0, 0.0
+
+    cfg = replace(CFG, shape_duration=1.0, shape_p_lead=250.0)
+    p_s: list[float] = []
+    m, outs = run(Rig(x_crit=1000.0, tamper=record(p_s)), StageMachine(cfg, Greedy()))
+    rows = [(o, ps) for o, ps in zip(outs, p_s) if o.stage is Stage.SHAPE and not o.events]
+    assert rows and m.events[-1].to_stage is Stage.DONE
+    assert all(o.p_des <= ps + cfg.shape_p_lead + 1e-9 for o, ps in rows)
+    assert max(o.p_des - ps for o, ps in rows) > 0.5 * cfg.shape_p_lead  # the hook did push
+
+
+def test_shape_starts_from_the_force_the_page_carries() -> None:
+    p_s: list[float] = []
+    m, outs = run(Rig(x_crit=1000.0, tamper=record(p_s)), StageMachine(CFG, FakeShape()),
+                  shape="frame")
+    enter = next(i for i, o in enumerate(outs) if o.stage is Stage.SHAPE)
+    p_3 = outs[enter].p_des_3
+    ps_up = [ps for o, ps in zip(outs[:enter], p_s) if o.stage is Stage.UP]
+    first = outs[enter].p_des
+    assert first <= p_3 + 5.0  # never more than 3P_des (+ the hook's first increment)
+    assert min(ps_up[-5:]) - 5.0 <= first <= max(ps_up[-5:]) + 5.0 + 1e-9
+
+
 def test_shape_hook_returning_nan_is_an_error() -> None:
     class Bad:
         def update(self, t: float, shape: object | None) -> tuple[float, float]:
