@@ -5,8 +5,11 @@ full episode (tare, Press, Rub with adaptive restarts, Up, ...) through the real
 QP servo, stage machine and the simulated rig; reports simulated time / wall time, and the
 per-cycle wall time (median, p99, max, overruns of the 8 ms period), measured around each
 ``Controller`` cycle. The wall time covers the whole episode (set-up of the rig, tare, cycles,
-settling, building the log rows and the summary); loading the robot model is reported apart.
-Nothing is asserted.
+settling, building the log rows and the summary). Two one-time, process-wide costs are measured
+and reported apart, before the episodes, so that the first book is not charged for them and the
+rows do not depend on the order of ``--books``: loading the robot model, and building the page
+model's elastica tables (``qpflip.sim.elastica``, cached for the life of the process; a single
+``qpflip sim`` run pays them once, on top of its episode). Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from qpflip.config import load_robot_config
 from qpflip.controller import Controller, ControllerConfig
 from qpflip.episodes import run_sim_episode
 from qpflip.robot import FingerRobot
+from qpflip.sim.elastica import cantilever_table, hump_table
 from qpflip.timing import TimingStats, markdown_table
 
 
@@ -33,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     kin = FingerRobot(robot)
     startup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cantilever_table(), hump_table()  # process-wide caches the first episode would otherwise build
+    tables = time.perf_counter() - t0
     cycle_times: list[float] = []
     original = Controller._cycle
 
@@ -60,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
                          f"{st.max_us:.0f}", str(int((np.array(cycle_times) > robot.period).sum()))])
     finally:
         Controller._cycle = original
-    print(f"Whole simulated episodes at {1 / robot.period:.0f} Hz (model load once: {startup:.2f} s)\n")
+    print(f"Whole simulated episodes at {1 / robot.period:.0f} Hz (once per process, not in the rows: "
+          f"model load {startup:.2f} s, elastica tables {tables:.2f} s)\n")
     print(markdown_table(["book", "outcome", "sim s", "wall s", "real-time factor", "cycle median us",
                           "cycle p99 us", "cycle max us", "cycles > 8 ms"], rows))
     return 0

@@ -129,6 +129,13 @@ class FingerRobot:
         pin.forwardKinematics(self.model, self.data, self._check_q(q))
         return pin.SE3(pin.updateFramePlacement(self.model, self.data, self.finger_id))
 
+    def finger_frame(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and rotation (3, 3) of F at ``q``: the values of
+        :meth:`finger_pose` as views of one fresh (4, 4) array (no SE3 copy, no property calls)."""
+        pin.forwardKinematics(self.model, self.data, self._check_q(q))
+        placement = pin.updateFramePlacement(self.model, self.data, self.finger_id).homogeneous
+        return placement[:3, 3], placement[:3, :3]
+
     def tool_pose(self, q: np.ndarray) -> pin.SE3:
         """World pose of the tool flange frame at ``q`` (a copy)."""
         pin.framesForwardKinematics(self.model, self.data, self._check_q(q))

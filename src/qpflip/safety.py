@@ -60,6 +60,7 @@ class SafetyGuard:
         self.period = period
         self._lo = np.asarray(config.workspace_min, dtype=float)
         self._hi = np.asarray(config.workspace_max, dtype=float)
+        self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self.trip: Trip | None = None
         self._last_t = -math.inf
         self._frozen = 0
@@ -110,8 +111,13 @@ class SafetyGuard:
             if now - obs.image_t > c.stale_camera:
                 return Trip(now, "camera frame is stale", {"age": now - obs.image_t})
         if finger_position is not None:
-            outside = (finger_position < self._lo) | (finger_position > self._hi)
+            p = finger_position if type(finger_position) is np.ndarray else np.asarray(finger_position, dtype=float)
+            x, y, z = p.tolist()  # plain floats: the usual, inside case costs no numpy call
+            lo, hi = self._lo_l, self._hi_l
+            if lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]:
+                return None
+            outside = (p < self._lo) | (p > self._hi)  # (a NaN coordinate is not outside)
             if outside[0] or outside[1] or outside[2]:
                 return Trip(now, "finger outside the workspace box",
-                            {f"p{'xyz'[i]}": float(finger_position[i]) for i in np.flatnonzero(outside)})
+                            {f"p{'xyz'[i]}": float(p[i]) for i in np.flatnonzero(outside)})
         return None

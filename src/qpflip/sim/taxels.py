@@ -124,8 +124,7 @@ class TaxelModel:
             finite = math.isfinite(shares[0] + shares[1] + shares[2] + shares[3])
             gain = cfg.counts_per_newton
             by_column = raw.reshape(4, 4, 3)  # [row, col, axis]: server index 4*row + col
-            by_column[:, :, 1] += [gain * (t * (x * 0.25)) for x in shares]
-            by_column[:, :, 2] += [gain * (n * (x * 0.25)) for x in shares]
+            by_column[:, :, 1:] += [[gain * (t * (x * 0.25)), gain * (n * (x * 0.25))] for x in shares]
         if cfg.noise_sigma > 0.0:
             raw += self.rng.normal(0.0, cfg.noise_sigma, (16, 3))
         np.rint(raw, out=raw)
