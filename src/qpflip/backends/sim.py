@@ -92,8 +92,12 @@ class SimBackend:
         self.taxels = TaxelModel(config.page.pad, config.taxels, np.random.default_rng(config.seed + 1))
         self.camera = SyntheticCamera(config.camera_config) if config.camera else None
         self._q_min, self._q_max = robot.limits.q_min, robot.limits.q_max
+        self._q_min_l, self._q_max_l = self._q_min.tolist(), self._q_max.tolist()  # per-cycle check on floats
         self.origin, self.R_bw = book_frame(self._kin, robot.q_nominal, config.press_y,
                                             config.page.z_top + config.clearance)
+        # Rows y_W, z_W of R_W_base (= columns 1, 2 of R_bw) and the origin, as floats for pad_pose.
+        self._w_rows = tuple(tuple(row) for row in self.R_bw.T.tolist()[1:])
+        self._origin_l = tuple(self.origin.tolist())
         self.reset()
 
     # --- Backend protocol -----------------------------------------------------------------
@@ -128,7 +132,8 @@ class SimBackend:
         qd = np.asarray(qd, dtype=float)
         if qd.shape != (NQ,):
             raise ShapeError(f"qd must have shape ({NQ},), got {qd.shape}")
-        if not np.all(np.isfinite(qd)):
+        # A finite sum means every entry is finite (NaN / inf propagate); only otherwise look closer.
+        if not math.isfinite(sum(qd.tolist())) and not np.isfinite(qd).all():
             self._protective_stop(f"non-finite velocity command {qd.tolist()}")
         self._advance(qd)
 
@@ -158,10 +163,22 @@ class SimBackend:
 
     # --- the world ----------------------------------------------------------------------------
     def pad_pose(self) -> PadPose:
-        """The pad's in-plane pose in the book frame W, from the sim's joint state."""
-        pose = self._kin.finger_pose(self.q)
-        R_wb = self.R_bw.T
-        return PadPose.from_frame(R_wb @ (pose.translation - self.origin), R_wb @ pose.rotation)
+        """The pad's in-plane pose in the book frame W, from the sim's joint state.
+
+        The sim's own forward kinematics of ``q`` (never the controller's), then the change to W
+        on plain floats: only the (y, z) rows of ``R_W_base @ (p - origin)`` and the two entries
+        of ``R_W_base @ R`` that :meth:`PadPose.from_frame` reads (theta = atan2(R[1, 2], -R[2, 2])).
+        Same formula as ``PadPose.from_frame(R_wb @ (p - origin), R_wb @ R)``; the 3-term sums
+        are not fused as in BLAS, so a value may differ from that form in the last bit.
+        """
+        position, rotation = self._kin.finger_frame(self.q)
+        x, y, z = position.tolist()
+        (_, _, r0), (_, _, r1), (_, _, r2) = rotation.tolist()  # z_F in the base frame
+        ox, oy, oz = self._origin_l
+        dx, dy, dz = x - ox, y - oy, z - oz
+        (a0, a1, a2), (b0, b1, b2) = self._w_rows
+        return PadPose(a0 * dx + a1 * dy + a2 * dz, b0 * dx + b1 * dy + b2 * dz,
+                       math.atan2(a0 * r0 + a1 * r1 + a2 * r2, -(b0 * r0 + b1 * r1 + b2 * r2)))
 
     def finger_silhouette(self, width: float = 0.02) -> np.ndarray:
         """(4, 2) polygon (y, z) in W of the stick seen from the camera (occludes markers)."""
@@ -181,8 +198,12 @@ class SimBackend:
             self.qd = qd_cmd.copy()
         q_next = self.q + self.qd * dt
         self.t += dt
-        beyond = np.flatnonzero((q_next < self._q_min) | (q_next > self._q_max))
-        if beyond.size:
+        # Plain floats for the usual, inside case; numpy only to name the joints (NaN is not beyond).
+        if not all(lo <= x <= hi for lo, x, hi in zip(self._q_min_l, q_next.tolist(), self._q_max_l)):
+            beyond = np.flatnonzero((q_next < self._q_min) | (q_next > self._q_max))
+        else:
+            beyond = ()
+        if len(beyond):
             self._protective_stop(
                 f"joint(s) {beyond.tolist()} would pass their limits: q={q_next[beyond].tolist()}, "
                 f"limits [{self._q_min[beyond].tolist()}, {self._q_max[beyond].tolist()}]"
