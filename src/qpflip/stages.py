@@ -31,6 +31,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from .adaptive import AdaptivePressForce, FingerPose, distance, rotation_about_x
 from .errors import NonFiniteInputError, SensorError
 from .pid import PID
@@ -86,6 +88,7 @@ class StageMachine:
         self._touched = False
         self._p_des, self._v_t = self.adaptive.p_des, 0.0
         self._trial_rot = self._stage_rot = self._stage_pos = None
+        self._trial_cols = self._stage_cols = None  # (z, y) columns of those references
         self._rub_start_pos = self._rub_start_rot = None
         self._return_refs = STOP
         self._lifted_since = math.nan
@@ -155,9 +158,16 @@ class StageMachine:
         )
 
     def _measure(self, finger: FingerPose) -> None:
-        """alpha since the trial start; delta_alpha and slide since the stage start."""
-        self._alpha = rotation_about_x(self._trial_rot, finger.rotation)
-        self._d_alpha = rotation_about_x(self._stage_rot, finger.rotation)
+        """alpha since the trial start; delta_alpha and slide since the stage start.
+
+        :func:`~qpflip.adaptive.rotation_about_x` against the trial's and the stage's reference,
+        with the references' columns copied once at :meth:`_enter` (a contiguous copy gives
+        the same dot products as the strided column).
+        """
+        y = finger.rotation[:, 1]
+        (t2, t1), (s2, s1) = self._trial_cols, self._stage_cols
+        self._alpha = math.atan2(float(t2 @ y), float(t1 @ y))
+        self._d_alpha = math.atan2(float(s2 @ y), float(s1 @ y))
         self._slide = distance(self._stage_pos, finger.position)
 
     # -- stages -----------------------------------------------------------------------------
@@ -264,10 +274,12 @@ class StageMachine:
         self.stage, self._t0 = stage, t
         if finger is not None:
             self._stage_rot, self._stage_pos = finger.rotation, finger.position
+            self._stage_cols = _ref_columns(finger.rotation)
         self._mu_zero.reset()
         cfg, a = self.config, self.adaptive
         if stage is Stage.PRESS:
             self._trial_rot = finger.rotation
+            self._trial_cols = _ref_columns(finger.rotation)
             self._p_des, self._v_t = a.begin_press(), 0.0
             self._settled.reset()
         elif stage is Stage.RUB:
@@ -305,3 +317,8 @@ class StageMachine:
         event = StageEvent(t, kind, from_stage or self.stage, to_stage, reason, dict(values))
         self._emitted.append(event)
         self.events.append(event)
+
+
+def _ref_columns(rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Contiguous copies of a reference rotation's z and y columns, for :meth:`StageMachine._measure`."""
+    return rotation[:, 2].copy(), rotation[:, 1].copy()
