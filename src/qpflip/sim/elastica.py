@@ -195,15 +195,20 @@ class CantileverTable:
     def lookup(self, alpha: float, phi_t: float):
         """Bilinear (y, z, theta_t) at (alpha, phi_t) and their derivatives as
         ``((dy/dalpha, dy/dphi), (dz/dalpha, dz/dphi), (dtheta/dalpha, dtheta/dphi))``."""
-        u, v, c00s, c10s, c01s, c11s = self._cell(alpha, phi_t)
-        out = []
-        for c00, c10, c01, c11 in zip(c00s, c10s, c01s, c11s):
-            twist = c11 - c10 - c01 + c00
-            out.append((c00 + u * (c10 - c00) + v * (c01 - c00) + u * v * twist,
-                        ((c10 - c00) + v * twist) / self._da,
-                        ((c01 - c00) + u * twist) / self._dp))
-        (y, ya, yp), (z, za, zp), (th, tha, thp), _ = out
-        return y, z, th, ((ya, yp), (za, zp), (tha, thp))
+        # The Newton loops of the lifted page call this a few times per step: the three channels
+        # unrolled (the root curvature, node entry 3, is not needed here), same operations.
+        u, v, (y00, z00, t00, _), (y10, z10, t10, _), (y01, z01, t01, _), (y11, z11, t11, _) = \
+            self._cell(alpha, phi_t)
+        da, dp, uv = self._da, self._dp, u * v
+        wy = y11 - y10 - y01 + y00
+        wz = z11 - z10 - z01 + z00
+        wt = t11 - t10 - t01 + t00
+        return (y00 + u * (y10 - y00) + v * (y01 - y00) + uv * wy,
+                z00 + u * (z10 - z00) + v * (z01 - z00) + uv * wz,
+                t00 + u * (t10 - t00) + v * (t01 - t00) + uv * wt,
+                ((((y10 - y00) + v * wy) / da, ((y01 - y00) + u * wy) / dp),
+                 (((z10 - z00) + v * wz) / da, ((z01 - z00) + u * wz) / dp),
+                 (((t10 - t00) + v * wt) / da, ((t01 - t00) + u * wt) / dp)))
 
     def root_curvature_at(self, alpha: float, phi_t: float) -> float:
         """Bilinear root curvature x s at (alpha, phi_t) (> 0: the page rises off the root)."""

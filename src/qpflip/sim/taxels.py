@@ -29,6 +29,9 @@ COUNTS_PER_NEWTON = 10000.0
 """Raw counts per newton of force summed over the pad (0.1 mN per count); Table I's 2180 /
 5200 / 9500 counts are then 0.22 / 0.52 / 0.95 N (see docs/page_model.md sec. 6 for why)."""
 
+NOISE_BLOCK = 256
+"""Samples of sensor noise drawn from the generator at once (~2.5 s at 100 Hz)."""
+
 
 @dataclass(frozen=True, slots=True)
 class TaxelConfig:
@@ -61,7 +64,10 @@ class TaxelModel:
     Args:
         pad: The pad geometry (the same one the page model uses).
         config: Gains, noise, rate.
-        rng: Source of the offsets and noise (seeded by the caller; no global state).
+        rng: Source of the offsets and noise (seeded by the caller; no global state). The
+            model's own: the noise is drawn ahead in blocks of ``NOISE_BLOCK`` samples, which
+            gives exactly the per-sample values of one ``normal(0, sigma, (16, 3))`` draw per
+            sample (the same stream), but moves the generator's state ahead of the samples used.
     """
 
     def __init__(self, pad: PadGeometry, config: TaxelConfig | None = None,
@@ -73,6 +79,8 @@ class TaxelModel:
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self._edges = pad.column_edges().tolist()
         self.offsets = self.config.rest + self.rng.normal(0.0, self.config.offset_sigma, (16, 3))
+        self._noise = np.empty((0, 16, 3))  # noise drawn ahead; kept across reset() (one stream)
+        self._noise_next = 0
         self.reset()
 
     def reset(self) -> None:
@@ -126,11 +134,21 @@ class TaxelModel:
             by_column = raw.reshape(4, 4, 3)  # [row, col, axis]: server index 4*row + col
             by_column[:, :, 1:] += [[gain * (t * (x * 0.25)), gain * (n * (x * 0.25))] for x in shares]
         if cfg.noise_sigma > 0.0:
-            raw += self.rng.normal(0.0, cfg.noise_sigma, (16, 3))
+            raw += self._next_noise(cfg.noise_sigma)
         np.rint(raw, out=raw)
         np.maximum(raw, 0.0, out=raw)  # clip to 16 bits (NaN stays NaN, as with np.clip)
         np.minimum(raw, 65535.0, out=raw)
         return raw, finite
+
+    def _next_noise(self, sigma: float) -> np.ndarray:
+        """The next sample's (16, 3) noise: the values ``rng.normal(0, sigma, (16, 3))`` would
+        give now, served from a block drawn ahead (the Generator's normal stream does not
+        depend on how the draws are split)."""
+        i = self._noise_next
+        if i >= len(self._noise):
+            self._noise, i = self.rng.normal(0.0, sigma, (NOISE_BLOCK, 16, 3)), 0
+        self._noise_next = i + 1
+        return self._noise[i]
 
     def read(self, t: float, contact) -> np.ndarray:
         """The frame the sensor shows at time ``t``: resampled every 1 / rate_hz, else held."""
