@@ -154,16 +154,17 @@ def test_look_at_allows_other_poses():
     assert px[0, 1] > px[1, 1]
 
 
-def test_marker_span_puts_the_markers_on_the_first_part_of_the_edge():
+def test_marker_arc_puts_the_markers_on_a_stretch_of_the_edge():
     edge = bent_edge(0.22, 90.0, 120.0)
-    pts = marker_points(edge, 7, span_m=0.06)
+    pts = marker_points(edge, 7, arc_m=(0.02, 0.08))
     seg = np.hypot(*np.diff(edge, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     s_at = [s[np.argmin(np.hypot(*(edge - p).T))] for p in pts]
-    assert pts[0] == pytest.approx(edge[0])
+    assert s_at[0] == pytest.approx(0.02, abs=1e-3) and s_at[-1] == pytest.approx(0.08, abs=1e-3)
     assert np.diff(s_at) == pytest.approx(np.full(6, 0.01), abs=1e-3)
-    assert marker_points(edge, 7, span_m=1.0) == pytest.approx(marker_points(edge, 7))  # capped
-    cam = SyntheticCamera(CameraConfig(marker_span_m=0.06))
+    assert marker_points(edge, 7, arc_m=(0.0, 1.0)) == pytest.approx(marker_points(edge, 7))  # capped
+    cam = SyntheticCamera(CameraConfig(marker_arc_m=(0.02, 0.08)))
     assert cam.marker_truth(edge).pixels == pytest.approx(cam.project_yz(pts))
-    with pytest.raises(ConfigError, match="marker_span_m"):
-        SyntheticCamera(CameraConfig(marker_span_m=0.0))
+    for bad in [(0.0, 0.0), (0.05, 0.02), (-0.01, 0.02)]:
+        with pytest.raises(ConfigError, match="marker_arc_m"):
+            SyntheticCamera(CameraConfig(marker_arc_m=bad))

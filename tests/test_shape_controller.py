@@ -33,8 +33,8 @@ def test_first_frame_only_primes_then_theta_above_target_asks_for_more_force():
 
 def test_increments_are_rate_limited():
     c = ShapeController(CFG)
-    c.update(0.0, TimedShape(0.0, Features(400.0, 979.0)))
-    dp, _ = c.update(0.034, TimedShape(0.033, Features(400.0, 979.0)))
+    c.update(0.0, TimedShape(0.0, Features(1000.0, 979.0)))
+    dp, _ = c.update(0.034, TimedShape(0.033, Features(1000.0, 979.0)))
     assert dp == pytest.approx(CFG.dp_rate_max * 0.033)
 
 
@@ -56,20 +56,27 @@ def test_a_failed_frame_holds_the_force_and_stops_the_finger():
     assert c.update(0.068, TimedShape(0.066, Features(math.nan, math.nan, ok=False))) == (0.0, 0.0)
 
 
-def test_closed_loop_on_a_linear_page_reaches_both_targets():
-    """A plant where Theta falls with P_des and X_c follows the finger: eq. 8-9 converge."""
-    c = ShapeController(CFG)
-    p_des, y = 2000.0, 0.0
+@pytest.mark.parametrize("target", [(183.198, 780.0), (215.0, 979.0)])
+def test_closed_loop_on_a_linearised_held_page_reaches_both_targets(target):
+    """The simulated held page linearised about where Shape Control starts (docs/vision.md):
+    at its buckling plateau P_s rises only 4.5 counts/mm, so the force loop turns a force error
+    into a drift of the contact x (normal, mm); V_t moves it along the page, y (mm). Theta and
+    X_c follow the contact: eq. 8-9 converge within 15 s from (190 deg, 880 px)."""
+    c = ShapeController(ShapeControlConfig(*target))
+    x = y = v_t = 0.0
+    p_des = p_s = 1800.0
     theta = x_c = math.nan
-    for k in range(30 * 15):  # 15 s of frames at 30 fps
-        t = k / 30.0
-        theta = 300.0 - 0.03 * p_des  # harder press, more bend, lower Theta
-        # +V_t moves the finger toward the spine: in the default camera the page moves left
-        x_c = 979.0 - 5500.0 * (y - 0.01)
-        dp, v_t = c.update(t, TimedShape(t, Features(theta, x_c)))
-        p_des += dp
-        y += v_t / 30.0
-    assert abs(theta - CFG.theta_des) < 1.0 and abs(x_c - CFG.x_c_des) < 3.0
+    dt = 1.0 / 125.0
+    for k in range(round(15.0 / dt)):
+        t = k * dt
+        p_s = 1800.0 + 4.5 * x
+        x += 0.016 * (p_des - p_s) * dt  # the press loop's drift [mm/s per count]
+        theta, x_c = 190.0 - 5.0 * x + 2.7 * y, 880.0 - 11.7 * x - 18.0 * y
+        if k % 4 == 0:  # ~31 frames per second
+            dp, v_t = c.update(t, TimedShape(t, Features(theta, x_c)))
+            p_des = min(max(p_des + dp, p_s - 300.0), p_s + 300.0)  # the stage's lead clamp
+        y += 1e3 * v_t * dt
+    assert abs(theta - target[0]) < 0.2 and abs(x_c - target[1]) < 0.5
 
 
 def test_bad_targets_are_refused():

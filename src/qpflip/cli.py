@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import runpy
 import sys
 from pathlib import Path
@@ -171,15 +172,81 @@ def _cmd_table1(args: argparse.Namespace) -> int:
     return 0 if all(r[-1] == "pass" for r in rows) else 1
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
+def _cmd_table2(args: argparse.Namespace) -> int:
+    import csv
+
+    from .backends.sim import SimConfig
+    from .controller import ControllerConfig
     from .log import check_output_dir
+    from .shape_episodes import REACH_LIMIT_S, TABLE2_ROWS, run_shape_episode, write_shape_episode
+    from .sim.books import get_book
+    from .timing import markdown_table
+
+    out = check_output_dir(args.out)
+    header = ["book", "stiffness", "1P_des found", "target (Theta, X_c)", "final Theta", "final X_c",
+              "E_Theta [deg]", "E_X_c [px]", f"reached [s] (<= {REACH_LIMIT_S:g})", "limit violations",
+              "pass"]
+    rows = []
+    for k, row in enumerate(TABLE2_ROWS, 1):
+        book = get_book(row.book)
+        update, finish = _progress(f"row {k}/{len(TABLE2_ROWS)} {book.name}")
+        episode = run_shape_episode(row, sim_config=SimConfig(seed=args.seed),
+                                    controller_config=ControllerConfig(max_duration=args.duration),
+                                    progress=update)
+        finish()
+        paths = write_shape_episode(episode, out, f"table2_{book.name}")
+        s, sh = episode.summary, episode.summary["shape"]
+        ok = sh["pass"] and s["joint_limit_violations"] == 0 and s["outcome"] == "done"
+        rows.append([book.name, book.stiffness_class, f"{s['p_des_1']:.0f}",
+                     f"({row.theta_des:g}, {row.x_c_des:g})", f"{sh.get('final_theta', math.nan):.2f}",
+                     f"{sh.get('final_x_c', math.nan):.1f}", f"{sh['final_e_theta']:+.2f}",
+                     f"{sh['final_e_x_c']:+.1f}", f"{sh['reached_s']:.1f}", str(s["joint_limit_violations"]),
+                     "pass" if ok else "FAIL"])
+        print(f"  {book.name}: {s['outcome']} - {s['reason']}; files: {', '.join(str(p) for p in paths.values())}")
+    table = markdown_table(header, rows)
+    (out / "table2.md").write_text("# Table II in simulation\n\n" + table + "\n")
+    with (out / "table2.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows([header, *rows])
+    print(table)
+    print(f"written: {out / 'table2.md'}, {out / 'table2.csv'}")
+    return 0 if all(r[-1] == "pass" for r in rows) else 1
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .backends.sim import SimConfig
+    from .controller import ControllerConfig
+    from .log import check_output_dir
+    from .shape_episodes import TABLE2_ROWS, Table2Row, run_shape_episode, write_shape_episode
     from .sim.books import get_book
 
-    get_book(args.book)
+    book = get_book(args.book)
     out = check_output_dir(args.out)
-    episode, paths = _sim_episode(args.book, out, "demo", args.duration, args.seed, "demo", args.p_des_0)
+    # Shape Control towards the Table II target of the book's stiffness class (low: row 1,
+    # medium: row 2); a high-stiffness book has none in the paper, so its page is held.
+    targets = {get_book(r.book).stiffness_class: r for r in TABLE2_ROWS}
+    target = targets.get(book.stiffness_class)
+    if target is None or args.no_camera:
+        episode, paths = _sim_episode(book, out, "demo", args.duration, args.seed, "demo", args.p_des_0)
+    else:
+        from dataclasses import replace
+
+        from .stage_config import StageConfig
+
+        update, finish = _progress("demo")
+        stages = StageConfig() if args.p_des_0 is None else replace(StageConfig(), p_des_0=args.p_des_0)
+        episode = run_shape_episode(Table2Row(args.book, target.theta_des, target.x_c_des),
+                                    sim_config=SimConfig(seed=args.seed), stage_config=stages,
+                                    controller_config=ControllerConfig(max_duration=args.duration),
+                                    progress=update)
+        finish()
+        paths = write_shape_episode(episode, out, "demo")
     _print_episode(episode, paths)
     s = episode.summary
+    if "shape" in s:
+        sh = s["shape"]
+        print(f"  Shape Control to ({sh['theta_des']:g} deg, {sh['x_c_des']:g} px): final "
+              f"({sh.get('final_theta', math.nan):.2f}, {sh.get('final_x_c', math.nan):.1f}), reached "
+              f"at {sh['reached_s']:.1f} s: {'pass' if sh['pass'] else 'FAIL'}")
     safe = s["joint_limit_violations"] == 0 and s["max_p_s"] <= s["p_max"]
     print("safe run: zero joint-limit violations, P_s within P_max" if safe else "UNSAFE run")
     return 0 if safe else 1
@@ -223,9 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="the main job: one simulated book through all four stages",
                           description="Simulate book 1 through Press, Rub (adaptive press force, Return "
-                                      "between trials), Up and Shape Control (held); writes the log, summary "
-                                      "and figure. Exit 0 when the run was safe.")
+                                      "between trials), Up and Shape Control (camera, eq. 7-9, to the book's "
+                                      "Table II target); writes the log, summary and figures. Exit 0 when the "
+                                      "run was safe.")
     demo.add_argument("--book", default="1", help="book 1..7 (default 1)")
+    demo.add_argument("--no-camera", action="store_true",
+                      help="hold the page in Shape Control instead of shaping it (no camera frames)")
     demo.add_argument("--p-des-0", type=float, default=None, help="initial press force 0P_des [counts] (default 1000)")
     _add_sim_options(demo, "runs/demo", "longest simulated time [s] (default 250)")
     demo.set_defaults(func=_cmd_demo)
@@ -243,6 +313,15 @@ def build_parser() -> argparse.ArgumentParser:
                                         "value, trials, pass/fail) as Markdown and CSV.")
     _add_sim_options(table1, "runs/table1", "longest simulated time per book [s] (default 250; book 7 needs ~130)")
     table1.set_defaults(func=_cmd_table1)
+
+    table2 = sub.add_parser("table2", help="the paper's Table II in simulation: shape control to both targets",
+                            description="Run both Table II rows (book 1 -> (183.198 deg, 780 px), book 3 -> "
+                                        "(215.0 deg, 979 px)) through all four stages with the simulated camera; "
+                                        "write the table (Markdown, CSV) and a Fig. 5.1 analogue per row. Exit 0 "
+                                        "when both targets are reached within 15 s and held, with no limit "
+                                        "violation.")
+    _add_sim_options(table2, "runs/table2", "longest simulated time per row [s] (default 250)")
+    table2.set_defaults(func=_cmd_table2)
 
     run = sub.add_parser("run", help="run on the real UR5 + XELA pad (with --dry-run: read only, send nothing)",
                          description="The paper's method on the rig: ur_rtde to the UR5, the XELA server's "

@@ -38,6 +38,7 @@ class SimEpisode:
     result: EpisodeResult
     backend: SimBackend
     summary: dict[str, Any]
+    shape_sensor: Any = None  # the vision hook of Shape Control, when one ran (last frame, fit)
 
     @property
     def log(self) -> EpisodeLog:

@@ -3,6 +3,8 @@
 :func:`plot_first_three_stages` reproduces Fig. 4.2: (a) E_Pdif and alpha (eq. 3-4),
 (b) E_Ps and the finger height z (eq. 5-6), (c) mu = T_s / P_s, (d) P_des and delta_alpha
 (the adaptive determination of 1P_des and 3P_des), each with the stages shaded.
+:func:`plot_shape_control` reproduces Fig. 5.1: Theta and X_c against time with their targets,
+and the camera frame with the fitted curve.
 """
 
 from __future__ import annotations
@@ -68,5 +70,44 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_shape_control(t: np.ndarray, theta: np.ndarray, x_c: np.ndarray, theta_des: float,
+                       x_c_des: float, path: str | Path, frame_bgr: np.ndarray | None = None,
+                       tolerances: tuple[float, float] = (1.0, 3.0), reach_limit: float = 15.0,
+                       title: str = "") -> Path:
+    """Write the paper's Fig. 5.1 analogue: Theta and X_c (eq. 7) of every frame against time in
+    Shape Control with their targets and tolerance bands, and a camera frame (BGR, e.g. with the
+    fit drawn by :func:`qpflip.vision.debug.draw_shape_debug`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(13, 6.5))
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.1))
+    for k, (y, target, tol, label) in enumerate(
+            [(theta, theta_des, tolerances[0], "Theta [deg]"), (x_c, x_c_des, tolerances[1], "X_c [px]")]):
+        ax = fig.add_subplot(grid[k, 0])
+        ax.axhspan(target - tol, target + tol, color="tab:green", alpha=0.2, lw=0)
+        ax.axhline(target, color="tab:green", lw=1.0, label=f"target {target:g}")
+        ax.axvline(reach_limit, color="0.5", lw=0.8, ls="--", label=f"{reach_limit:g} s")
+        ax.plot(t, y, color="tab:blue", lw=1.2, label="measured (each frame)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        if k == 1:
+            ax.set_xlabel("t in Shape Control [s]")
+    ax = fig.add_subplot(grid[:, 1])
+    if frame_bgr is not None:
+        ax.imshow(frame_bgr[..., ::-1])
+        ax.set_title("last camera frame: markers, Bezier fit, control polygon", fontsize=9)
+    ax.set_axis_off()
+    fig.suptitle(title or "Shape Control (paper Fig. 5.1 analogue)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

@@ -27,15 +27,19 @@ from .pid import PID, PIDGains
 
 
 def _theta_gains() -> PIDGains:
-    # counts of P_des per degree of Theta error per frame; reverse acting (see module doc).
-    # P only: the increments already integrate E_Theta into P_des (a PI here would double-integrate).
-    return PIDGains(kp=4.0, out_min=-300.0, out_max=300.0, reverse=True)
+    # counts of P_des per frame per degree of Theta error (kp) and per deg/s of its rate (kd);
+    # reverse acting (see module doc). No integral: the increments already integrate E_Theta
+    # into P_des. The derivative is needed because the plant integrates too: a held page at its
+    # buckling plateau turns a force error into a drift of the contact (docs/page_model.md
+    # sec. 10), so P_des -> Theta is a double integrator that a P-only loop leaves oscillating
+    # (4 s period at kp = 1 on the simulated books). Tuned on the simulator (docs/vision.md).
+    return PIDGains(kp=0.3, kd=0.5, d_tau=0.1, out_min=-300.0, out_max=300.0, reverse=True)
 
 
 def _x_c_gains() -> PIDGains:
-    # m/s of V_t per pixel of X_c error. The default camera sees ~1370 px/m, so moving the page
-    # by dy shifts X_c (four control points) by ~5500 px/m: kp = 2e-4 gives a ~1 s time constant.
-    return PIDGains(kp=2e-4, ki=5e-5, out_min=-0.01, out_max=0.01, reverse=True)
+    # m/s of V_t per pixel of X_c error. With the simulator's shape camera (9 px/mm) moving the
+    # finger 1 mm along the page shifts X_c by ~18 px: kp = 1e-4 gives a ~0.5 s time constant.
+    return PIDGains(kp=1e-4, out_min=-0.01, out_max=0.01, reverse=True)
 
 
 @dataclass(frozen=True)

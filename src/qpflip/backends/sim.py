@@ -26,7 +26,7 @@ from ..config import NQ, RobotConfig
 from ..errors import BackendError, ShapeError
 from ..robot import FingerRobot
 from ..sim.books import NOMINAL_PRESS_Y, Book
-from ..sim.camera import CameraConfig, SyntheticCamera
+from ..sim.camera import CameraConfig, SyntheticCamera, shape_camera_config
 from ..sim.pad import PadPose
 from ..sim.page import ContactState, PageConfig, PageModel
 from ..sim.taxels import TaxelConfig, TaxelModel
@@ -44,7 +44,8 @@ class SimConfig:
         clearance: Height of the pad above the page at the start [m].
         velocity_lag: Time constant of the joints' response to a velocity command [s] (0: none).
         camera: Render camera frames (30 fps); off, ``Observation.image`` stays None.
-        camera_config: Camera intrinsics, pose and markers (None: ``CameraConfig()``).
+        camera_config: Camera intrinsics, pose and markers (default: the Shape Control camera,
+            :func:`~qpflip.sim.camera.shape_camera_config`).
         camera_only_lifted: Render frames only while the page is off the block (the rest of the
             episode has no use for them; rendering costs ~20 ms per frame).
         seed: Seed of every random source (taxel offsets and noise, camera noise).
@@ -56,7 +57,7 @@ class SimConfig:
     clearance: float = 0.004
     velocity_lag: float = 0.0
     camera: bool = False
-    camera_config: CameraConfig | None = None
+    camera_config: CameraConfig = field(default_factory=shape_camera_config)
     camera_only_lifted: bool = True
     seed: int = 0
     page: PageConfig = field(default_factory=PageConfig)

@@ -58,7 +58,7 @@ class CameraConfig:
     fps: float = 30.0
     n_markers: int = 7
     marker_radius_m: float = 0.004
-    marker_span_m: float | None = None
+    marker_arc_m: tuple[float, float] | None = None
     marker_bgr: tuple[int, int, int] = (40, 40, 215)
     edge_bgr: tuple[int, int, int] = (235, 240, 240)
     edge_thickness_px: int = 2
@@ -66,6 +66,22 @@ class CameraConfig:
     table_bgr: tuple[int, int, int] = (70, 95, 75)
     book_bgr: tuple[int, int, int] = (190, 212, 222)
     finger_bgr: tuple[int, int, int] = (45, 45, 50)
+
+
+def shape_camera_config() -> CameraConfig:
+    """The simulator's camera for Shape Control (paper sec. IV, Table II).
+
+    A close-up of the arch the finger holds after Up: 68.3 mm in front of the page edge, looking
+    along -x_W (image right = +y_W, up = +z_W), 9.0 px/mm, centred on (y, z) = (20.8, 52.2) mm;
+    seven 1.2 mm markers on the page edge from 20 mm to 58 mm from the spine (the stretch
+    between the spine and the pad's heel at ~60 mm, the part the finger bends). The pose is
+    chosen so that the paper's two Table II targets, (183.198 deg, 780 px) and (215.0 deg,
+    979 px), lie on either side of where Shape Control starts on the simulated books
+    (Theta ~ 190 deg, X_c ~ 880 px): pixel values are a property of a camera, and the paper's
+    camera is not known (docs/vision.md, "The Table II camera").
+    """
+    return CameraConfig(position_m=(0.0683, 0.0208, 0.0522), target_m=(0.0, 0.0208, 0.0522),
+                        marker_radius_m=0.0012, marker_arc_m=(0.020, 0.058))
 
 
 @dataclass(frozen=True, slots=True)
@@ -171,16 +187,18 @@ def _fixed(px: np.ndarray) -> np.ndarray:
     return np.round(px * _SCALE).astype(np.int32).reshape(-1, 1, 2)
 
 
-def marker_points(edge_yz: np.ndarray, n_markers: int, span_m: float | None = None) -> np.ndarray:
-    """(n_markers, 2) points at equal arc-length fractions 0, 1/(n-1), ..., 1 of the edge, or
-    of its first ``span_m`` metres (markers stuck on the part of the edge the finger shapes)."""
+def marker_points(edge_yz: np.ndarray, n_markers: int,
+                  arc_m: tuple[float, float] | None = None) -> np.ndarray:
+    """(n_markers, 2) points at equal arc-length steps along the edge: from its start to its end,
+    or from arc length ``arc_m[0]`` to ``arc_m[1]`` [m] from the spine (markers stuck on the part
+    of the edge that the finger shapes; clipped to the edge's length)."""
     edge = _as_yz(edge_yz, "edge_yz", 2)
     seg = np.hypot(*np.diff(edge, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     if s[-1] <= 0.0:
         raise ShapeError("edge_yz has zero length; pass distinct points from spine to free edge")
-    end = s[-1] if span_m is None else min(span_m, s[-1])
-    targets = np.linspace(0.0, end, n_markers)
+    start, end = (0.0, s[-1]) if arc_m is None else (min(arc_m[0], s[-1]), min(arc_m[1], s[-1]))
+    targets = np.linspace(start, end, n_markers)
     return np.column_stack([np.interp(targets, s, edge[:, 0]), np.interp(targets, s, edge[:, 1])])
 
 
@@ -193,8 +211,9 @@ class SyntheticCamera:
         c = self.config
         if c.n_markers < 2 or c.width <= 0 or c.height <= 0 or c.fps <= 0:
             raise ConfigError("CameraConfig needs n_markers >= 2, a positive frame size and fps")
-        if c.marker_span_m is not None and not c.marker_span_m > 0.0:
-            raise ConfigError(f"marker_span_m must be > 0 or None, got {c.marker_span_m}")
+        arc = c.marker_arc_m
+        if arc is not None and not (len(arc) == 2 and 0.0 <= arc[0] < arc[1]):
+            raise ConfigError(f"marker_arc_m must be (start, end) with 0 <= start < end [m], got {arc}")
         self._pos = np.asarray(c.position_m, float)
         self._rot = _look_at(self._pos, np.asarray(c.target_m, float), np.asarray(c.up, float))
         self.clock = FrameClock(c.fps)
@@ -232,7 +251,7 @@ class SyntheticCamera:
         """Marker centres (n, 2) [px] and radii (n,) [px]: discs drawn as circles of radius
         f r / depth (exact when the camera looks along x_W, as by default)."""
         px, depth = self._project_yz(marker_points(edge_yz, self.config.n_markers,
-                                                   self.config.marker_span_m))
+                                                   self.config.marker_arc_m))
         f = math.sqrt(self.config.fx * self.config.fy)
         return px, self.config.marker_radius_m * f / depth
 
