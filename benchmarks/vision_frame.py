@@ -1,8 +1,12 @@
 """Time marker detection + Bezier fit + eq. (7) per 640x480 frame (no assertions).
 
-Frames come from the synthetic camera (default noise and blur) with the page edge sweeping
-through bent shapes, a finger passing in front for a third of them, and flickering light.
-Rendering is not timed. Run: ``python benchmarks/vision_frame.py [n_frames]``.
+Two sets of frames, rendering not timed:
+- the wide default camera (``CameraConfig()``, default noise and blur) with a 0.22 m page edge
+  sweeping through bent arcs, a finger passing in front for a third of them, flickering light;
+- the frames the controller used in Shape Control of Table II row 1 (book 1, the simulator's
+  Shape Control camera, ``shape_camera_config()``), recorded from a closed-loop run (~20 s).
+
+Run: ``python benchmarks/vision_frame.py [n_frames]``.
 """
 
 from __future__ import annotations
@@ -39,10 +43,16 @@ def _stats(us: np.ndarray) -> str:
             f"max {us.max():7.1f} us")
 
 
-def main(n: int = 300) -> None:
-    cam = SyntheticCamera()
+def shape_control_frames(n: int) -> list[np.ndarray]:
+    """Up to n frames the controller measured in Shape Control of Table II row 1."""
+    from qpflip.shape_episodes import TABLE2_ROWS, run_shape_episode
+
+    episode = run_shape_episode(TABLE2_ROWS[0], shape_duration=n / 30.0 + 1.0, record_frames=True)
+    return episode.shape_sensor.recorded[:n]
+
+
+def time_frames(cam: SyntheticCamera, imgs: list[np.ndarray], label: str) -> None:
     est = ShapeEstimator(VisionConfig(markers=MarkerConfig(spine_end=cam.spine_pixel())))
-    imgs = frames(n)
     for img in imgs[:20]:  # warm-up
         est.measure(img)
     total, detect, fit, ok = [], [], [], 0
@@ -56,10 +66,18 @@ def main(n: int = 300) -> None:
         detect.append(t1 - t0)
         fit.append(t2 - t1)
         ok += shape.ok
-    print(f"vision per frame over {n} frames (640x480, {ok} with ok shape)")
+    print(f"{label}: vision per frame over {len(imgs)} frames (640x480, {ok} with ok shape)")
     print(f"  detect + fit + eq (7): {_stats(np.array(total) * 1e6)}")
     print(f"  detect only:           {_stats(np.array(detect) * 1e6)}")
     print(f"  fit + eq (7) only:     {_stats(np.array(fit) * 1e6)}")
+
+
+def main(n: int = 300) -> None:
+    from qpflip.sim.camera import shape_camera_config
+
+    time_frames(SyntheticCamera(), frames(n), "wide camera, bent arcs")
+    time_frames(SyntheticCamera(shape_camera_config()), shape_control_frames(n),
+                "Shape Control camera, Table II row 1 closed loop")
 
 
 if __name__ == "__main__":

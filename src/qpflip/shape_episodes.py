@@ -52,7 +52,7 @@ TABLE2_ROWS: tuple[Table2Row, ...] = (Table2Row(1, 183.198, 780.0), Table2Row(3,
 def run_shape_episode(row: Table2Row, *, sim_config: SimConfig | None = None,
                       stage_config: StageConfig | None = None, shape_duration: float = 20.0,
                       controller_config: ControllerConfig | None = None,
-                      progress=None, **kwargs: Any) -> SimEpisode:
+                      progress=None, record_frames: bool = False, **kwargs: Any) -> SimEpisode:
     """Run one Table II row in simulation and judge its Shape Control.
 
     The summary gains ``shape`` (see :func:`summarize_shape`); ``episode.shape_sensor`` keeps the
@@ -60,7 +60,8 @@ def run_shape_episode(row: Table2Row, *, sim_config: SimConfig | None = None,
     """
     sim_config = replace(sim_config or SimConfig(), camera=True)
     camera = SyntheticCamera(sim_config.camera_config)
-    sensor = ShapeSensor(VisionConfig(markers=MarkerConfig(spine_end=camera.spine_pixel())))
+    sensor = ShapeSensor(VisionConfig(markers=MarkerConfig(spine_end=camera.spine_pixel())),
+                         record=record_frames)
     controller = ShapeController(ShapeControlConfig(row.theta_des, row.x_c_des))
     stage_config = replace(stage_config or StageConfig(), shape_duration=shape_duration)
     episode = run_sim_episode(row.book, sim_config=sim_config, stage_config=stage_config,

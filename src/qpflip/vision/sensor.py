@@ -11,16 +11,20 @@ from .shape_features import ShapeEstimator, VisionConfig
 class ShapeSensor:
     """Callable ``(image, t) -> TimedShape``, for :class:`~qpflip.controller.Controller`.
 
-    Keeps the last detection and features for figures and logs (``last_detection``, ``last``).
+    Keeps the last detection and features for figures and logs (``last_detection``, ``last``);
+    with ``record=True`` also every frame it measured (``recorded``; ~0.9 MB per frame).
     """
 
-    def __init__(self, config: VisionConfig | None = None) -> None:
+    def __init__(self, config: VisionConfig | None = None, record: bool = False) -> None:
         self.estimator = ShapeEstimator(config)
         self.last_detection = None
         self.last = None
         self.last_image: np.ndarray | None = None
+        self.recorded: list[np.ndarray] | None = [] if record else None
 
     def __call__(self, image: np.ndarray, t: float) -> TimedShape:
         self.last_detection, self.last = self.estimator.measure(image)
         self.last_image = image
+        if self.recorded is not None:
+            self.recorded.append(image)
         return TimedShape(t, self.last)
