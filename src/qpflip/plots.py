@@ -30,6 +30,18 @@ def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
             start = i
 
 
+def _save(fig, path: str | Path, title: str, dpi: int) -> Path:
+    """Title, lay out, write as PNG and close the figure."""
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def _twin(ax, t, y, label, colour):
     other = ax.twinx()
     other.plot(t, y, color=colour, lw=1.0)
@@ -66,12 +78,7 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
     names = ("press", "rub", "return", "up", "shape")
     handles = [plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[s]) for s in names]
     axes[0].legend(handles, [n.capitalize() for n in names], loc="upper left", ncol=5, fontsize=8)
-    fig.suptitle(title or "Press, Rub, Up (paper Fig. 4.2 analogue)")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", dpi=110)
 
 
 def plot_shape_control(t: np.ndarray, theta: np.ndarray, x_c: np.ndarray, theta_des: float,
@@ -105,9 +112,4 @@ def plot_shape_control(t: np.ndarray, theta: np.ndarray, x_c: np.ndarray, theta_
         ax.imshow(frame_bgr[..., ::-1])
         ax.set_title("last camera frame: markers, Bezier fit, control polygon", fontsize=9)
     ax.set_axis_off()
-    fig.suptitle(title or "Shape Control (paper Fig. 5.1 analogue)")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path, title or "Shape Control (paper Fig. 5.1 analogue)", dpi=100)
