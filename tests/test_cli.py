@@ -67,3 +67,12 @@ def test_sim_writes_log_summary_events_and_figure(tmp_path, capsys):
     for column in ("t", "q0", "qd_cmd5", "stage", "p_s", "p_dif", "t_s", "mu", "p_des", "alpha",
                    "delta_alpha", "v_t", "solve_us", "binding", "events"):
         assert column in header
+
+
+def test_table2_and_demo_refuse_an_unwritable_folder_and_an_unknown_book(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["table2", "--out", str(blocker / "x")]) == 2
+    assert "not writable" in capsys.readouterr().err
+    assert main(["demo", "--book", "0", "--out", str(tmp_path)]) == 2
+    assert "unknown book '0'" in capsys.readouterr().err

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from qpflip.shape_episodes import (REACH_LIMIT_S, TABLE2_ROWS, THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX,
-                                   run_shape_episode, settle_index, shape_series)
+                                   run_shape_episode, settle_index, shape_series, write_shape_episode)
 
 
 def test_settle_index_is_the_start_of_the_final_run_inside_the_tolerances():
@@ -23,7 +23,7 @@ def test_settle_index_is_the_start_of_the_final_run_inside_the_tolerances():
 
 
 @pytest.mark.parametrize("row", TABLE2_ROWS, ids=["book1-low", "book3-medium"])
-def test_table2_target_reached_within_15_s_and_held(row, ur5_config, ur5_robot):
+def test_table2_target_reached_within_15_s_and_held(row, ur5_config, ur5_robot, tmp_path):
     episode = run_shape_episode(row, robot=ur5_config, kinematics=ur5_robot)
     s, sh = episode.summary, episode.summary["shape"]
     assert s["outcome"] == "done", (s["outcome"], s["reason"])
@@ -38,3 +38,7 @@ def test_table2_target_reached_within_15_s_and_held(row, ur5_config, ur5_robot):
     assert s["joint_limit_violations"] == 0
     assert s["max_p_s"] <= s["p_max"]
     assert episode.backend.contact.separated  # the page is still held off the block
+    paths = write_shape_episode(episode, tmp_path, "row")
+    for key in ("figure", "shape_figure"):
+        assert paths[key].stat().st_size > 10_000, key  # Fig. 4.2 and Fig. 5.1 analogues
+    assert (tmp_path / "row_summary.json").read_text().count('"reached_s"') == 1
