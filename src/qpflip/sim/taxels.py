@@ -81,6 +81,14 @@ class TaxelModel:
         self.offsets = self.config.rest + self.rng.normal(0.0, self.config.offset_sigma, (16, 3))
         self._noise = np.empty((0, 16, 3))  # noise drawn ahead; kept across reset() (one stream)
         self._noise_next = 0
+        self._noise_lo = self._noise_hi = 0.0  # extremes of the current noise block
+        self._offsets_lo, self._offsets_hi = float(self.offsets.min()), float(self.offsets.max())
+        # The held frame's buffer (rewritten by each sample, handed out only as copies), and the
+        # force counts per taxel as four identical rows of (x, y, z) x 4 columns (server index
+        # 4*row + col; x stays 0, and offset + 0.0 is the offset).
+        self._work = np.empty((16, 3))
+        self._counts = np.zeros((16, 3))
+        self._count_rows = self._counts.reshape(4, 12)
         self.reset()
 
     def reset(self) -> None:
@@ -111,33 +119,49 @@ class TaxelModel:
 
     def sample(self, contact) -> np.ndarray:
         """A fresh (16, 3) raw frame for a contact record (offsets + gain x forces + noise)."""
-        return self._sample(contact)[0]
+        return self._sample(contact, np.empty((16, 3)))[0]
 
-    def _sample(self, contact) -> tuple[np.ndarray, bool]:
-        """:meth:`sample`, and whether the frame is finite (known from the forces, no scan).
+    def _sample(self, contact, raw: np.ndarray) -> tuple[np.ndarray, bool]:
+        """:meth:`sample` written into ``raw`` (16, 3), and whether the frame is finite (known
+        from the forces, no scan).
 
         The same floating-point operations as ``offsets + counts_per_newton * forces(...)``
-        (every row alike, the x axis unloaded), without the (16, 3) force temporaries.
+        (every row alike, the x axis unloaded), then ``+ noise``, without the (16, 3) force
+        temporaries. The 16-bit clip is skipped when bounds on the offsets, the force counts and
+        the noise block show (with a one-count margin) that no value can leave [0, 65535].
         """
         n, t = contact.normal_force, contact.tangential_force
         if not (math.isfinite(n) and math.isfinite(t)):
             raise NonFiniteInputError(f"contact forces must be finite, got N={n}, T={t}")
         cfg = self.config
-        raw = self.offsets.copy()
+        noise = self._next_noise(cfg.noise_sigma) if cfg.noise_sigma > 0.0 else None
         finite = True
+        peak = 0.0  # largest |force count| added to an axis
         if contact.contact and n > 0.0:
-            shares = self.column_shares(contact.penetration, contact.relative_tilt)
+            s0, s1, s2, s3 = self.column_shares(contact.penetration, contact.relative_tilt)
             # Finite shares and forces give finite (or overflowing, then clipped) counts; a NaN
             # share (NaN penetration or tilt) would make a NaN frame, rejected by TactileFrame.
-            finite = math.isfinite(shares[0] + shares[1] + shares[2] + shares[3])
+            finite = math.isfinite(s0 + s1 + s2 + s3)
             gain = cfg.counts_per_newton
-            by_column = raw.reshape(4, 4, 3)  # [row, col, axis]: server index 4*row + col
-            by_column[:, :, 1:] += [[gain * (t * (x * 0.25)), gain * (n * (x * 0.25))] for x in shares]
-        if cfg.noise_sigma > 0.0:
-            raw += self._next_noise(cfg.noise_sigma)
+            row = [0.0, gain * (t * (s0 * 0.25)), gain * (n * (s0 * 0.25)),
+                   0.0, gain * (t * (s1 * 0.25)), gain * (n * (s1 * 0.25)),
+                   0.0, gain * (t * (s2 * 0.25)), gain * (n * (s2 * 0.25)),
+                   0.0, gain * (t * (s3 * 0.25)), gain * (n * (s3 * 0.25))]
+            peak = max(max(row), -min(row))
+            self._count_rows[:] = row  # every row of taxels alike
+            np.add(self.offsets, self._counts, out=raw)
+            if noise is not None:
+                raw += noise
+        elif noise is not None:
+            np.add(self.offsets, noise, out=raw)
+        else:
+            np.copyto(raw, self.offsets)
         np.rint(raw, out=raw)
-        np.maximum(raw, 0.0, out=raw)  # clip to 16 bits (NaN stays NaN, as with np.clip)
-        np.minimum(raw, 65535.0, out=raw)
+        lo = self._offsets_lo - peak + (self._noise_lo if noise is not None else 0.0)
+        hi = self._offsets_hi + peak + (self._noise_hi if noise is not None else 0.0)
+        if not (lo >= 1.0 and hi <= 65534.0):  # (NaN bounds: clip)
+            np.maximum(raw, 0.0, out=raw)  # clip to 16 bits (NaN stays NaN, as with np.clip)
+            np.minimum(raw, 65535.0, out=raw)
         return raw, finite
 
     def _next_noise(self, sigma: float) -> np.ndarray:
@@ -147,13 +171,14 @@ class TaxelModel:
         i = self._noise_next
         if i >= len(self._noise):
             self._noise, i = self.rng.normal(0.0, sigma, (NOISE_BLOCK, 16, 3)), 0
+            self._noise_lo, self._noise_hi = float(self._noise.min()), float(self._noise.max())
         self._noise_next = i + 1
         return self._noise[i]
 
     def read(self, t: float, contact) -> np.ndarray:
         """The frame the sensor shows at time ``t``: resampled every 1 / rate_hz, else held."""
         if t >= self._next:
-            self._held, self._held_finite = self._sample(contact)
+            self._held, self._held_finite = self._sample(contact, self._work)
             self.sample_time = t
             period = 1.0 / self.config.rate_hz
             self._next = (t if self._next == -math.inf else self._next) + period
