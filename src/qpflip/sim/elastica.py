@@ -197,9 +197,15 @@ class CantileverTable:
         ``((dy/dalpha, dy/dphi), (dz/dalpha, dz/dphi), (dtheta/dalpha, dtheta/dphi))``."""
         # The Newton loops of the lifted page call this a few times per step: the three channels
         # unrolled (the root curvature, node entry 3, is not needed here), same operations.
-        u, v, (y00, z00, t00, _), (y10, z10, t10, _), (y01, z01, t01, _), (y11, z11, t11, _) = \
-            self._cell(alpha, phi_t)
-        da, dp, uv = self._da, self._dp, u * v
+        da, dp = self._da, self._dp
+        fa = min(max(alpha / da, 0.0), self._na - 1.000001)  # :meth:`_cell`, inlined
+        fp = min(max(phi_t / dp, 0.0), self._np - 1.000001)
+        i, j = int(fa), int(fp)
+        row0, row1 = self._nodes[i], self._nodes[i + 1]
+        u, v = fa - i, fp - j
+        (y00, z00, t00, _), (y10, z10, t10, _) = row0[j], row1[j]
+        (y01, z01, t01, _), (y11, z11, t11, _) = row0[j + 1], row1[j + 1]
+        uv = u * v
         wy = y11 - y10 - y01 + y00
         wz = z11 - z10 - z01 + z00
         wt = t11 - t10 - t01 + t00

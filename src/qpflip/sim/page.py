@@ -218,14 +218,20 @@ class PageModel:
     def _record(self, n: float, t: float, v: float, point: tuple[float, float], height: float,
                 hump_force: float, psi: float) -> ContactState:
         st = self._st
-        contact = st.mode is not Mode.FREE and n > 0.0
-        rel = st.rel if contact else 0.0
-        pen = winkler.compression(n, math.sin(rel), self._ph.a, self._ph.kb_pad) if contact else 0.0
-        return ContactState(
-            t=self._t, contact=contact, mode=st.mode.value, stuck=st.stuck,
-            separated=st.mode is Mode.LIFTED, normal_force=n, tangential_force=t,
-            mu=t / n if contact else math.nan, penetration=pen, relative_tilt=rel,
-            page_angle=psi, contact_point=point, contact_s=st.s_c if contact else math.nan,
-            dragged_length=st.d, buckle_height=height, hump_force=hump_force,
-            support_reaction=v, shape=self._shape(),
-        )
+        mode = st.mode
+        contact = mode is not Mode.FREE and n > 0.0
+        if contact:
+            rel = st.rel
+            pen = winkler.compression(n, math.sin(rel), self._ph.a, self._ph.kb_pad)
+            mu, s_c = t / n, st.s_c
+        else:
+            rel = pen = 0.0
+            mu = s_c = math.nan
+        # Positional, in field order (t, contact, mode, stuck, separated, normal_force,
+        # tangential_force, mu, penetration, relative_tilt, page_angle, contact_point,
+        # contact_s, dragged_length, buckle_height, hump_force, support_reaction, shape).
+        return ContactState(self._t, contact, _MODE_VALUE[mode], st.stuck, mode is Mode.LIFTED, n, t,
+                            mu, pen, rel, psi, point, s_c, st.d, height, hump_force, v, self._shape())
+
+
+_MODE_VALUE = {m: m.value for m in Mode}  # ContactState.mode strings, without the enum's property

@@ -255,7 +255,7 @@ def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
             f = a1 * b / (s1 * s1)
             target = cone - (math.asin(min(max(cross / f, -1.0), 1.0)) if f > 0.0 else 0.0)
             res.append(_wrap(t1 - p - target))
-        if abs(res[0]) + abs(res[1]) < 2e-7 and all(abs(r) < 2e-6 for r in res[2:]):
+        if abs(res[0]) + abs(res[1]) < 2e-7 and abs(res[2]) < 2e-6 and (cone is None or abs(res[3]) < 2e-6):
             k1 = _signed_curvature(table, a1, p)
             k2 = _signed_curvature(table, a2, p)
             # curvature at the pad: k2 / |e| along piece 2, whose arc runs back for e < 0

@@ -92,14 +92,35 @@ class PagePhysics:
         n = guess if guess > 0.0 else \
             max(depth, 1e-6) / (cos_pad / self.k_pad + ratio / self.k_block)
         tol = 1e-9 * max(abs(depth), 1e-6)
+        # winkler.compression and _dcomp inlined for both layers (the same operations): the
+        # Newton loop runs a few times per call, several calls per step.
+        sr, sb = abs(s_pad), abs(s_block)
+        half_r, half_b = sr * 0.5 * a, sb * 0.5 * a  # contact-limit compressions
+        kra, kba = kb_r * a, kb_b * a
         for _ in range(30):
-            u_r = winkler.compression(n, s_pad, a, kb_r)
-            u_b = winkler.compression(ratio * n, s_block, a, kb_b)
+            m = ratio * n  # the block's force
+            if n <= 0.0:
+                u_r, d_r = -half_r, 1.0 / kra
+            else:
+                u_r = n / kra
+                if u_r >= half_r:
+                    d_r = 1.0 / kra
+                else:
+                    u_r = math.sqrt(2.0 * sr * n / kb_r) - half_r
+                    d_r = math.sqrt(sr / (2.0 * kb_r * n))
+            if m <= 0.0:
+                u_b, d_b = -half_b, 1.0 / kba
+            else:
+                u_b = m / kba
+                if u_b >= half_b:
+                    d_b = 1.0 / kba
+                else:
+                    u_b = math.sqrt(2.0 * sb * m / kb_b) - half_b
+                    d_b = math.sqrt(sb / (2.0 * kb_b * m))
             err = u_r * cos_pad + u_b - depth
             if abs(err) < tol:
                 break
-            slope = (cos_pad * _dcomp(n, s_pad, a, kb_r)
-                     + ratio * _dcomp(ratio * n, s_block, a, kb_b))
+            slope = cos_pad * d_r + ratio * d_b
             n = max(n - err / slope, 0.5 * n)
         return n, u_r, u_b
 

@@ -43,8 +43,26 @@ def compression(force: float, s: float, a: float, kb: float) -> float:
 
 
 def moment(force: float, s: float, a: float, kb: float) -> float:
-    """First moment M for a given force and slope (the same contact, parametrised by F)."""
-    return load(compression(force, s, a, kb), s, a, kb)[1]
+    """First moment M for a given force and slope (the same contact, parametrised by F).
+
+    ``load(compression(force, s, a, kb), s, a, kb)[1]`` with both inlined (the page model calls
+    it several times per step): the same operations in the same order.
+    """
+    sa = abs(s)
+    if force <= 0.0:
+        u_c = -sa * 0.5 * a
+    else:
+        u_c = force / (kb * a)
+        if u_c < sa * 0.5 * a:
+            u_c = math.sqrt(2.0 * sa * force / kb) - sa * 0.5 * a
+    half = 0.5 * a
+    if u_c >= sa * half:
+        return kb * s * a**3 / 12.0
+    if u_c + sa * half <= 0.0:
+        return 0.0
+    c = u_c / sa + half
+    f = 0.5 * kb * sa * c * c
+    return math.copysign(f * (half - c / 3.0), s)
 
 
 def interval(u_c: float, s: float, lo: float, hi: float, kb: float) -> float:
