@@ -200,10 +200,11 @@ class SimBackend:
         q_next = self.q + self.qd * dt
         self.t += dt
         # Plain floats for the usual, inside case; numpy only to name the joints (NaN is not beyond).
-        if not all(lo <= x <= hi for lo, x, hi in zip(self._q_min_l, q_next.tolist(), self._q_max_l)):
-            beyond = np.flatnonzero((q_next < self._q_min) | (q_next > self._q_max))
-        else:
-            beyond = ()
+        beyond = ()
+        for lo, x, hi in zip(self._q_min_l, q_next.tolist(), self._q_max_l):
+            if not lo <= x <= hi:
+                beyond = np.flatnonzero((q_next < self._q_min) | (q_next > self._q_max))
+                break
         if len(beyond):
             self._protective_stop(
                 f"joint(s) {beyond.tolist()} would pass their limits: q={q_next[beyond].tolist()}, "
