@@ -274,7 +274,7 @@ def hump_table() -> HumpTable:
 
 @cache
 def cantilever_table() -> CantileverTable:
-    """The process-wide (read-only) cantilever table (built once, ~0.2 s)."""
+    """The process-wide (read-only) cantilever table (built once per process, ~0.4-0.6 s here)."""
     return CantileverTable()
 
 
@@ -283,18 +283,20 @@ def _cantilever_grid(alpha: np.ndarray, phi_t: np.ndarray, steps: int = 128):
     a, p = np.meshgrid(alpha, phi_t, indexing="ij")
     h = 1.0 / steps
     phi, w = p.copy(), np.zeros_like(p)
+    sin_phi = np.sin(phi)  # sin of the current phi: k1 of the next step and s_sum share it
     c_sum = 0.5 * np.cos(phi)
-    s_sum = 0.5 * np.sin(phi)
+    s_sum = 0.5 * sin_phi
     for n in range(steps):
-        k1p, k1w = w, a * np.sin(phi)
+        k1p, k1w = w, a * sin_phi
         k2p, k2w = w + 0.5 * h * k1w, a * np.sin(phi + 0.5 * h * k1p)
         k3p, k3w = w + 0.5 * h * k2w, a * np.sin(phi + 0.5 * h * k2p)
         k4p, k4w = w + h * k3w, a * np.sin(phi + h * k3p)
         phi = phi + h / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
         w = w + h / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
         weight = 0.5 if n == steps - 1 else 1.0
+        sin_phi = np.sin(phi)
         c_sum = c_sum + weight * np.cos(phi)
-        s_sum = s_sum + weight * np.sin(phi)
+        s_sum = s_sum + weight * sin_phi
     beta = -phi  # theta(root) = 0
     c, s = c_sum * h, s_sum * h
     y = np.cos(beta) * c - np.sin(beta) * s
