@@ -42,7 +42,11 @@ def required_push(p: float, mu: float, f_tail: float, n: float, phi_p: float) ->
     V = N cos(phi_p) - T sin(phi_p), phi_p = heel-up tilt of the pad (= -theta). A negative
     ``mu`` / ``f_tail`` is friction pointing the other way (page moving toward the free edge).
     """
-    c, s = math.cos(phi_p), math.sin(phi_p)
+    return _push(p, mu, f_tail, n, math.cos(phi_p), math.sin(phi_p))
+
+
+def _push(p: float, mu: float, f_tail: float, n: float, c: float, s: float) -> float:
+    """:func:`required_push` for ``c, s = cos(phi_p), sin(phi_p)`` already computed."""
     # c + mu s -> 0: the block's friction would wedge the tilted segment (self-locking); the
     # drag force then grows without bound, which the caller reads as "cannot move that way".
     return (p + f_tail + mu * n * c - n * s) / max(c + mu * s, 1e-3)
@@ -56,10 +60,11 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
     consistent within the step.
     """
     phi_p = -pose.theta
-    n, u_b = _normal(ph, st.phi, pose, phi_p, st.n)
+    c_p, s_p = math.cos(phi_p), math.sin(phi_p)  # once per step (each helper took them again)
+    n, u_b = _normal(ph, st.phi, pose, c_p, st.n)
     if n <= 0.0:
         return None
-    t, dt_dn = _tangential(ph, st, pose, n, phi_p)
+    t, dt_dn = _tangential(ph, st, pose, n, c_p, s_p)
     hump = _hump(ph, st)
     m_h, p_h = (hump.moment, hump.force) if st.d > _EPS else (0.0, 0.0)
     normal_at = None
@@ -68,32 +73,27 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
         # grows with the tilt. Holding N at its last value would bound the rubber's moment by
         # N a/2 and report a spurious tipping (docs sec. 4.3). Solve with N(phi), V(phi).
         def normal_at(x: float) -> tuple[float, float]:
-            nx = _normal(ph, x, pose, phi_p, n)[0]
-            return nx, _vertical(nx, t, phi_p)
-    phi = _tilt(ph, st, pose, n, _vertical(n, t, phi_p), m_h, p_h, normal_at)
+            nx = _normal(ph, x, pose, c_p, n)[0]
+            return nx, nx * c_p - t * s_p
+    phi = _tilt(ph, st, pose, n, n * c_p - t * s_p, m_h, p_h, normal_at)
     if phi is not None:
-        n2, u_b = _normal(ph, phi, pose, phi_p, n)
+        n2, u_b = _normal(ph, phi, pose, c_p, n)
         if n2 > 0.0:
             t += dt_dn * (n2 - n)
             n = n2
-    v = _vertical(n, t, phi_p)
+    v = n * c_p - t * s_p  # block reaction V = N cos(phi_p) - T sin(phi_p) (vertical balance)
     separated = st.d > _EPS and (v <= 0.0 or phi is None)
     return SupportResult(n, t, v, hump, st.phi if phi is None else phi, separated, ph.z_top - u_b)
 
 
-def _vertical(n: float, t: float, phi_p: float) -> float:
-    """Block reaction V = N cos(phi_p) - T sin(phi_p) (vertical balance of the page segment)."""
-    return n * math.cos(phi_p) - t * math.sin(phi_p)
-
-
-def _normal(ph: PagePhysics, phi: float, pose: PadPose, phi_p: float,
+def _normal(ph: PagePhysics, phi: float, pose: PadPose, cos_p: float,
             guess: float = 0.0) -> tuple[float, float]:
     """Pad force and block compression under the pad for a segment tilt ``phi``.
 
     The block carries V ~ N cos(phi_p) (the friction's share of the vertical load is left out
-    of the geometry to keep the step explicit)."""
+    of the geometry to keep the step explicit); ``cos_p`` = cos(phi_p)."""
     n, _, u_b = ph.normal_force(ph.z_top - pose.z, math.sin(pose.theta + phi), math.sin(phi),
-                                math.cos(phi), math.cos(phi_p), guess)
+                                math.cos(phi), cos_p, guess)
     return n, u_b
 
 
@@ -102,8 +102,9 @@ def _hump(ph: PagePhysics, st: PageState) -> HumpState:
 
 
 def _tangential(ph: PagePhysics, st: PageState, pose: PadPose, n: float,
-                phi_p: float) -> tuple[float, float]:
+                c: float, s: float) -> tuple[float, float]:
     """Elasto-plastic Coulomb contact along the pad tangent y_F; updates st.xi, st.d, st.s_c.
+    ``c, s`` = cos, sin of the pad's heel-up tilt phi_p.
 
     The pad's displacement along y_F (toward the spine) first shears the rubber, T = K_t xi.
     The page moves along its own tangent (d grows) once T exceeds the static drag force, and
@@ -120,10 +121,9 @@ def _tangential(ph: PagePhysics, st: PageState, pose: PadPose, n: float,
     mu_s, mu_k = bk.mu_paper_static, bk.mu_paper_kinetic
 
     def push(p: float, mu: float, sign: float) -> float:
-        return required_push(p, sign * mu, sign * ph.tail_friction(st.s_c, mu), n, phi_p)
+        return _push(p, sign * mu, sign * ph.tail_friction(st.s_c, mu), n, c, s)
 
     cap = (bk.mu_finger_static if st.stuck else bk.mu_finger_kinetic) * n
-    c, s = math.cos(phi_p), math.sin(phi_p)
     slope, d0 = 0.0, st.d
     p0 = ph.hump.state(d0, span, ph.b).force if d0 > _EPS else 0.0
     start = push(p0 if d0 > _EPS else ph.euler_load(span), mu_s, 1.0)  # a flat page must buckle
