@@ -76,8 +76,9 @@ def rotation_about_x(r_ref: np.ndarray, r: np.ndarray) -> float:
     in-plane part of a rotation with small out-of-plane components. Positive follows the
     right-hand rule about x_F, the same sense as omega_x.
     """
-    s = float(r_ref[:, 2] @ r[:, 1])
-    c = float(r_ref[:, 1] @ r[:, 1])
+    y = r[:, 1]
+    s = float(r_ref[:, 2].dot(y))  # ndarray.dot: the BLAS dot of ``@``, less call overhead
+    c = float(r_ref[:, 1].dot(y))
     return math.atan2(s, c)
 
 

@@ -165,7 +165,7 @@ class Controller:
         except NonFiniteInputError as exc:
             self.guard.trip = self.guard.trip or Trip(obs.t, f"tactile frame not finite: {exc}")
         position = rotation = J = None
-        if math.isfinite(float(obs.q @ obs.q)):  # one kinematics pass: pose for the stages, J for the QP
+        if math.isfinite(float(obs.q.dot(obs.q))):  # one kinematics pass: pose for the stages, J for the QP
             pose, J = self.servo.robot.kinematics(obs.q)
             # A fresh (4, 4) array: Pinocchio's own pose object is overwritten by the next pass.
             placement = pose.homogeneous

@@ -146,12 +146,12 @@ class JointVelocityBox:
         x = self._state
         x[:NQ] = q
         x[NQ:-1] = qd_prev
-        if not math.isfinite(x @ x):
+        if not math.isfinite(x.dot(x)):  # ndarray.dot: the BLAS call of ``@``, less overhead
             raise NonFiniteInputError(
                 f"joint state contains NaN/inf (or huge) values: q={np.asarray(q).tolist()}, "
                 f"qd_prev={np.asarray(qd_prev).tolist()}; no command was produced: stop the rig"
             )
-        np.matmul(self._affine, x, out=self._out)
+        self._affine.dot(x, out=self._out)
         bounds = self._bounds  # velocity and acceleration boxes: clip(qd_prev -/+ a dt, +-v_max)
         np.maximum(bounds, self._neg_v_max, out=bounds)
         np.minimum(bounds, self.v_max, out=bounds)

@@ -90,7 +90,7 @@ class SafetyGuard:
     def _first_problem(self, now: float, obs: Observation, p_s: float | None,
                        finger_position: np.ndarray | None, camera_needed: bool) -> Trip | None:
         c = self.config
-        if not math.isfinite(float(obs.q @ obs.q) + float(obs.qd @ obs.qd)):
+        if not math.isfinite(float(obs.q.dot(obs.q)) + float(obs.qd.dot(obs.qd))):  # (.dot: the dot of @)
             return Trip(now, "joint state is not finite")
         if obs.t < self._last_t:
             return Trip(now, "joint state timestamp went backwards", {"t": obs.t, "last": self._last_t})

@@ -139,7 +139,7 @@ class QPServo:
         col[3] = w[3] * refs.omega_x
         np.multiply(q, self._posture_scale, out=self._posture_col)
         self._posture_col += self._posture_offset
-        np.matmul(M.T, M, out=self._G)
+        M.T.dot(M, out=self._G)  # the Gram product of np.matmul (same values), less call overhead
         return self._H, self._f
 
     def step(self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences,

@@ -162,12 +162,13 @@ class StageMachine:
 
         :func:`~qpflip.adaptive.rotation_about_x` against the trial's and the stage's reference,
         with the references' columns copied once at :meth:`_enter` (a contiguous copy gives
-        the same dot products as the strided column).
+        the same dot products as the strided column). ``a.dot(b)`` is the same BLAS dot as
+        ``a @ b`` (same values), for about half the call overhead.
         """
         y = finger.rotation[:, 1]
         (t2, t1), (s2, s1) = self._trial_cols, self._stage_cols
-        self._alpha = math.atan2(float(t2 @ y), float(t1 @ y))
-        self._d_alpha = math.atan2(float(s2 @ y), float(s1 @ y))
+        self._alpha = math.atan2(float(t2.dot(y)), float(t1.dot(y)))
+        self._d_alpha = math.atan2(float(s2.dot(y)), float(s1.dot(y)))
         self._slide = distance(self._stage_pos, finger.position)
 
     # -- stages -----------------------------------------------------------------------------
@@ -206,7 +207,7 @@ class StageMachine:
             self._lifted_since = math.nan if f.contact else t
         lifting = f.contact or t - self._lifted_since < cfg.lift_time
         y_f = finger.rotation[:, 1]  # y_F in the world
-        along = float(y_f @ (self._rub_start_pos - finger.position))  # distance left along y_F
+        along = float(y_f.dot(self._rub_start_pos - finger.position))  # distance left along y_F
         angle = rotation_about_x(self._rub_start_rot, finger.rotation)  # turned since the rub start
         if lifting:
             self._return_refs = TaskReferences(0.0, -cfg.v_lift, 0.0)

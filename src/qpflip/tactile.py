@@ -284,8 +284,9 @@ class TactileProcessor:
         normal = d[:, 2]
         if self._clamp:
             np.maximum(normal, 0.0, out=normal)
-        p_l, p_r = (self._halves @ normal).tolist()
-        t_s = float(self._tangential @ d[:, self._axis])
+        # ndarray.dot: the same BLAS products as ``@`` (same values), less call overhead.
+        p_l, p_r = self._halves.dot(normal).tolist()
+        t_s = float(self._tangential.dot(d[:, self._axis]))
         if not (math.isfinite(p_l) and math.isfinite(p_r) and math.isfinite(t_s)):
             raise NonFiniteInputError(
                 f"tactile sums are not finite at t={frame.t} (P_L={p_l}, P_R={p_r}, T_s={t_s}); "
