@@ -162,6 +162,11 @@ class JointVelocityBox:
             return self.lb, self.ub
         return self._compute_near_limits(q, qd_prev)
 
+    def copy_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the last ``(lb, ub)``: two rows of one new (2, 6) array (one copy call)."""
+        both = self._bounds.copy()
+        return both[0], both[1]
+
     def _compute_near_limits(self, q: np.ndarray, qd_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lb, ub = self.lb, self.ub
         bad = lb > ub  # |qd_prev| > v_max + a dt: the velocity cap comes first (priority 1)

@@ -182,6 +182,6 @@ class QPServo:
         diag = ServoDiagnostics(
             status, self.solver.name, result.solve_time, step_time, result.iterations,
             self.box.conflict.copy() if self.box.any_conflict else self._no_conflict,
-            J, refs, qd, q, qd_prev, lb.copy(), ub.copy(), self.box,
+            J, refs, qd, q, qd_prev, *self.box.copy_bounds(), self.box,
         )
         return qd, diag
