@@ -191,6 +191,15 @@ class CantileverTable:
         self._na, self._np = len(self.alpha), len(self.phi)
         # (y, z, theta) per node as nested lists: fast scalar bilinear look-ups.
         self._nodes = np.stack([y, z, th, kappa], axis=-1).tolist()
+        self.alpha_top = float(self.alpha[-1])  # the grid's last alpha as a float (per-step clamp)
+        # Per grid cell (i, j), for :meth:`lookup_pair` / :meth:`root_curvature_pair`: the corner
+        # node (i, j), its differences along alpha and phi and the twist, for (y, z, theta,
+        # root curvature) -- 16 floats, the very differences the bilinear form takes at each
+        # look-up (elementwise IEEE subtractions in the same order: identical values).
+        g = np.stack([y, z, th, kappa], axis=-1)
+        c00, c10, c01, c11 = g[:-1, :-1], g[1:, :-1], g[:-1, 1:], g[1:, 1:]
+        self._cells = np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00],
+                                     axis=-1).tolist()
 
     def lookup(self, alpha: float, phi_t: float):
         """Bilinear (y, z, theta_t) at (alpha, phi_t) and their derivatives as
@@ -215,6 +224,67 @@ class CantileverTable:
                 ((((y10 - y00) + v * wy) / da, ((y01 - y00) + u * wy) / dp),
                  (((z10 - z00) + v * wz) / da, ((z01 - z00) + u * wz) / dp),
                  (((t10 - t00) + v * wt) / da, ((t01 - t00) + u * wt) / dp)))
+
+    def lookup_pair(self, a1: float, a2: float, phi_t: float):
+        """:meth:`lookup` at (a1, phi_t) and (a2, phi_t), mirrored for phi_t in [-pi, 0) by
+        z -> -z, as one flat 18-tuple (y, z, theta, dy/da, dy/dphi, dz/da, dz/dphi, dtheta/da,
+        dtheta/dphi) per point. The lifted page's Newton takes its two pieces at one phi_t every
+        iteration: the phi_t side of the cell is found once, the node differences come from the
+        cell table; the same values as :meth:`lookup` (mirror: negations, exact)."""
+        da, dp = self._da, self._dp
+        mirror = not phi_t >= 0.0  # as the callers' mirror test (p >= 0.0: direct)
+        fp = min(max((-phi_t if mirror else phi_t) / dp, 0.0), self._np - 1.000001)
+        j = int(fp)
+        v = fp - j
+        top = self._na - 1.000001
+        cells = self._cells
+        fa = min(max(a1 / da, 0.0), top)
+        i = int(fa)
+        u = fa - i
+        (y0, z0, t0, _, ya, za, ta, _, yp, zp, tp, _, wy, wz, wt, _) = cells[i][j]
+        uv = u * v
+        y1 = y0 + u * ya + v * yp + uv * wy
+        z1 = z0 + u * za + v * zp + uv * wz
+        t1 = t0 + u * ta + v * tp + uv * wt
+        y1a, y1p = (ya + v * wy) / da, (yp + u * wy) / dp
+        z1a, z1p = (za + v * wz) / da, (zp + u * wz) / dp
+        t1a, t1p = (ta + v * wt) / da, (tp + u * wt) / dp
+        fa = min(max(a2 / da, 0.0), top)
+        i = int(fa)
+        u = fa - i
+        (y0, z0, t0, _, ya, za, ta, _, yp, zp, tp, _, wy, wz, wt, _) = cells[i][j]
+        uv = u * v
+        y2 = y0 + u * ya + v * yp + uv * wy
+        z2 = z0 + u * za + v * zp + uv * wz
+        t2 = t0 + u * ta + v * tp + uv * wt
+        y2a, y2p = (ya + v * wy) / da, (yp + u * wy) / dp
+        z2a, z2p = (za + v * wz) / da, (zp + u * wz) / dp
+        t2a, t2p = (ta + v * wt) / da, (tp + u * wt) / dp
+        if mirror:
+            return (y1, -z1, -t1, y1a, -y1p, -z1a, z1p, -t1a, t1p,
+                    y2, -z2, -t2, y2a, -y2p, -z2a, z2p, -t2a, t2p)
+        return (y1, z1, t1, y1a, y1p, z1a, z1p, t1a, t1p,
+                y2, z2, t2, y2a, y2p, z2a, z2p, t2a, t2p)
+
+    def root_curvature_pair(self, a1: float, a2: float, phi_t: float) -> tuple[float, float]:
+        """:meth:`root_curvature_at` at (a1, phi_t) and (a2, phi_t), mirrored (negated) for
+        phi_t < 0; the same values (differences from the cell table)."""
+        mirror = not phi_t >= 0.0
+        fp = min(max((-phi_t if mirror else phi_t) / self._dp, 0.0), self._np - 1.000001)
+        j = int(fp)
+        v = fp - j
+        da, top, cells = self._da, self._na - 1.000001, self._cells
+        fa = min(max(a1 / da, 0.0), top)
+        i = int(fa)
+        u = fa - i
+        c = cells[i][j]
+        k1 = c[3] + u * c[7] + v * c[11] + u * v * c[15]
+        fa = min(max(a2 / da, 0.0), top)
+        i = int(fa)
+        u = fa - i
+        c = cells[i][j]
+        k2 = c[3] + u * c[7] + v * c[11] + u * v * c[15]
+        return (-k1, -k2) if mirror else (k1, k2)
 
     def root_curvature_at(self, alpha: float, phi_t: float) -> float:
         """Bilinear root curvature x s at (alpha, phi_t) (> 0: the page rises off the root)."""

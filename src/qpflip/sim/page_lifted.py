@@ -37,21 +37,38 @@ class LiftResult:
 
 def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -> LiftResult | None:
     """Advance the lifted regime; None when the pad has lost the page."""
-    cy, cz = _contact_point(ph, st, pose)
-    over_block = 0.5 * ph.a < cy < ph.length - 0.5 * ph.a
+    # One sin / cos of the pad angle for the pad axes z_F = (sin, -cos), y_F = (-cos, -sin)
+    # (PadPose.z_axis / y_axis, the same values) used by the contact point and the pad forces.
+    theta = pose.theta
+    sth, cth = math.sin(theta), math.cos(theta)
+    # _contact_point, inlined
+    u_r = winkler.compression(st.n, math.sin(st.rel), ph.a, ph.kb_pad)
+    cy, cz = pose.y - u_r * sth, pose.z - u_r * -cth
+    a = ph.a
+    length = ph.length
+    over_block = 0.5 * a < cy < length - 0.5 * a
     if over_block and cz < ph.z_top - land_tolerance:
         return LiftResult(st.n, st.t, (cy, cz), landed=True)
-    if _target(ph, st.s_c, cy, cz) is None:
+    s_c = st.s_c
+    ty, tz = cy / s_c, max(cz - ph.z_top, 0.0) / s_c  # _target(...) is None, inlined
+    if ty * ty + tz * tz >= 0.998:
         return None  # the pad is beyond the page's reach: it would have to stretch the page
-    psi = pose.theta - _rubber_tilt(ph, st, pose)
-    sol = _hold(ph, st, cy, cz, psi)
+    psi = theta - _rubber_tilt(ph, st, theta)
+    sol = _clamped_fixed(ph, s_c, cy, cz, psi, (st.alpha, st.phi_t, st.s1), 14)  # _hold
     if sol is None:
-        return None
+        sol = _hold_restart(ph, st, cy, cz, psi)
+        if sol is None:
+            return None
     cl = sol[0]
+    cl.pad_moment = cl.moment  # held
     if cl.root_curvature < 0.0:  # the page would dip into the block at the spine: it lies on it
         return LiftResult(st.n, st.t, (cy, cz), landed=True)
-    tail = tail_force(ph, st, st.s_c, cy, cz)
-    n, t = _pad_forces(cl, pose, tail)
+    tail = tail_force(ph, st, s_c, cy, cz)
+    # _pad_forces, inlined: zy, zz = sth, -cth; yy, yz = -cth, -sth
+    force, beta = cl.force, cl.beta
+    fy = force * math.cos(beta) - tail[0]
+    fz = force * math.sin(beta) - tail[1]
+    n, t = fy * sth + fz * -cth, fy * -cth + fz * -sth
     bk = ph.book
     limit = (bk.mu_finger_static if st.stuck else bk.mu_finger_kinetic) * n
     if n > 0.0 and abs(t) > limit:
@@ -71,21 +88,19 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
         st.stuck = True
     if n <= 0.0:
         return None
-    _keep(st, cl, psi)
-    st.f_tail, st.y_edge = tail[2], cy + ph.length - st.s_c
+    st.alpha, st.phi_t, st.s1, st.m_pad, st.theta_t = cl.a1, cl.p, cl.s1, cl.pad_moment, psi  # _keep
+    st.f_tail, st.y_edge = tail[2], cy + length - st.s_c
     return LiftResult(n, t, (cy, cz))
 
 
-def _hold(ph: PagePhysics, st: PageState, cy: float, cz: float, psi: float):
-    """The held page from the last step's solution, else from the moment-free table start."""
-    sol = held(ph, st.s_c, cy, cz, psi, (st.alpha, st.phi_t, st.s1))
-    if sol is None:
-        target = _target(ph, st.s_c, cy, cz)
-        if target is None:
-            return None
-        a, p = ph.cantilever.nearest(target, rising=True)
-        sol = held(ph, st.s_c, cy, cz, psi, (a, p, st.s_c), iters=24)
-    return sol
+def _hold_restart(ph: PagePhysics, st: PageState, cy: float, cz: float, psi: float):
+    """The held page when the last step's solution does not converge: from the moment-free
+    table start."""
+    target = _target(ph, st.s_c, cy, cz)
+    if target is None:
+        return None
+    a, p = ph.cantilever.nearest(target, rising=True)
+    return held(ph, st.s_c, cy, cz, psi, (a, p, st.s_c), iters=24)
 
 
 def _keep(st: PageState, cl: "Clamped", psi: float) -> None:
@@ -235,6 +250,8 @@ def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
     cone of direction ``cone``, corrected for the tail's force ``tail``) the contact's arc s is
     a fourth unknown. Returns (Clamped, s) or None.
     """
+    if cone is None:
+        return _clamped_fixed(ph, s, cy, cz, psi, guess, iters)
     table = ph.cantilever
     amax = float(table.alpha[-1])
     hz = cz - ph.z_top
@@ -290,6 +307,98 @@ def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
     return None
 
 
+_TWO_PI = 2.0 * math.pi
+
+
+def _clamped_fixed(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
+                   guess: tuple[float, float, float], iters: int):
+    """:func:`clamped` without ``cone`` (the contact's arc s fixed; every step of a held page):
+    the same operations in the same order, written out on locals -- both pieces from one
+    :meth:`~qpflip.sim.elastica.CantileverTable.lookup_pair`, the residual, Jacobian and
+    Cramer's rule (:func:`_solve3`, its cofactors shared) inline, the step bounds as explicit
+    comparisons with the min / max semantics (first argument kept on ties and NaN)."""
+    table = ph.cantilever
+    pair = table.lookup_pair
+    amax = table.alpha_top
+    hz = cz - ph.z_top
+    c, sn = math.cos(psi), math.sin(psi)
+    a1, p, s1 = guess
+    b = ph.b
+    # The arc s never moves here (its step is 0): its step bound and range test are constants.
+    k_s = 0.1 * s / 1e-12
+    s_ok = 0.0 < s < ph.length
+    s_min = 0.02 * s
+    pi = math.pi
+    for _ in range(iters):
+        e = s1 - s
+        q = e / s1
+        a2 = a1 * q * q
+        (y1, z1, t1, y1a, y1p, z1a, z1p, t1a, t1p,
+         y2, z2, t2, y2a, y2p, z2a, z2p, t2a, t2p) = pair(a1, a2, p)
+        ry, rz = c * y2 - sn * z2, sn * y2 + c * z2
+        r0 = s1 * y1 - cy - e * ry
+        r1 = s1 * z1 - hz - e * rz
+        x = t1 - psi - t2
+        r2 = x - _TWO_PI * round(x / _TWO_PI)
+        if abs(r0) + abs(r1) < 2e-7 and abs(r2) < 2e-6:
+            k1, k2 = table.root_curvature_pair(a1, a2, p)
+            # curvature at the pad: k2 / |e| along piece 2, whose arc runs back for e < 0
+            moment = b * k2 / e if abs(e) > 1e-9 else 0.0
+            return Clamped(a1, p, s1, t1, k1, a1 * b / (s1 * s1), t1 - p, moment), s
+        rya, rza = c * y2a - sn * z2a, sn * y2a + c * z2a
+        ryp, rzp = c * y2p - sn * z2p, sn * y2p + c * z2p
+        d_a = q * q  # d a2 / d a1
+        d_s1 = 2.0 * a1 * e * s / s1**3  # d a2 / d s1
+        m00 = s1 * y1a - e * rya * d_a
+        m01 = s1 * y1p - e * ryp
+        m02 = y1 - ry - e * rya * d_s1
+        m10 = s1 * z1a - e * rza * d_a
+        m11 = s1 * z1p - e * rzp
+        m12 = z1 - rz - e * rza * d_s1
+        m20 = t1a - t2a * d_a
+        m21 = t1p - t2p
+        m22 = -t2a * d_s1
+        # _solve3 (Cramer's rule)
+        c0 = m11 * m22 - m12 * m21
+        c1 = m10 * m22 - m12 * m20
+        c2 = m10 * m21 - m11 * m20
+        det = m00 * c0 - m01 * c1 + m02 * c2
+        if abs(det) < 1e-14:
+            return None
+        g1 = r1 * m22 - m12 * r2
+        g2 = m10 * r2 - r1 * m20
+        da = (r0 * c0 - m01 * g1 + m02 * (r1 * m21 - m11 * r2)) / det
+        dp = (m00 * g1 - r0 * c1 + m02 * g2) / det
+        ds1 = (m00 * (m11 * r2 - r1 * m21) - m01 * g2 + r0 * c2) / det
+        # k = min(1.0, 8 / max(|da|, 1e-12), 0.3 / max(|dp|, 1e-12), 0.1 s / max(|ds1|, 1e-12), k_s)
+        k = 1.0
+        x = abs(da)
+        x = 8.0 / (1e-12 if 1e-12 > x else x)
+        if x < k:
+            k = x
+        x = abs(dp)
+        x = 0.3 / (1e-12 if 1e-12 > x else x)
+        if x < k:
+            k = x
+        x = abs(ds1)
+        x = 0.1 * s / (1e-12 if 1e-12 > x else x)
+        if x < k:
+            k = x
+        if k_s < k:
+            k = k_s
+        x = a1 - k * da  # a1 = min(max(x, 0.0), amax)
+        x = 0.0 if 0.0 > x else x
+        a1 = amax if amax < x else x
+        x = p - k * dp  # p = min(max(x, -pi), pi)
+        x = -pi if -pi > x else x
+        p = pi if pi < x else x
+        x = s1 - k * ds1  # s1 = max(x, 0.02 s)
+        s1 = s_min if s_min > x else x
+        if not s_ok:
+            return None
+    return None
+
+
 def _solve(m, r):
     """Gaussian elimination with partial pivoting for a small dense system (None if singular)."""
     n = len(r)
@@ -310,23 +419,24 @@ def _solve(m, r):
     return x
 
 
-def _rubber_tilt(ph: PagePhysics, st: PageState, pose: PadPose) -> float:
-    """Relative tilt pad - page at the pad: the rubber (tensionless Winkler, moment
-    M_r(N, sin(rel))) carries the page's end moment M_p. One linearised step on
-    M_r(rel) = M_p(psi), psi = theta - rel, from the last step's page angle and moment:
+def _rubber_tilt(ph: PagePhysics, st: PageState, theta: float) -> float:
+    """Relative tilt pad - page at the pad (``theta``: the pad's angle): the rubber
+    (tensionless Winkler, moment M_r(N, sin(rel))) carries the page's end moment M_p. One
+    linearised step on M_r(rel) = M_p(psi), psi = theta - rel, from the last step's page angle
+    and moment:
 
         rel = rel0 + (M_p - M_r(rel0)) / (k_r + k_p),   rel0 = theta - psi_last,
 
     k_r = dM_r/drel (kb a^3 / 12 in full contact, falling to 0 as the resultant reaches the
     pad's edge), k_p = 8 B / s (twice the clamped end's 4 B / s: a stable over-estimate).
-    Where the rubber cannot carry the moment (|M_p| -> N a/2) the page turns against the pad."""
-    a, kb = ph.a, ph.kb_pad
-    rel0 = pose.theta - st.theta_t
-    n = st.n
-    m0 = winkler.moment(n, math.sin(rel0), a, kb)
+    Where the rubber cannot carry the moment (|M_p| -> N a/2) the page turns against the pad.
+    k_r is the central difference of M_r over +-1e-4 rad (the three moments in one
+    :func:`winkler.moment3` call)."""
+    rel0 = theta - st.theta_t
     h = 1e-4
-    k_r = (winkler.moment(n, math.sin(rel0 + h), a, kb)
-           - winkler.moment(n, math.sin(rel0 - h), a, kb)) / (2.0 * h)
+    m0, mp, mm = winkler.moment3(st.n, math.sin(rel0), math.sin(rel0 + h), math.sin(rel0 - h),
+                                 ph.a, ph.kb_pad)
+    k_r = (mp - mm) / (2.0 * h)
     k_p = 8.0 * ph.b / max(st.s_c, 1e-3)
     rel = rel0 + (st.m_pad - m0) / (max(k_r, 0.0) + k_p)
     return min(max(rel, -_REL_MAX), _REL_MAX)

@@ -65,6 +65,34 @@ def moment(force: float, s: float, a: float, kb: float) -> float:
     return math.copysign(f * (half - c / 3.0), s)
 
 
+def moment3(force: float, s0: float, s1: float, s2: float, a: float,
+            kb: float) -> tuple[float, float, float]:
+    """:func:`moment` at three slopes for one force (the lifted page's rubber tilt and its
+    central difference): the same operations per slope, one call."""
+    half = 0.5 * a
+    a3 = a**3
+    pressed = not force <= 0.0  # as moment's test (NaN counts as pressed there too)
+    full = force / (kb * a) if pressed else 0.0
+    out = []
+    for s in (s0, s1, s2):
+        sa = abs(s)
+        if not pressed:
+            u_c = -sa * 0.5 * a
+        else:
+            u_c = full
+            if u_c < sa * 0.5 * a:
+                u_c = math.sqrt(2.0 * sa * force / kb) - sa * 0.5 * a
+        if u_c >= sa * half:
+            out.append(kb * s * a3 / 12.0)
+        elif u_c + sa * half <= 0.0:
+            out.append(0.0)
+        else:
+            c = u_c / sa + half
+            f = 0.5 * kb * sa * c * c
+            out.append(math.copysign(f * (half - c / 3.0), s))
+    return out[0], out[1], out[2]
+
+
 def interval(u_c: float, s: float, lo: float, hi: float, kb: float) -> float:
     """Force on the part eta in [lo, hi] of the segment (one taxel column)."""
     if abs(s) < 1e-15:
