@@ -206,9 +206,10 @@ class PageModel:
     def _shape(self) -> PageShape:
         st, ph = self._st, self._ph
         if st.mode is Mode.LIFTED:
-            return PageShape("lifted", ph.z_top, self.book.length, ph.a, st.s_c,
-                             alpha=st.alpha * (st.s_c / max(st.s1, 1e-9)) ** 2,
-                             phi_t=st.phi_t, s1=st.s1, psi=st.theta_t)
+            # positional (y_pad, k, d, phi at their defaults 0.0), alpha, phi_t, s1, psi
+            return PageShape("lifted", ph.z_top, self.book.length, ph.a, st.s_c, 0.0, 0.0, 0.0,
+                             0.0, st.alpha * (st.s_c / max(st.s1, 1e-9)) ** 2, st.phi_t, st.s1,
+                             st.theta_t)
         if st.mode is Mode.SUPPORTED:
             k = ph.hump.state(st.d, st.s_c - 0.5 * ph.a, ph.b).k if st.d > 0.0 else 0.0
             return PageShape("supported", ph.z_top, self.book.length, ph.a, st.s_c,
