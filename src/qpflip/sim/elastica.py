@@ -195,11 +195,13 @@ class CantileverTable:
         # Per grid cell (i, j), for :meth:`lookup_pair` / :meth:`root_curvature_pair`: the corner
         # node (i, j), its differences along alpha and phi and the twist, for (y, z, theta,
         # root curvature) -- 16 floats, the very differences the bilinear form takes at each
-        # look-up (elementwise IEEE subtractions in the same order: identical values).
+        # look-up (elementwise IEEE subtractions in the same order: identical values). Nested
+        # tuples of floats, which the garbage collector untracks: as lists, the 43k cells made
+        # a full collection inside the control loop take ~25 ms (an 8 ms overrun in book 5).
         g = np.stack([y, z, th, kappa], axis=-1)
         c00, c10, c01, c11 = g[:-1, :-1], g[1:, :-1], g[:-1, 1:], g[1:, 1:]
-        self._cells = np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00],
-                                     axis=-1).tolist()
+        cells = np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1)
+        self._cells = tuple(tuple(map(tuple, row)) for row in cells.tolist())
 
     def lookup(self, alpha: float, phi_t: float):
         """Bilinear (y, z, theta_t) at (alpha, phi_t) and their derivatives as
