@@ -227,6 +227,11 @@ class URBackend:
             self.dry_commands.append((time.monotonic(), qd.copy()))
             log.debug("dry run: would send %s(%s)", self.config.mode, np.round(qd, 4).tolist())
             return
+        if not (self._rtde_r.isConnected() and self._rtde_c.isConnected()):
+            # Never write to a link ur_rtde has seen close: its failure path on a dead socket
+            # races its own receive thread (a use-after-free in RTDE::isDataAvailable, seen with
+            # ur-rtde 1.6.5 against the loopback fake: the process dies with SIGSEGV).
+            self._fail(ConnectionLostError("the RTDE connection is closed; command not sent"))
         self._moving = True
         try:
             self._rtde_c.kickWatchdog()  # before the motion: the script reads the last write
