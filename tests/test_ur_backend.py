@@ -153,8 +153,20 @@ def test_dropped_connection_is_left_to_the_watchdog(fake: Callable[..., FakeUR],
                                                    caplog: pytest.LogCaptureFixture) -> None:
     caplog.set_level(logging.INFO)
     controller = fake(version=CB3)
-    result = _run_until_fault(controller, controller.drop_connection)
+    with URBackend(URConfig(host=HOST)) as backend:
+        def drop() -> None:
+            # The drop lands between read() and command(). ur_rtde sees it on its receive thread
+            # within a few ms; a command written before it has can crash ur-rtde 1.6.5 (SIGSEGV,
+            # docs/hardware.md), so the test lets the client see the drop: the backend then
+            # refuses to write to the closed link.
+            controller.drop_connection()
+            deadline = time.monotonic() + 2.0
+            while backend.connected and time.monotonic() < deadline:
+                time.sleep(0.002)
+
+        result = run_loop(backend, p_controller(Q0 + STEP, at_cycle={40: drop}), duration=3.0)
     assert isinstance(result.fault, ConnectionLostError)
+    assert "command not sent" in result.fault.reason
     assert any("watchdog" in m and "stops the robot" in m for m in _messages(caplog))
     controller.wait_for_event("watchdog_fired")
     time.sleep(0.2)

@@ -227,7 +227,7 @@ class URBackend:
             self.dry_commands.append((time.monotonic(), qd.copy()))
             log.debug("dry run: would send %s(%s)", self.config.mode, np.round(qd, 4).tolist())
             return
-        if not (self._rtde_r.isConnected() and self._rtde_c.isConnected()):
+        if not self.connected:
             # Never write to a link ur_rtde has seen close: its failure path on a dead socket
             # races its own receive thread (a use-after-free in RTDE::isDataAvailable, seen with
             # ur-rtde 1.6.5 against the loopback fake: the process dies with SIGSEGV).
@@ -383,6 +383,17 @@ class URBackend:
         log.error("fault: %s", fault.reason)
         self.stop()
         raise fault
+
+    @property
+    def connected(self) -> bool:
+        """Both RTDE interfaces report an open link (False after close() or a drop, or in a dry
+        run without a receive link). ur_rtde notices a closed socket on its receive thread
+        within a few ms."""
+        r, c = self._rtde_r, self._rtde_c
+        try:
+            return r is not None and r.isConnected() and (c is None or c.isConnected())
+        except RuntimeError:
+            return False
 
     def _link_healthy(self) -> bool:
         r, c = self._rtde_r, self._rtde_c
