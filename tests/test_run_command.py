@@ -39,8 +39,9 @@ def test_dry_run_reads_logs_and_sends_nothing(fakes, tmp_path, capsys):
     q0 = np.array(ur.state()["q"])
     rc = main(["run", "--robot", "127.0.0.1", "--xela", xela.url, "--dry-run", "--duration", "1.0",
                "--out", str(tmp_path)])
-    out = capsys.readouterr().out
-    assert rc == 0, out
+    captured = capsys.readouterr()
+    out = captured.out
+    assert rc == 0, out + captured.err
     assert "none sent" in out
     rows = list(csv.DictReader((tmp_path / "run.csv").open()))
     assert len(rows) > 100  # ~1 s at 125 Hz, after the tare
