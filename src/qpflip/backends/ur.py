@@ -138,7 +138,15 @@ class URBackend:
             raise URConnectionError(f"{host} is not ready to move: {fault.reason}")
 
     def _check_stream_period(self, window: float = 0.2) -> None:
-        """Measure the period ur_rtde streams at (timestamp steps); it must match the version."""
+        """Measure the period ur_rtde streams at (timestamp steps); it must match the version.
+
+        The window opens once the timestamp has moved (waited for up to ``connect_timeout``):
+        right after the RTDE start the first packages can take longer than the window, above
+        all on a loaded host, and that is a slow start, not a stream without data."""
+        first, start = self._rtde_r.getTimestamp(), time.monotonic()
+        while (self._rtde_r.getTimestamp() == first
+               and time.monotonic() - start < self.config.connect_timeout):
+            time.sleep(0.0005)
         stamps: list[float] = []
         self._last_change = time.monotonic()
         end = self._last_change + window
