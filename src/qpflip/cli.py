@@ -97,21 +97,45 @@ def _progress(label: str):
     return update, lambda: bar(last[0], last[0])
 
 
-def _sim_episode(book, out: Path, stem: str, duration: float, seed: int, label: str, p_des_0: float | None = None):
+def _sim_episode(book, out: Path, stem: str, duration: float, seed: int, label: str,
+                 p_des_0: float | None = None, shape_target=None):
+    """One simulated episode with a progress bar, written to ``out``. With ``shape_target`` (a
+    :class:`~qpflip.shape_episodes.Table2Row`) Shape Control runs with the camera to its target."""
     from dataclasses import replace
 
     from .backends.sim import SimConfig
     from .controller import ControllerConfig
     from .episodes import run_sim_episode, write_episode
+    from .shape_episodes import run_shape_episode, write_shape_episode
     from .stage_config import StageConfig
 
     stage_config = StageConfig() if p_des_0 is None else replace(StageConfig(), p_des_0=p_des_0)
     update, finish = _progress(label)
-    episode = run_sim_episode(book, sim_config=SimConfig(seed=seed), stage_config=stage_config,
-                              controller_config=ControllerConfig(max_duration=duration), progress=update)
+    common = dict(sim_config=SimConfig(seed=seed), stage_config=stage_config,
+                  controller_config=ControllerConfig(max_duration=duration), progress=update)
+    if shape_target is None:
+        episode = run_sim_episode(book, **common)
+    else:
+        episode = run_shape_episode(shape_target, **common)
     finish()
-    paths = write_episode(episode, out, stem)
-    return episode, paths
+    write = write_episode if shape_target is None else write_shape_episode
+    return episode, write(episode, out, stem)
+
+
+def _write_table(out: Path, stem: str, title: str, header: list[str], rows: list[list[str]],
+                 csv_header: list[str] | None = None) -> None:
+    """Write ``<stem>.md`` and ``<stem>.csv`` (``csv_header``, default ``header``) in ``out`` and
+    print the Markdown table."""
+    import csv
+
+    from .timing import markdown_table
+
+    table = markdown_table(header, rows)
+    (out / f"{stem}.md").write_text(f"# {title}\n\n" + table + "\n")
+    with (out / f"{stem}.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows([csv_header or header, *rows])
+    print(table)
+    print(f"written: {out / (stem + '.md')}, {out / (stem + '.csv')}")
 
 
 def _print_episode(episode, paths) -> None:
@@ -144,43 +168,29 @@ def _cmd_table1(args: argparse.Namespace) -> int:
     from .timing import markdown_table
 
     out = check_output_dir(args.out)
-    rows, csv_rows = [], [["book", "stiffness", "paper_p_des_1", "found_p_des_1", "error_pct",
-                          "p_des_effective", "effective_error_pct", "rub_trials", "stages",
-                          "joint_limit_violations", "pass"]]
+    rows = []
     for n, book in BOOKS.items():
         episode, _ = _sim_episode(book, out, book.name, args.duration, args.seed, f"book {n}/7")
         s = episode.summary
         err = 100 * s["p_des_1_error"]
         ok = bool(s["table1_pass"]) and s["joint_limit_violations"] == 0
         stages = " -> ".join(dict.fromkeys(x for x in s["stages_reached"] if x != "stopping"))
-        cells = [book.name, book.stiffness_class, f"{s['paper_p_des_1']:.0f}", f"{s['p_des_1']:.0f}",
-                 f"{err:+.1f}", f"{s['p_des_effective']:.0f}", f"{100 * s['p_des_effective_error']:+.1f}",
-                 str(s.get("rub_trials")), stages, str(s["joint_limit_violations"]), "pass" if ok else "FAIL"]
-        rows.append(cells)
-        csv_rows.append(cells)
+        rows.append([book.name, book.stiffness_class, f"{s['paper_p_des_1']:.0f}", f"{s['p_des_1']:.0f}",
+                     f"{err:+.1f}", f"{s['p_des_effective']:.0f}", f"{100 * s['p_des_effective_error']:+.1f}",
+                     str(s.get("rub_trials")), stages, str(s["joint_limit_violations"]), "pass" if ok else "FAIL"])
     header = ["book", "stiffness", "paper 1P_des", "found 1P_des (end of Rub)", "error %",
               "P_des when rubbing turned effective", "error %", "rub trials", "stages", "limit violations",
               f"1P_des within +-{100 * TABLE1_TOLERANCE:.0f} %"]
-    table = markdown_table(header, rows)
-    (out / "table1.md").write_text("# Table I in simulation\n\n" + table + "\n")
-    import csv
-
-    with (out / "table1.csv").open("w", newline="") as fh:
-        csv.writer(fh).writerows(csv_rows)
-    print(table)
-    print(f"written: {out / 'table1.md'}, {out / 'table1.csv'}")
+    csv_header = ["book", "stiffness", "paper_p_des_1", "found_p_des_1", "error_pct", "p_des_effective",
+                  "effective_error_pct", "rub_trials", "stages", "joint_limit_violations", "pass"]
+    _write_table(out, "table1", "Table I in simulation", header, rows, csv_header)
     return 0 if all(r[-1] == "pass" for r in rows) else 1
 
 
 def _cmd_table2(args: argparse.Namespace) -> int:
-    import csv
-
-    from .backends.sim import SimConfig
-    from .controller import ControllerConfig
     from .log import check_output_dir
-    from .shape_episodes import REACH_LIMIT_S, TABLE2_ROWS, run_shape_episode, write_shape_episode
+    from .shape_episodes import REACH_LIMIT_S, TABLE2_ROWS
     from .sim.books import get_book
-    from .timing import markdown_table
 
     out = check_output_dir(args.out)
     header = ["book", "stiffness", "1P_des found", "target (Theta, X_c)", "final Theta", "final X_c",
@@ -189,12 +199,8 @@ def _cmd_table2(args: argparse.Namespace) -> int:
     rows = []
     for k, row in enumerate(TABLE2_ROWS, 1):
         book = get_book(row.book)
-        update, finish = _progress(f"row {k}/{len(TABLE2_ROWS)} {book.name}")
-        episode = run_shape_episode(row, sim_config=SimConfig(seed=args.seed),
-                                    controller_config=ControllerConfig(max_duration=args.duration),
-                                    progress=update)
-        finish()
-        paths = write_shape_episode(episode, out, f"table2_{book.name}")
+        episode, paths = _sim_episode(row.book, out, f"table2_{book.name}", args.duration, args.seed,
+                                      f"row {k}/{len(TABLE2_ROWS)} {book.name}", shape_target=row)
         s, sh = episode.summary, episode.summary["shape"]
         ok = sh["pass"] and s["joint_limit_violations"] == 0 and s["outcome"] == "done"
         rows.append([book.name, book.stiffness_class, f"{s['p_des_1']:.0f}",
@@ -203,20 +209,13 @@ def _cmd_table2(args: argparse.Namespace) -> int:
                      f"{sh['final_e_x_c']:+.1f}", f"{sh['reached_s']:.1f}", str(s["joint_limit_violations"]),
                      "pass" if ok else "FAIL"])
         print(f"  {book.name}: {s['outcome']} - {s['reason']}; files: {', '.join(str(p) for p in paths.values())}")
-    table = markdown_table(header, rows)
-    (out / "table2.md").write_text("# Table II in simulation\n\n" + table + "\n")
-    with (out / "table2.csv").open("w", newline="") as fh:
-        csv.writer(fh).writerows([header, *rows])
-    print(table)
-    print(f"written: {out / 'table2.md'}, {out / 'table2.csv'}")
+    _write_table(out, "table2", "Table II in simulation", header, rows)
     return 0 if all(r[-1] == "pass" for r in rows) else 1
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from .backends.sim import SimConfig
-    from .controller import ControllerConfig
     from .log import check_output_dir
-    from .shape_episodes import TABLE2_ROWS, Table2Row, run_shape_episode, write_shape_episode
+    from .shape_episodes import TABLE2_ROWS, Table2Row
     from .sim.books import get_book
 
     book = get_book(args.book)
@@ -224,22 +223,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     # Shape Control towards the Table II target of the book's stiffness class (low: row 1,
     # medium: row 2); a high-stiffness book has none in the paper, so its page is held.
     targets = {get_book(r.book).stiffness_class: r for r in TABLE2_ROWS}
-    target = targets.get(book.stiffness_class)
-    if target is None or args.no_camera:
-        episode, paths = _sim_episode(book, out, "demo", args.duration, args.seed, "demo", args.p_des_0)
-    else:
-        from dataclasses import replace
-
-        from .stage_config import StageConfig
-
-        update, finish = _progress("demo")
-        stages = StageConfig() if args.p_des_0 is None else replace(StageConfig(), p_des_0=args.p_des_0)
-        episode = run_shape_episode(Table2Row(args.book, target.theta_des, target.x_c_des),
-                                    sim_config=SimConfig(seed=args.seed), stage_config=stages,
-                                    controller_config=ControllerConfig(max_duration=args.duration),
-                                    progress=update)
-        finish()
-        paths = write_shape_episode(episode, out, "demo")
+    target = None if args.no_camera else targets.get(book.stiffness_class)
+    if target is not None:
+        target = Table2Row(args.book, target.theta_des, target.x_c_des)
+    episode, paths = _sim_episode(book, out, "demo", args.duration, args.seed, "demo", args.p_des_0,
+                                  shape_target=target)
     _print_episode(episode, paths)
     s = episode.summary
     if "shape" in s:

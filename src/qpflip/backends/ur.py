@@ -350,8 +350,7 @@ class URBackend:
         return "speedStop" if self.config.mode == "speedj" else "servoStop"
 
     def _poll(self) -> URStatus:
-        if not self._rtde_r.isConnected() or (
-                self._rtde_c is not None and not self._rtde_c.isConnected()):
+        if not self.connected:
             raise RuntimeError("RTDE connection closed")
         status = self._read_status()
         now = time.monotonic()
@@ -404,16 +403,15 @@ class URBackend:
             return False
 
     def _link_healthy(self) -> bool:
-        r, c = self._rtde_r, self._rtde_c
-        if r is None:
+        if not self.connected:
             return False
+        r = self._rtde_r
         try:
-            alive = r.isConnected() and (c is None or c.isConnected())
-            if alive and r.getTimestamp() != self._last_t:
+            if r.getTimestamp() != self._last_t:
                 self._last_t, self._last_change = r.getTimestamp(), time.monotonic()
         except RuntimeError:
             return False
-        return alive and time.monotonic() - self._last_change <= self.config.stale_timeout
+        return time.monotonic() - self._last_change <= self.config.stale_timeout
 
     def _safe_stop(self) -> None:
         if not self._moving:
