@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..errors import ConfigError
 
 G = 9.81
@@ -129,3 +131,94 @@ def get_book(n: int | str) -> Book:
     if key not in BOOKS:
         raise ConfigError(f"unknown book {n!r}; the presets are {sorted(BOOKS)} (paper Table I)")
     return BOOKS[key]
+
+
+@dataclass(frozen=True, slots=True)
+class BookRanges:
+    """The physical ranges random books are drawn from (docs/page_model.md, "Random books").
+
+    Attributes:
+        length, width: Page size [m], uniform.
+        bending_stiffness: D per unit width [N m], log-uniform.
+        grammage: Areal mass [g/m^2], uniform.
+        mu_finger_static: Pad rubber on paper, static, uniform.
+        finger_kinetic_ratio: Kinetic / static of the pad on paper, uniform.
+        mu_paper_static: Paper on paper, static, uniform.
+        paper_kinetic_ratio: Kinetic / static of paper on paper, uniform.
+        support_modulus: Winkler modulus of the page block [N/m^3], log-uniform.
+        class_bounds: D below the first value is "low" stiffness, below the second "medium",
+            else "high" [N m].
+    """
+
+    length: tuple[float, float] = (0.13, 0.30)
+    width: tuple[float, float] = (0.12, 0.22)
+    bending_stiffness: tuple[float, float] = (5e-5, 4e-4)
+    grammage: tuple[float, float] = (40.0, 110.0)
+    mu_finger_static: tuple[float, float] = (0.8, 1.2)
+    finger_kinetic_ratio: tuple[float, float] = (0.90, 0.99)
+    mu_paper_static: tuple[float, float] = (0.30, 0.50)
+    paper_kinetic_ratio: tuple[float, float] = (0.70, 0.85)
+    support_modulus: tuple[float, float] = (4e5, 3.5e6)
+    class_bounds: tuple[float, float] = (1.2e-4, 2.2e-4)
+
+
+def _log_uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
+    lo, hi = bounds
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def _uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
+    return float(rng.uniform(bounds[0], bounds[1]))
+
+
+def random_book(rng: np.random.Generator, name: str = "random",
+                ranges: BookRanges | None = None) -> Book:
+    """One book drawn from the physical ranges (values rounded to 4 significant digits).
+
+    The draws are made in a fixed order (length, width, D, grammage, the four friction
+    coefficients, the support), so a generator seeded the same way gives the same book.
+
+    Args:
+        rng: The random generator (``numpy.random.default_rng(seed)``).
+        name: The book's label.
+        ranges: The ranges to draw from (default: :class:`BookRanges`).
+
+    Returns:
+        The book; its ``table_i`` is NaN (no paper value).
+
+    Raises:
+        ConfigError: The ranges give a book outside :class:`Book`'s physical checks (e.g. a
+            finger kinetic coefficient not above the paper's static one).
+    """
+    r = ranges or BookRanges()
+    length = _uniform(rng, r.length)
+    width = _uniform(rng, r.width)
+    d = _log_uniform(rng, r.bending_stiffness)
+    gsm = _uniform(rng, r.grammage)
+    mu_fs = _uniform(rng, r.mu_finger_static)
+    mu_fk = mu_fs * _uniform(rng, r.finger_kinetic_ratio)
+    mu_ps = _uniform(rng, r.mu_paper_static)
+    mu_pk = mu_ps * _uniform(rng, r.paper_kinetic_ratio)
+    support = _log_uniform(rng, r.support_modulus)
+    low, medium = r.class_bounds
+    cls = "low" if d < low else "medium" if d < medium else "high"
+
+    def sig(x: float) -> float:
+        return float(f"{x:.4g}")
+
+    return Book(name, cls, sig(length), sig(width), sig(d), sig(gsm), sig(mu_fs), sig(mu_fk),
+                sig(mu_ps), sig(mu_pk), sig(support))
+
+
+def random_books(n: int, seed: int, ranges: BookRanges | None = None) -> list[Book]:
+    """``n`` books drawn from one generator seeded with ``seed``, named ``r{seed}-{i:03d}``.
+
+    The first ``k`` books of ``random_books(n, s)`` are those of ``random_books(k, s)``.
+
+    Raises:
+        ConfigError: ``n`` or ``seed`` is negative.
+    """
+    if n < 0 or seed < 0:
+        raise ConfigError(f"need n >= 0 and seed >= 0, got n={n}, seed={seed}")
+    rng = np.random.default_rng(seed)
+    return [random_book(rng, f"r{seed}-{i:03d}", ranges) for i in range(n)]
