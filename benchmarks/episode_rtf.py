@@ -21,11 +21,11 @@ import time
 import numpy as np
 
 from qpflip.config import load_robot_config
-from qpflip.controller import Controller, ControllerConfig
-from qpflip.episodes import run_sim_episode
-from qpflip.robot import FingerRobot
+from qpflip.control.controller import Controller, ControllerConfig
+from qpflip.app.episodes import run_sim_episode
+from qpflip.servo.robot import FingerRobot
 from qpflip.sim.elastica import cantilever_table, hump_table
-from qpflip.timing import TimingStats, markdown_table
+from qpflip.app.timing import TimingStats, markdown_table
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from qpflip.sim.books import get_book
-from qpflip.sim.harness import PlanarLoop
+from qpflip.testing.page_loop import PlanarLoop
 from qpflip.sim.page import PageModel
 from qpflip.sim.taxels import TaxelModel
 

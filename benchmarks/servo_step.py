@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from qpflip.config import RobotConfig, load_robot_config
-from qpflip.servo import QPServo
-from qpflip.solvers import NATIVE_SOLVERS
-from qpflip.tasks import TaskReferences
-from qpflip.timing import TimingStats, markdown_table
+from qpflip.servo.qp import QPServo
+from qpflip.servo.solvers import NATIVE_SOLVERS
+from qpflip.servo.tasks import TaskReferences
+from qpflip.app.timing import TimingStats, markdown_table
 
 
 def page_flip_references(steps: int, period: float, seed: int = 0) -> list[TaskReferences]:
@@ -113,7 +113,7 @@ def time_pink(config: RobotConfig, inputs) -> np.ndarray | None:
         from pink.tasks import FrameTask
     except ImportError:
         return None
-    from qpflip.robot import FingerRobot
+    from qpflip.servo.robot import FingerRobot
 
     robot = FingerRobot(config)
     model = robot.model

@@ -45,7 +45,7 @@ def _stats(us: np.ndarray) -> str:
 
 def shape_control_frames(n: int) -> list[np.ndarray]:
     """Up to n frames the controller measured in Shape Control of Table II row 1."""
-    from qpflip.shape_episodes import TABLE2_ROWS, run_shape_episode
+    from qpflip.app.shape_episodes import TABLE2_ROWS, run_shape_episode
 
     episode = run_shape_episode(TABLE2_ROWS[0], shape_duration=n / 30.0 + 1.0, record_frames=True)
     return episode.shape_sensor.recorded[:n]

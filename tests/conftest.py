@@ -7,7 +7,7 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from qpflip.config import RobotConfig, load_robot_config
-from qpflip.robot import FingerRobot
+from qpflip.servo.robot import FingerRobot
 
 
 @pytest.fixture(scope="session")

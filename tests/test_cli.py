@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from qpflip.cli import build_parser, main
+from qpflip.app.cli import build_parser, main
 
 
 def test_every_command_has_help(capsys):
@@ -36,7 +36,7 @@ def test_safety_reports_unknown_solver_as_an_error(capsys):
 def test_bench_runs_as_a_command(tmp_path):
     out = tmp_path / "bench.md"
     result = subprocess.run(
-        [sys.executable, "-m", "qpflip.cli", "bench", "--steps", "200", "--solvers", "daqp", "--out", str(out)],
+        [sys.executable, "-m", "qpflip.app.cli", "bench", "--steps", "200", "--solvers", "daqp", "--out", str(out)],
         capture_output=True, text=True, timeout=300,
     )
     assert result.returncode == 0, result.stderr

@@ -10,7 +10,7 @@ import pytest
 
 from qpflip.config import ROBOTS_DIR, load_robot_config, parse_robot_config
 from qpflip.errors import ConfigError, RobotModelError
-from qpflip.robot import FingerRobot
+from qpflip.servo.robot import FingerRobot
 
 
 def _doc() -> dict:

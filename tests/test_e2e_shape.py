@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpflip.shape_episodes import (REACH_LIMIT_S, TABLE2_ROWS, THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX,
+from qpflip.app.shape_episodes import (REACH_LIMIT_S, TABLE2_ROWS, THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX,
                                    run_shape_episode, settle_index, shape_series, write_shape_episode)
 
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qpflip.limits import JointVelocityBox, braking_velocity
+from qpflip.servo.limits import JointVelocityBox, braking_velocity
 
 
 def stopping_distance(v: float, a: float, dt: float) -> float:

@@ -3,7 +3,7 @@
 import numpy as np
 
 from qpflip.config import load_robot_config
-from qpflip.limits import JointVelocityBox
+from qpflip.servo.limits import JointVelocityBox
 
 
 def test_copy_bounds_equals_the_last_box_and_is_detached():

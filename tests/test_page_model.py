@@ -1,6 +1,6 @@
 """The mock page: books, elastica closed forms, contact regimes, and the closed loop of the paper.
 
-The planar harness (qpflip.sim.harness) moves a kinematic pad with the paper's three laws
+The planar harness (qpflip.testing.page_loop) moves a kinematic pad with the paper's three laws
 computed from synthetic taxel frames; every behaviour below comes out of the page model's
 force balance, never from a timer or a stage flag.
 """
@@ -17,7 +17,7 @@ from qpflip.errors import ConfigError, NonFiniteInputError
 from qpflip.sim import page_lifted, winkler
 from qpflip.sim.books import BOOKS, D_RANGE, NOMINAL_PRESS_Y, Book, get_book
 from qpflip.sim.elastica import cantilever_curve, cantilever_table, hump_curve, hump_table
-from qpflip.sim.harness import LoopConfig, PlanarLoop
+from qpflip.testing.page_loop import LoopConfig, PlanarLoop
 from qpflip.sim.pad import PadGeometry, PadPose
 from qpflip.sim.page import PageModel, critical_press_force
 from qpflip.sim.taxels import COUNTS_PER_NEWTON

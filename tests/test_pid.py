@@ -7,7 +7,7 @@ import math
 import pytest
 
 from qpflip.errors import ConfigError, NonFiniteInputError
-from qpflip.pid import PID, PIDGains
+from qpflip.control.pid import PID, PIDGains
 
 DT = 0.002
 TAU_PLANT, K_PLANT = 0.1, 2.0  # first-order plant: tau y' = -y + K u

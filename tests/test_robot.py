@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from qpflip.config import parse_robot_config
-from qpflip.robot import FingerRobot, finger_placement
+from qpflip.servo.robot import FingerRobot, finger_placement
 
 
 def test_finger_fk_is_tool0_composed_with_the_configured_offset(ur5_config, ur5_robot):

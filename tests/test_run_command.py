@@ -8,7 +8,7 @@ import importlib.util
 import numpy as np
 import pytest
 
-from qpflip.cli import main
+from qpflip.app.cli import main
 from qpflip.config import load_robot_config
 from qpflip.testing import FakeUR, FakeURConfig
 from qpflip.testing.fake_xela import FakeXela, FakeXelaConfig

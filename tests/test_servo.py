@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from qpflip.errors import NonFiniteInputError, ShapeError, UnknownSolverError
-from qpflip.servo import QPServo
-from qpflip.solvers import available_solvers, make_solver
-from qpflip.tasks import TaskReferences
+from qpflip.servo.qp import QPServo
+from qpflip.servo.solvers import available_solvers, make_solver
+from qpflip.servo.tasks import TaskReferences
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +105,7 @@ def test_wrong_shapes_are_refused(ur5_config, ur5_robot):
 
 
 def test_solver_failure_falls_back_to_the_safest_command(ur5_config, ur5_robot):
-    from qpflip.solvers import SolveResult
+    from qpflip.servo.solvers import SolveResult
 
     servo = QPServo(ur5_config, robot=ur5_robot)
 

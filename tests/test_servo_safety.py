@@ -7,10 +7,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from qpflip.baseline import PseudoInverseServo
-from qpflip.servo import QPServo
-from qpflip.stress import StressConfig, check_command, run_stress
-from qpflip.tasks import TaskReferences
+from qpflip.servo.baseline import PseudoInverseServo
+from qpflip.servo.qp import QPServo
+from qpflip.app.stress import StressConfig, check_command, run_stress
+from qpflip.servo.tasks import TaskReferences
 
 NOMINAL = np.array([0.01, 0.01, 0.1])
 

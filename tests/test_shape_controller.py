@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from qpflip.errors import ConfigError
-from qpflip.shape import ShapeControlConfig, ShapeController, TimedShape
+from qpflip.control.shape import ShapeControlConfig, ShapeController, TimedShape
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,10 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from qpflip.errors import NonFiniteInputError, SensorError
-from qpflip.pid import PIDGains
-from qpflip.stages import EventKind, FingerPose, Stage, StageConfig, StageMachine, StageOutput
-from qpflip.tactile import TactileFeatures
-from qpflip.tasks import STOP
+from qpflip.control.pid import PIDGains
+from qpflip.control.stages import EventKind, FingerPose, Stage, StageConfig, StageMachine, StageOutput
+from qpflip.control.tactile import TactileFeatures
+from qpflip.servo.tasks import STOP
 
 DT = 0.002
 THRESHOLD = 200.0

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qpflip.errors import ConfigError, NonFiniteInputError, SensorError, ShapeError
-from qpflip.tactile import (
+from qpflip.control.tactile import (
     PAPER_TO_SERVER,
     REST_COUNT,
     Baseline,

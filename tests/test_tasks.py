@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from qpflip.errors import NonFiniteInputError
-from qpflip.tasks import TASK_ROWS, TaskReferences
+from qpflip.servo.tasks import TASK_ROWS, TaskReferences
 
 
 def test_twist_layout():

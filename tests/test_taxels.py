@@ -11,7 +11,7 @@ from qpflip.errors import ConfigError, NonFiniteInputError
 from qpflip.sim import winkler
 from qpflip.sim.pad import PadGeometry
 from qpflip.sim.taxels import COUNTS_PER_NEWTON, TaxelConfig, TaxelModel
-from qpflip.tactile import Baseline, TactileConfig, TactileFrame, TactileProcessor
+from qpflip.control.tactile import Baseline, TactileConfig, TactileFrame, TactileProcessor
 
 PAD = PadGeometry()
 

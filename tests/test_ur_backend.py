@@ -12,14 +12,14 @@ import pytest
 
 from qpflip.backends.base import Backend, Observation
 from qpflip.backends.loop import run_loop
-from qpflip.backends.ur import URBackend, URConfig
-from qpflip.backends.ur_probe import ControllerVersion, check_supported
-from qpflip.backends.ur_status import (CommandRejectedError, ConnectionLostError,
+from qpflip.backends.ur.backend import URBackend, URConfig
+from qpflip.backends.ur.probe import ControllerVersion, check_supported
+from qpflip.backends.ur.status import (CommandRejectedError, ConnectionLostError,
                                        ControllerVersionError, ProgramStoppedError,
                                        ProtectiveStopError, RobotModeError, SafetyStopError,
                                        StaleDataError, URConnectionError, URStatus, classify)
 from qpflip.errors import ConfigError
-from qpflip.tactile import TactileFrame
+from qpflip.control.tactile import TactileFrame
 from qpflip.testing import FakeUR, FakeURConfig
 
 pytest.importorskip("rtde_control")

@@ -21,14 +21,14 @@ import pytest
 
 from qpflip.backends.base import Observation
 from qpflip.backends.loop import LoopResult, run_loop
-from qpflip.backends.ur import URBackend
-from qpflip.backends.ur_from_robot import ur_config_from_robot
+from qpflip.backends.ur.backend import URBackend
+from qpflip.backends.ur.from_robot import ur_config_from_robot
 from qpflip.config import RobotConfig
 from qpflip.errors import ConfigError
-from qpflip.robot import FingerRobot
-from qpflip.servo import QPServo
-from qpflip.stress import check_command
-from qpflip.tasks import TaskReferences
+from qpflip.servo.robot import FingerRobot
+from qpflip.servo.qp import QPServo
+from qpflip.app.stress import check_command
+from qpflip.servo.tasks import TaskReferences
 from qpflip.testing import FakeUR, FakeURConfig
 
 CB3, E_SERIES = (3, 15, 7, 106331), (5, 11, 1, 108318)

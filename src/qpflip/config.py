@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from qpflip.errors import ConfigError
 
 NQ = 6
 """Number of arm joints (UR5)."""

@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..tactile import TactileFrame
+from qpflip.control.tactile import TactileFrame
 
 
 @dataclass(frozen=True, slots=True)

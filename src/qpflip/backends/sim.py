@@ -22,16 +22,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import NQ, RobotConfig
-from ..errors import BackendError, ShapeError
-from ..robot import FingerRobot
-from ..sim.books import NOMINAL_PRESS_Y, Book
-from ..sim.camera import CameraConfig, SyntheticCamera, shape_camera_config
-from ..sim.pad import PadPose
-from ..sim.page import ContactState, PageConfig, PageModel
-from ..sim.taxels import TaxelConfig, TaxelModel
-from .base import Observation
-from .ur_status import ProtectiveStopError
+from qpflip.config import NQ, RobotConfig
+from qpflip.errors import BackendError, ShapeError
+from qpflip.servo.robot import FingerRobot
+from qpflip.sim.books import NOMINAL_PRESS_Y, Book
+from qpflip.sim.camera import CameraConfig, SyntheticCamera, shape_camera_config
+from qpflip.sim.pad import PadPose
+from qpflip.sim.page import ContactState, PageConfig, PageModel
+from qpflip.sim.taxels import TaxelConfig, TaxelModel
+from qpflip.backends.base import Observation
+from qpflip.backends.ur.status import ProtectiveStopError
 
 
 @dataclass(frozen=True)

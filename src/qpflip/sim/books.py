@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
+from qpflip.errors import ConfigError
 
 G = 9.81
 """Gravity [m/s^2]."""

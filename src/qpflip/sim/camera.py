@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..errors import ConfigError, ShapeError
+from qpflip.errors import ConfigError, ShapeError
 
 _SHIFT = 4  # fractional bits for sub-pixel cv2 drawing
 _SCALE = float(1 << _SHIFT)

@@ -31,7 +31,7 @@ from functools import cache
 
 import numpy as np
 
-from ..errors import ConfigError
+from qpflip.errors import ConfigError
 
 #: Largest modulus of the hump table: beyond k ~ 0.909 the chord is zero and the loop closes.
 HUMP_K_MAX = 0.9

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .books import Book
-from .page import critical_press_force
-from .taxels import COUNTS_PER_NEWTON
+from qpflip.sim.books import Book
+from qpflip.sim.page import critical_press_force
+from qpflip.sim.taxels import COUNTS_PER_NEWTON
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,7 +6,7 @@ The page model is planar in (y_W, z_W); the pad's in-plane pose is (y, z, theta)
 
 - (y, z): world position of the pad centre on the undeformed rubber surface [m];
 - theta: rotation about x_F (= +x_W) from the rest pose, in the sense of omega_x
-  (``qpflip.tasks``): at theta = 0, z_F = -z_W (pressing down) and y_F = -y_W (rubbing toward
+  (``qpflip.servo.tasks``): at theta = 0, z_F = -z_W (pressing down) and y_F = -y_W (rubbing toward
   the spine), so x_F = y_F x z_F = +x_W. In world (y, z) components,
   z_F = (sin theta, -cos theta), y_F = (-cos theta, -sin theta).
   A positive theta lifts the pad's left columns (at -y_F) off the object.
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError, NonFiniteInputError, ShapeError
+from qpflip.errors import ConfigError, NonFiniteInputError, ShapeError
 
 
 @dataclass(frozen=True, slots=True)

@@ -23,13 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError, NonFiniteInputError
-from . import page_lifted, page_support, winkler
-from .books import NOMINAL_PRESS_Y, Book
-from .elastica import cantilever_table, hump_table
-from .pad import PadGeometry, PadPose
-from .page_shape import PageShape
-from .page_state import Mode, PagePhysics, PageState
+from qpflip.errors import ConfigError, NonFiniteInputError
+from qpflip.sim import page_lifted, page_support, winkler
+from qpflip.sim.books import NOMINAL_PRESS_Y, Book
+from qpflip.sim.elastica import cantilever_table, hump_table
+from qpflip.sim.pad import PadGeometry, PadPose
+from qpflip.sim.page_shape import PageShape
+from qpflip.sim.page_state import Mode, PagePhysics, PageState
 
 
 @dataclass(frozen=True, slots=True)

@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import winkler
-from .pad import PadPose
-from .page_state import PagePhysics, PageState
+from qpflip.sim import winkler
+from qpflip.sim.pad import PadPose
+from qpflip.sim.page_state import PagePhysics, PageState
 
 
 @dataclass(slots=True)

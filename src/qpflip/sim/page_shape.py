@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .elastica import cantilever_curve, hump_curve
+from qpflip.sim.elastica import cantilever_curve, hump_curve
 
 
 @dataclass(slots=True)

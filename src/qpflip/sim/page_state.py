@@ -6,10 +6,10 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from . import winkler
-from .books import Book
-from .elastica import CantileverTable, HumpTable
-from .pad import PadGeometry
+from qpflip.sim import winkler
+from qpflip.sim.books import Book
+from qpflip.sim.elastica import CantileverTable, HumpTable
+from qpflip.sim.pad import PadGeometry
 
 
 class Mode(str, Enum):

@@ -14,10 +14,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import winkler
-from .elastica import HumpState
-from .pad import PadPose
-from .page_state import PagePhysics, PageState
+from qpflip.sim import winkler
+from qpflip.sim.elastica import HumpState
+from qpflip.sim.pad import PadPose
+from qpflip.sim.page_state import PagePhysics, PageState
 
 _EPS = 1e-9
 

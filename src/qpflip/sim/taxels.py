@@ -6,7 +6,7 @@ force on its strip of the pad (``winkler.interval``); the strips' shares scale t
 force N and tangential force T (local Coulomb: the shear follows the pressure). A positive
 relative tilt unloads the left columns (-y_F), so P_dif = P_L - P_R measures misalignment.
 
-Counts (what the XELA server streams, see ``qpflip.tactile``): about 32768 at rest per axis plus a
+Counts (what the XELA server streams, see ``qpflip.control.tactile``): about 32768 at rest per axis plus a
 fixed per-taxel offset; z rises with the force the pad exerts on the object along +z_F, y with
 the force along +y_F, x with the force along +x_F (none in this planar model); one gain
 ``counts_per_newton`` for every taxel and axis; Gaussian noise, rounding to integers, clipping
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError, NonFiniteInputError
-from ..tactile import REST_COUNT, TactileFrame
-from . import winkler
-from .pad import PadGeometry
+from qpflip.errors import ConfigError, NonFiniteInputError
+from qpflip.control.tactile import REST_COUNT, TactileFrame
+from qpflip.sim import winkler
+from qpflip.sim.pad import PadGeometry
 
 COUNTS_PER_NEWTON = 10000.0
 """Raw counts per newton of force summed over the pad (0.1 mN per count); Table I's 2180 /
@@ -187,7 +187,7 @@ class TaxelModel:
         return self._held.copy()
 
     def frame(self, t: float, contact) -> TactileFrame:
-        """:meth:`read` wrapped as a :class:`~qpflip.tactile.TactileFrame` stamped with its
+        """:meth:`read` wrapped as a :class:`~qpflip.control.tactile.TactileFrame` stamped with its
         sample time.
 
         Raises:

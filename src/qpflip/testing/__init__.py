@@ -1,5 +1,5 @@
 """Test doubles for qpflip's hardware: a loopback fake UR controller (``fake_ur``)."""
 
-from .fake_ur import LOOPBACK, FakeUR, FakeURConfig, FakeURError, PortsInUseError
+from qpflip.testing.fake_ur import LOOPBACK, FakeUR, FakeURConfig, FakeURError, PortsInUseError
 
 __all__ = ["LOOPBACK", "FakeUR", "FakeURConfig", "FakeURError", "PortsInUseError"]

@@ -25,9 +25,9 @@ import sys
 import tempfile
 import time
 
-from ..errors import QpflipError
-from .fake_ur_config import DASHBOARD_PORT, LOOPBACK, RTDE_PORT, SCRIPT_PORT, FakeURConfig
-from .fake_ur_server import EXIT_PORTS_IN_USE
+from qpflip.errors import QpflipError
+from qpflip.testing.fake_ur_config import DASHBOARD_PORT, LOOPBACK, RTDE_PORT, SCRIPT_PORT, FakeURConfig
+from qpflip.testing.fake_ur_server import EXIT_PORTS_IN_USE
 
 __all__ = ["FakeUR", "FakeURConfig", "FakeURError", "PortsInUseError", "LOOPBACK"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from ..errors import ConfigError
+from qpflip.errors import ConfigError
 
 #: The only address the fake ever binds.
 LOOPBACK = "127.0.0.1"

@@ -26,8 +26,8 @@ import math
 import re
 from dataclasses import dataclass, field
 
-from ..backends.ur_status import RobotMode, RuntimeState, SafetyMode, SafetyStatusBit
-from .fake_ur_config import FakeURConfig
+from qpflip.backends.ur.status import RobotMode, RuntimeState, SafetyMode, SafetyStatusBit
+from qpflip.testing.fake_ur_config import FakeURConfig
 
 CMD_SPEEDJ = 9
 CMD_SERVOJ = 11

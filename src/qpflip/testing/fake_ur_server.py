@@ -15,9 +15,9 @@ import socket
 import sys
 import time
 
-from .fake_ur_config import DASHBOARD_PORT, LOOPBACK, RTDE_PORT, SCRIPT_PORT, FakeURConfig
-from .fake_ur_robot import FakeRobot
-from .fake_ur_sessions import RTDESession, dashboard_answer, take_program
+from qpflip.testing.fake_ur_config import DASHBOARD_PORT, LOOPBACK, RTDE_PORT, SCRIPT_PORT, FakeURConfig
+from qpflip.testing.fake_ur_robot import FakeRobot
+from qpflip.testing.fake_ur_sessions import RTDESession, dashboard_answer, take_program
 
 _MAX_OUTBUF = 4 << 20
 EXIT_PORTS_IN_USE = 3

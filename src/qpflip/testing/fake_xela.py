@@ -11,7 +11,7 @@ every client from one thread (accept, handshake, broadcast at ``rate``, answer c
             fake.drop_connections()              # close every client socket abruptly
 
 The thread ends on :meth:`FakeXela.close` or after ``max_lifetime`` seconds, whichever comes
-first. Messages are written by :func:`qpflip.backends.xela_protocol.encode_message`.
+first. Messages are written by :func:`qpflip.backends.xela.protocol.encode_message`.
 Not modelled: several sensors, the ``calibrated`` forces, the welcome message's other keys.
 """
 
@@ -28,10 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..backends.xela_protocol import encode_message, welcome_message
-from ..errors import ConfigError
-from ..tactile import N_TAXELS, REST_COUNT
-from .fake_xela_ws import (OP_BINARY, OP_CLOSE, OP_PING, OP_PONG, OP_TEXT, FrameReader,
+from qpflip.backends.xela.protocol import encode_message, welcome_message
+from qpflip.errors import ConfigError
+from qpflip.control.tactile import N_TAXELS, REST_COUNT
+from qpflip.testing.fake_xela_ws import (OP_BINARY, OP_CLOSE, OP_PING, OP_PONG, OP_TEXT, FrameReader,
                            encode_frame, handshake)
 
 LOOPBACK = "127.0.0.1"

@@ -4,9 +4,9 @@
 (Theta, X_c). Keep a :class:`ShapeEstimator` per camera to reuse its precomputed state.
 """
 
-from .bezier import BezierFit, BezierFitConfig, BezierFitter, bezier_points, fit_bezier
-from .debug import draw_shape_debug
-from .markers import (
+from qpflip.vision.bezier import BezierFit, BezierFitConfig, BezierFitter, bezier_points, fit_bezier
+from qpflip.vision.debug import draw_shape_debug
+from qpflip.vision.markers import (
     HsvRange,
     MarkerConfig,
     MarkerDetection,
@@ -15,7 +15,7 @@ from .markers import (
     detect_markers,
     red_ranges,
 )
-from .shape_features import (
+from qpflip.vision.shape_features import (
     ShapeEstimator,
     ShapeFeatures,
     VisionConfig,

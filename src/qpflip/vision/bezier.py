@@ -25,7 +25,7 @@ from math import comb
 
 import numpy as np
 
-from ..errors import ConfigError, ShapeError
+from qpflip.errors import ConfigError, ShapeError
 
 _REPARAM = ("gauss_newton", "hoschek", "none")
 

@@ -7,9 +7,9 @@ import math
 import cv2
 import numpy as np
 
-from .bezier import bezier_points
-from .markers import MarkerDetection, check_image
-from .shape_features import ShapeFeatures
+from qpflip.vision.bezier import bezier_points
+from qpflip.vision.markers import MarkerDetection, check_image
+from qpflip.vision.shape_features import ShapeFeatures
 
 _SHIFT = 4
 _SCALE = float(1 << _SHIFT)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..errors import ConfigError, SensorError, ShapeError
+from qpflip.errors import ConfigError, SensorError, ShapeError
 
 _SIDES = ("left", "right", "top", "bottom")
 Blob = tuple[float, float, float, float]  # x, y [px], area [px^2], circularity

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..shape import TimedShape
-from .shape_features import ShapeEstimator, VisionConfig
+from qpflip.control.shape import TimedShape
+from qpflip.vision.shape_features import ShapeEstimator, VisionConfig
 
 
 class ShapeSensor:
-    """Callable ``(image, t) -> TimedShape``, for :class:`~qpflip.controller.Controller`.
+    """Callable ``(image, t) -> TimedShape``, for :class:`~qpflip.control.controller.Controller`.
 
     Keeps the last detection and features for figures and logs (``last_detection``, ``last``);
     with ``record=True`` also every frame it measured (``recorded``; ~0.9 MB per frame).

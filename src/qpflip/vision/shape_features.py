@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ShapeError
-from .bezier import BezierFitConfig, BezierFitter
-from .markers import MarkerConfig, MarkerDetection, MarkerDetector
+from qpflip.errors import ShapeError
+from qpflip.vision.bezier import BezierFitConfig, BezierFitter
+from qpflip.vision.markers import MarkerConfig, MarkerDetection, MarkerDetector
 
 
 @dataclass(frozen=True, slots=True)

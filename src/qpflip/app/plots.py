@@ -1,0 +1,115 @@
+"""The paper's figures from an episode log (matplotlib, Agg backend: no display needed).
+
+:func:`plot_first_three_stages` reproduces Fig. 4.2: (a) E_Pdif and alpha (eq. 3-4),
+(b) E_Ps and the finger height z (eq. 5-6), (c) mu = T_s / P_s, (d) P_des and delta_alpha
+(the adaptive determination of 1P_des and 3P_des), each with the stages shaded.
+:func:`plot_shape_control` reproduces Fig. 5.1: Theta and X_c against time with their targets,
+and the camera frame with the fitted curve.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from qpflip.control.log import EpisodeLog
+
+STAGE_COLOURS = {"press": "#dbe9f6", "rub": "#fde0c5", "return": "#fff5b8", "up": "#d9f0d3", "shape": "#eadcf2",
+                 "done": "#eeeeee", "fault": "#f8c8c8", "stopping": "#f0f0f0"}
+
+
+def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
+    if t.size == 0:
+        return
+    start = 0
+    for i in range(1, len(t) + 1):
+        if i == len(t) or stages[i] != stages[start]:
+            ax.axvspan(t[start], t[min(i, len(t) - 1)], color=STAGE_COLOURS.get(str(stages[start]), "#ffffff"),
+                       lw=0, zorder=0)
+            start = i
+
+
+def _save(fig, path: str | Path, title: str, dpi: int) -> Path:
+    """Title, lay out, write as PNG and close the figure."""
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def _twin(ax, t, y, label, colour):
+    other = ax.twinx()
+    other.plot(t, y, color=colour, lw=1.0)
+    other.set_ylabel(label, color=colour)
+    other.tick_params(axis="y", colors=colour)
+    return other
+
+
+def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") -> Path:
+    """Write the Fig. 4.2 analogue as a PNG and return its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = log.column("t")
+    stages = log.column("stage")
+    p_s, p_des = log.column("p_s"), log.column("p_des")
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    panels = [
+        ("(a) E_Pdif [counts]", log.column("p_dif"), "alpha [deg]", np.degrees(log.column("alpha"))),
+        ("(b) E_Ps = P_s - P_des [counts]", p_s - p_des, "z finger [mm]", 1e3 * log.column("finger_z")),
+        ("(c) mu = T_s / P_s", log.column("mu"), None, None),
+        ("(d) P_des [counts]", p_des, "delta_alpha [deg]", np.degrees(log.column("delta_alpha"))),
+    ]
+    for ax, (label, y, label2, y2) in zip(axes, panels):
+        _shade_stages(ax, t, stages)
+        ax.plot(t, y, color="tab:blue", lw=1.0)
+        ax.set_ylabel(label, color="tab:blue")
+        ax.grid(alpha=0.3)
+        if y2 is not None:
+            _twin(ax, t, y2, label2, "tab:red")
+    axes[-1].set_xlabel("t [s]")
+    names = ("press", "rub", "return", "up", "shape")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[s]) for s in names]
+    axes[0].legend(handles, [n.capitalize() for n in names], loc="upper left", ncol=5, fontsize=8)
+    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", dpi=110)
+
+
+def plot_shape_control(t: np.ndarray, theta: np.ndarray, x_c: np.ndarray, theta_des: float,
+                       x_c_des: float, path: str | Path, frame_bgr: np.ndarray | None = None,
+                       tolerances: tuple[float, float] = (1.0, 3.0), reach_limit: float = 15.0,
+                       title: str = "") -> Path:
+    """Write the paper's Fig. 5.1 analogue: Theta and X_c (eq. 7) of every frame against time in
+    Shape Control with their targets and tolerance bands, and a camera frame (BGR, e.g. with the
+    fit drawn by :func:`qpflip.vision.debug.draw_shape_debug`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(13, 6.5))
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.1))
+    for k, (y, target, tol, label) in enumerate(
+            [(theta, theta_des, tolerances[0], "Theta [deg]"), (x_c, x_c_des, tolerances[1], "X_c [px]")]):
+        ax = fig.add_subplot(grid[k, 0])
+        ax.axhspan(target - tol, target + tol, color="tab:green", alpha=0.2, lw=0)
+        ax.axhline(target, color="tab:green", lw=1.0, label=f"target {target:g}")
+        ax.axvline(reach_limit, color="0.5", lw=0.8, ls="--", label=f"{reach_limit:g} s")
+        ax.plot(t, y, color="tab:blue", lw=1.2, label="measured (each frame)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        if k == 1:
+            ax.set_xlabel("t in Shape Control [s]")
+    ax = fig.add_subplot(grid[:, 1])
+    if frame_bgr is not None:
+        ax.imshow(frame_bgr[..., ::-1])
+        ax.set_title("last camera frame: markers, Bezier fit, control polygon", fontsize=9)
+    ax.set_axis_off()
+    return _save(fig, path, title or "Shape Control (paper Fig. 5.1 analogue)", dpi=100)

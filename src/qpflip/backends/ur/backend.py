@@ -1,0 +1,451 @@
+"""The UR5 backend on ur_rtde 1.6.5 (``pip install qpflip[hardware]``).
+
+One cycle: :meth:`URBackend.read` sleeps (``waitPeriod``) until shortly before the next RTDE
+data package is due, polls ``getTimestamp()`` until that package is there, reads the joint state
+from it and polls robot mode, safety mode, protective stop, program state, speed scaling and data
+freshness; :meth:`URBackend.command` kicks the watchdog and sends ``speedJ(qd, a, period)`` (or a
+clamped ``servoJ``).
+
+Pacing. The loop is paced by the controller's data stream, not by the PC clock: a loop timed
+only by ``initPeriod``/``waitPeriod`` drifts in phase against the stream and, on 5-15 % of the
+cycles, reads the package it read the cycle before (and misses one later). So each period is
+anchored at the moment the last new package was seen, the sleep ends ``_WAKE_EARLY`` (0.3 ms)
+before the next one is due, and the rest is a poll with short sleeps (``_POLL_SLEEP``: the GIL
+is released, so the XELA reader thread keeps running). ``read()`` never returns
+the same package twice: no new package within ``stale_timeout`` is a :class:`StaleDataError`.
+
+Any fault stops the robot *before* the typed :class:`RobotFault` is raised, so a controller only
+has to catch :class:`~qpflip.errors.BackendError` and leave. The stop is ``speedStop`` then, on
+close, ``stopScript``, each bounded in time. Both block in ur_rtde until the controller answers,
+so on a dead or frozen link they are not called: the robot is then stopped by the controller's
+RTDE watchdog (armed at start with ``setWatchdog``).
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections import deque
+from contextlib import contextmanager
+from datetime import timedelta
+from typing import Any, Callable, Iterator, NoReturn
+
+import numpy as np
+
+from qpflip.errors import BackendError
+from qpflip.control.tactile import TactileFrame
+from qpflip.backends.base import Observation
+from qpflip.backends.ur.config import URConfig
+from qpflip.backends.ur.probe import ControllerVersion, probe_controller
+from qpflip.backends.ur.status import (CommandRejectedError, ConnectionLostError, RobotFault, StaleDataError,
+                        URConnectionError, URStatus, classify)
+
+log = logging.getLogger(__name__)
+
+#: RTDE variables the receive interface subscribes to (all are known to 3.4+ and 5.x).
+RECEIVE_VARIABLES = ["timestamp", "actual_q", "actual_qd", "robot_mode", "safety_mode",
+                     "runtime_state", "safety_status_bits", "robot_status_bits", "speed_scaling",
+                     "target_speed_fraction"]
+
+#: read() wakes this long [s] before the next data package is due, then polls. It covers the
+#: packages' arrival jitter (a package that comes earlier is only seen at the wake-up). Kept
+#: short: ur_rtde's waitPeriod busy-waits its last few ms (releasing the GIL), so every
+#: 0.1 ms taken from it is polled instead (at 125 Hz, 0.3 ms costs ~5 % of a core, 2 ms ~30 %).
+_WAKE_EARLY = 0.3e-3
+#: Sleep between two timestamp polls [s] (Linux rounds 50 us up to about 60-150 us).
+_POLL_SLEEP = 50e-6
+#: Attempts at reading timestamp, q, qd and the timestamp again from one package.
+_CONSISTENT_READ_ATTEMPTS = 3
+
+TactileSource = Callable[[], TactileFrame | None]
+CameraSource = Callable[[], tuple[np.ndarray, float] | None]
+
+
+@contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold Ctrl-C until the block is done (a stop sequence must not be cut in half)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    old = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
+        if pending:
+            raise KeyboardInterrupt
+
+
+class URBackend:
+    """A UR5 (CB3 or e-Series) driven through ur_rtde; implements :class:`~.base.Backend`.
+
+    Use it from one thread (ur_rtde's interfaces are not thread-safe), as a context manager.
+    """
+
+    def __init__(self, config: URConfig, *, tactile: TactileSource | None = None,
+                 camera: CameraSource | None = None) -> None:
+        """Probe the controller, connect, upload the control script, arm the watchdog.
+
+        Raises:
+            URConnectionError: unreachable, refused, wrong version, not in remote control.
+        """
+        self.config = config
+        self._tactile, self._camera = tactile, camera
+        self._rtde_r: Any = None
+        self._rtde_c: Any = None
+        self._cycle: Any = None
+        self._closed = False
+        self._moving = False
+        self._fault: RobotFault | None = None
+        self._status: URStatus | None = None
+        self._q: np.ndarray | None = None
+        self._last_t, self._last_change = -1.0, time.monotonic()
+        self._obs_t: float | None = None  # timestamp of the package read() last returned
+        self.torn_reads = 0  # reads whose package changed under all attempts (diagnostics)
+        self._speed_scaling_logged = -1.0
+        self.dry_commands: deque[tuple[float, np.ndarray]] = deque(maxlen=10_000)
+        self.version: ControllerVersion = probe_controller(
+            config.host, config.connect_timeout, control=not config.dry_run)
+        try:
+            self._connect()
+        except BaseException:
+            self.close()
+            raise
+        log.info("connected to %s (controller %s, %.0f Hz%s)", config.host, self.version,
+                 1.0 / self.period, ", DRY RUN: nothing will be sent" if config.dry_run else "")
+
+    def _connect(self) -> None:
+        import rtde_control
+        import rtde_receive
+
+        host = self.config.host
+        try:
+            self._rtde_r = rtde_receive.RTDEReceiveInterface(host, -1.0, RECEIVE_VARIABLES)
+            if not self.config.dry_run:
+                self._rtde_c = rtde_control.RTDEControlInterface(host)
+        except RuntimeError as e:
+            raise URConnectionError(f"ur_rtde could not connect to {host}: {e}") from e
+        if self._rtde_c is not None and not self._rtde_c.setWatchdog(
+                self.config.watchdog_min_frequency):
+            raise URConnectionError(f"{host} did not accept the RTDE watchdog")
+        self._check_stream_period()
+        _, fault = self._diagnose()
+        if fault is not None:
+            raise URConnectionError(f"{host} is not ready to move: {fault.reason}")
+
+    def _check_stream_period(self, window: float = 0.2) -> None:
+        """Measure the period ur_rtde streams at (timestamp steps); it must match the version.
+
+        The window opens once the timestamp has moved (waited for up to ``connect_timeout``):
+        right after the RTDE start the first packages can take longer than the window, above
+        all on a loaded host, and that is a slow start, not a stream without data."""
+        first, start = self._rtde_r.getTimestamp(), time.monotonic()
+        while (self._rtde_r.getTimestamp() == first
+               and time.monotonic() - start < self.config.connect_timeout):
+            time.sleep(0.0005)
+        stamps: list[float] = []
+        self._last_change = time.monotonic()
+        end = self._last_change + window
+        while time.monotonic() < end and len(stamps) < 12:
+            t = self._rtde_r.getTimestamp()
+            if not stamps or t != stamps[-1]:
+                stamps.append(t)
+            time.sleep(0.0002)
+        steps = [b - a for a, b in zip(stamps, stamps[1:]) if b > a]
+        if not steps:
+            raise URConnectionError(f"{self.config.host} streams no data (timestamp stuck)")
+        measured = min(steps)
+        if abs(measured - self.period) > 0.3 * self.period:
+            raise URConnectionError(
+                f"ur_rtde streams every {measured * 1e3:.1f} ms, but controller {self.version} "
+                f"implies {self.period * 1e3:.0f} ms; refusing to servo at an unknown rate")
+
+    # -- Backend protocol ----------------------------------------------------------------
+    @property
+    def period(self) -> float:
+        """Control period ur_rtde runs at [s]: 8 ms on CB3 (3.x), 2 ms on e-Series (5.x)."""
+        return 1.0 / self.version.frequency
+
+    @property
+    def status(self) -> URStatus | None:
+        """The last status sample (modes, speed scaling)."""
+        return self._status
+
+    @property
+    def fault(self) -> RobotFault | None:
+        """The fault that stopped the backend, if any (latched)."""
+        return self._fault
+
+    def read(self) -> Observation:
+        """Wait for the next data package, return its state; RobotFault on a fault.
+
+        The returned ``t``, ``q`` and ``qd`` come from one package, and never from the package
+        the previous call returned (see the module docstring, *Pacing*).
+        """
+        self._check_usable()
+        # No local may hold a ur_rtde object: a fault's traceback would keep it (and its
+        # sockets) alive after close().
+        if self._cycle is not None:
+            early = timedelta(seconds=min(_WAKE_EARLY, 0.25 * self.period))
+            self._timer().waitPeriod(self._cycle - early)
+        fresh = self._wait_new_package()
+        self._cycle = self._timer().initPeriod()  # anchor the next period on this package
+        state: tuple[float, Any, Any] | None = None
+        fault: RobotFault | None = None
+        if fresh:
+            try:
+                state = self._read_joint_state()
+            except RuntimeError as e:
+                fault = ConnectionLostError(f"reading the joint state failed: {e}")
+        status, status_fault = self._diagnose()
+        fault = fault or status_fault
+        if fault is None and not fresh:
+            fault = StaleDataError(
+                f"no new data package within {self.config.stale_timeout:g} s (controller "
+                f"timestamp stuck at {self._obs_t:.3f} s: data frozen)", status)
+        if fault is not None or status is None or state is None:
+            self._fail(fault or ConnectionLostError("no status"))
+        t, q, qd = state
+        self._obs_t = t
+        self._q = np.asarray(q, dtype=float)
+        image = self._camera() if self._camera is not None else None
+        return Observation(t=t, q=np.array(q, dtype=float), qd=np.asarray(qd, dtype=float),
+                           tactile=self._tactile() if self._tactile is not None else None,
+                           image=None if image is None else image[0],
+                           image_t=None if image is None else image[1])
+
+    def command(self, qd: np.ndarray) -> None:
+        """Send a (6,) joint velocity [rad/s] for this cycle; a bad command is a fault."""
+        self._check_usable()
+        qd = np.asarray(qd, dtype=float)
+        if qd.shape != (6,) or not np.all(np.isfinite(qd)):
+            self._fail(CommandRejectedError(f"joint velocity command must be 6 finite values, "
+                                            f"got {np.array2string(qd, precision=3)}"))
+        if np.any(np.abs(qd) > self.config.qd_limits):
+            self._fail(CommandRejectedError(
+                f"joint velocity {np.array2string(qd, precision=3)} exceeds qd_limit "
+                f"{self.config.qd_limit} rad/s"))
+        if self.config.mode == "servoj" and self._q is None:
+            self._fail(CommandRejectedError("servoJ needs the joint state: read() first"))
+        if self._rtde_c is None:
+            self.dry_commands.append((time.monotonic(), qd.copy()))
+            log.debug("dry run: would send %s(%s)", self.config.mode, np.round(qd, 4).tolist())
+            return
+        if not self.connected:
+            # Never write to a link ur_rtde has seen close: its failure path on a dead socket
+            # races its own receive thread (a use-after-free in RTDE::isDataAvailable, seen with
+            # ur-rtde 1.6.5 against the loopback fake: the process dies with SIGSEGV).
+            self._fail(ConnectionLostError("the RTDE connection is closed; command not sent"))
+        self._moving = True
+        try:
+            self._rtde_c.kickWatchdog()  # before the motion: the script reads the last write
+            if self.config.mode == "speedj":
+                sent = self._rtde_c.speedJ(qd.tolist(), self.config.acceleration, self.period)
+            else:
+                target = np.clip(self._q + qd * self.period, self.config.q_min, self.config.q_max)
+                sent = self._rtde_c.servoJ(target.tolist(), 0.0, 0.0, self.period,
+                                           self.config.servo_lookahead, self.config.servo_gain)
+        except RuntimeError as e:
+            self._fail(ConnectionLostError(f"sending the command failed: {e}"))
+        if not sent:
+            status, fault = self._diagnose()
+            self._fail(fault or CommandRejectedError(
+                f"ur_rtde refused {self.config.mode}: {status and status.describe()}", status))
+
+    def stop(self) -> None:
+        """Decelerate to rest (speedStop / servoStop); never raises for link problems."""
+        if self._closed or self._rtde_c is None:
+            if self.config.dry_run and not self._closed:
+                log.info("dry run: would send %s(%g)", self._stop_name(),
+                         self.config.stop_deceleration)
+            return
+        with _sigint_deferred():
+            self._safe_stop()
+
+    def close(self) -> None:
+        """Stop, stop the control script, disconnect (idempotent, bounded in time)."""
+        if self._closed:
+            return
+        with _sigint_deferred():
+            self._closed = True
+            if self._rtde_c is not None:
+                self._safe_stop()
+                if self._link_healthy():
+                    self._bounded(self._rtde_c.stopScript, "stopScript")
+                    log.info("stopScript() done")
+                else:
+                    log.warning("stopScript skipped: link to the controller is down or frozen")
+            # ur_rtde disconnects in its destructors (each sleeps 0.5 s; an explicit
+            # disconnect() would sleep again when the destructor repeats it).
+            self._rtde_c = self._rtde_r = None
+            if self.config.dry_run:
+                log.info("dry run ended: %d commands logged, none sent", len(self.dry_commands))
+
+    def __enter__(self) -> "URBackend":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- internals -----------------------------------------------------------------------
+    def _check_usable(self) -> None:
+        if self._closed:
+            raise BackendError("URBackend is closed")
+        if self._fault is not None:
+            raise self._fault
+
+    def _wait_new_package(self) -> bool:
+        """Poll the timestamp until a package newer than the last returned one is there.
+
+        False when none came within ``stale_timeout`` of the last change seen, or the link is
+        down (the caller diagnoses which); link errors are left to the caller too.
+        """
+        r = self._rtde_r
+        if self._obs_t is None:
+            return True  # first read: the current package is new to the caller
+        try:
+            while True:
+                t = r.getTimestamp()
+                now = time.monotonic()
+                if t != self._obs_t:  # a new package (timestamps only grow)
+                    if t != self._last_t:
+                        self._last_t, self._last_change = t, now
+                    return True
+                if now - self._last_change > self.config.stale_timeout or not r.isConnected():
+                    return False
+                time.sleep(_POLL_SLEEP)
+        except RuntimeError:
+            return False
+
+    def _read_joint_state(self) -> tuple[float, Any, Any]:
+        """Timestamp, actual q and qd of one package.
+
+        ur_rtde 1.6.5 writes a whole received package under one lock (RTDE::receiveData) and
+        each getter takes that lock, so one getter never sees half a package. Two getters can
+        straddle an update, so the timestamp is read before and after q and qd, and the read
+        is retried if it moved.
+        """
+        r = self._rtde_r
+        for _ in range(_CONSISTENT_READ_ATTEMPTS):
+            t = r.getTimestamp()
+            q, qd = r.getActualQ(), r.getActualQd()
+            t_after = r.getTimestamp()
+            if t_after == t:
+                return t, q, qd
+        # Packages 2-8 ms apart changed under each of a few microsecond-long reads: keep the
+        # last one, stamped with the later time (q is at most one package older than t says).
+        self.torn_reads += 1
+        log.warning("joint state read across a package update %d times in a row",
+                    _CONSISTENT_READ_ATTEMPTS)
+        return t_after, q, qd
+
+    def _timer(self) -> Any:
+        return self._rtde_c if self._rtde_c is not None else self._rtde_r
+
+    def _stop_name(self) -> str:
+        return "speedStop" if self.config.mode == "speedj" else "servoStop"
+
+    def _poll(self) -> URStatus:
+        if not self.connected:
+            raise RuntimeError("RTDE connection closed")
+        status = self._read_status()
+        now = time.monotonic()
+        if status.t != self._last_t:
+            self._last_t, self._last_change = status.t, now
+        elif now - self._last_change > self.config.stale_timeout:
+            raise StaleDataError(f"controller timestamp stuck at {status.t:.3f} s for "
+                                 f"{now - self._last_change:.3f} s (data frozen)", status)
+        if abs(status.speed_scaling - self._speed_scaling_logged) > 0.01:
+            log.info("speed scaling %.2f (slider %.2f)", status.speed_scaling,
+                     status.target_speed_fraction)
+            self._speed_scaling_logged = status.speed_scaling
+        self._status = status
+        return status
+
+    def _read_status(self) -> URStatus:
+        r = self._rtde_r
+        return URStatus(t=r.getTimestamp(), robot_mode=r.getRobotMode(),
+                        safety_mode=r.getSafetyMode(), runtime_state=r.getRuntimeState(),
+                        safety_status_bits=r.getSafetyStatusBits(),
+                        speed_scaling=r.getSpeedScaling(),
+                        target_speed_fraction=r.getTargetSpeedFraction())
+
+    def _diagnose(self) -> tuple[URStatus | None, RobotFault | None]:
+        """Poll the status and classify it; link errors become faults too."""
+        try:
+            status = self._poll()
+        except RobotFault as e:
+            return e.status, e
+        except RuntimeError as e:
+            return None, ConnectionLostError(f"reading the robot status failed: {e}")
+        return status, classify(status, program_expected=self._rtde_c is not None)
+
+    def _fail(self, fault: RobotFault) -> NoReturn:
+        """Latch the fault, stop the robot, raise."""
+        self._fault = fault
+        log.error("fault: %s", fault.reason)
+        self.stop()
+        raise fault
+
+    @property
+    def connected(self) -> bool:
+        """Both RTDE interfaces report an open link (False after close() or a drop, or in a dry
+        run without a receive link). ur_rtde notices a closed socket on its receive thread
+        within a few ms."""
+        r, c = self._rtde_r, self._rtde_c
+        try:
+            return r is not None and r.isConnected() and (c is None or c.isConnected())
+        except RuntimeError:
+            return False
+
+    def _link_healthy(self) -> bool:
+        if not self.connected:
+            return False
+        r = self._rtde_r
+        try:
+            if r.getTimestamp() != self._last_t:
+                self._last_t, self._last_change = r.getTimestamp(), time.monotonic()
+        except RuntimeError:
+            return False
+        return time.monotonic() - self._last_change <= self.config.stale_timeout
+
+    def _safe_stop(self) -> None:
+        if not self._moving:
+            return
+        self._moving = False
+        if self._link_healthy():
+            c = self._rtde_c
+            stop = c.speedStop if self.config.mode == "speedj" else c.servoStop
+            done = self._bounded(lambda: stop(self.config.stop_deceleration), self._stop_name())
+            log.info("%s(%g) -> %s", self._stop_name(), self.config.stop_deceleration, done)
+            return
+        log.warning("link to the controller is down or frozen: %s/stopScript would block, not "
+                    "called; the controller's RTDE watchdog (%g Hz) stops the robot",
+                    self._stop_name(), self.config.watchdog_min_frequency)
+        if self.config.mode == "speedj" and self._rtde_c.isConnected():
+            self._bounded(lambda: self._rtde_c.speedJ([0.0] * 6, self.config.stop_deceleration,
+                                                      self.period), "speedJ(0)")
+
+    def _bounded(self, call: Callable[[], Any], what: str) -> Any:
+        """Run a blocking ur_rtde call with a time bound (ur_rtde releases the GIL)."""
+        result: dict[str, Any] = {}
+
+        def run() -> None:
+            try:
+                result["value"] = call()
+            except Exception as e:  # reported below, never raised from a stop path
+                result["error"] = e
+
+        worker = threading.Thread(target=run, name=f"ur-{what}", daemon=True)
+        worker.start()
+        worker.join(self.config.stop_timeout)
+        if worker.is_alive():
+            log.error("%s did not return within %g s; abandoned", what, self.config.stop_timeout)
+            return None
+        if "error" in result:
+            log.warning("%s failed: %s", what, result["error"])
+        return result.get("value")

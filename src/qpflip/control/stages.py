@@ -1,0 +1,325 @@
+"""The page-turning stage machine: Press -> Rub -> Up -> Shape Control -> Done (paper sec. III-C).
+
+Every cycle :meth:`StageMachine.update` turns tactile features and the finger pose (forward
+kinematics of the measured joints) into the QP servo's :class:`~qpflip.servo.tasks.TaskReferences`:
+omega_x = +PID(P_dif) (eq. 3-4, reverse acting), V_v = PID(P_des - P_s) (eq. 5 with the
+tasks.py sign: positive presses harder), and V_t from the stage (0 in Press,
+2V_t in Rub, 3V_t in Up, 4V_t from the shape hook, eq. 9). Without contact (the approach, or
+a brief loss) V_v = v_approach and omega_x = 0, and both PIDs restart on contact.
+
+Transitions (parameters in :class:`~qpflip.control.stage_config.StageConfig`; the full rules, signs
+and choices are in docs/control_logic.md):
+- Press -> Rub: |P_s - P_des| <= press_tolerance held for press_settle_time.
+- Rub -> Return -> Press (restart, :mod:`qpflip.control.adaptive`; Return lifts off and goes back to
+  where the rub started, unless ``return_to_start`` is off: then Rub -> Press directly) or, once rubbing is effective, Rub -> Up when
+  |mu| <= mu_zero_eps held for mu_zero_hold (1P_des := P_des).
+- Up (P_des := k 1P_des) -> Shape: local minimum of the EMA-filtered (signed) mu, or |mu| in
+  the zero band once armed (after up_zero_arm_time, or after |mu| left the band). Shape starts
+  from the force the page carries (P_des := min(filtered P_s, 3P_des)).
+- Shape -> Done after shape_duration. Any stage -> Fault: P_s > p_max, contact lost after the
+  first contact, stage timeout, too many rub trials, adaptive P_des above its limit.
+Done and Fault command a stop (zero references, ``stop=True``) and are latched until reset().
+
+alpha is measured from the start of the current trial (the last Press entry), delta_alpha and
+the sliding distance from the start of the current stage; a cycle that changes stage reports
+them against the new stage (so 0), its event holds the values that caused it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from qpflip.control.adaptive import AdaptivePressForce, FingerPose, distance, rotation_about_x
+from qpflip.errors import NonFiniteInputError, SensorError
+from qpflip.control.pid import PID
+from qpflip.control.signals import Ema, HoldTimer, LocalMinimum
+from qpflip.control.stage_config import (
+    HALTED,
+    EventKind,
+    ShapeController,
+    Stage,
+    StageConfig,
+    StageEvent,
+    StageOutput,
+)
+from qpflip.control.tactile import TactileFeatures
+from qpflip.servo.tasks import STOP, TaskReferences
+
+__all__ = [
+    "EventKind", "FingerPose", "ShapeController", "Stage", "StageConfig", "StageEvent",
+    "StageMachine", "StageOutput",
+]
+
+
+class StageMachine:
+    """Press -> Rub -> Up -> Shape Control -> Done, with faults (see the module docstring)."""
+
+    def __init__(
+        self, config: StageConfig | None = None, shape_controller: ShapeController | None = None
+    ) -> None:
+        self.config = config or StageConfig()
+        self.shape_controller = shape_controller
+        self.adaptive = AdaptivePressForce(self.config)
+        self._press_pid = PID(self.config.press_gains)
+        self._tilt_pid = PID(self.config.tilt_gains)
+        cfg = self.config
+        self._timeouts = {Stage.PRESS: cfg.press_timeout, Stage.RUB: cfg.rub_timeout,
+                          Stage.UP: cfg.up_timeout, Stage.RETURN: cfg.return_timeout}
+        self._handlers = {Stage.PRESS: self._press, Stage.RUB: self._rub, Stage.UP: self._up,
+                          Stage.SHAPE: self._shape, Stage.RETURN: self._return}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode: next update starts at Press with the configured 0P_des."""
+        cfg = self.config
+        self.adaptive.reset()
+        self._press_pid.reset()
+        self._tilt_pid.reset()
+        self.stage = Stage.PRESS
+        self.fault: str | None = None
+        self.events: list[StageEvent] = []
+        self._emitted: list[StageEvent] = []
+        self._t_prev: float | None = None
+        self._t0 = self._last_contact = math.nan
+        self._touched = False
+        self._p_des, self._v_t = self.adaptive.p_des, 0.0
+        self._trial_rot = self._stage_rot = self._stage_pos = None
+        self._trial_cols = self._stage_cols = None  # (z, y) columns of those references
+        self._rub_start_pos = self._rub_start_rot = None
+        self._return_refs = STOP
+        self._lifted_since = math.nan
+        self._settled = HoldTimer(cfg.press_settle_time)
+        self._mu_zero = HoldTimer(cfg.mu_zero_hold)
+        self._mu_ema = Ema(cfg.up_mu_tau)
+        self._p_s_ema = Ema(cfg.up_mu_tau)
+        self._p_s_up = math.nan
+        self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
+        self._zero_armed = False
+        self._alpha = self._d_alpha = self._slide = 0.0
+        self._shape_in: Any | None = None
+
+    def update(self, t: float, features: TactileFeatures, finger: FingerPose,
+               shape: Any | None = None) -> StageOutput:
+        """Advance one servo cycle at time t [s] and return the references and the log row.
+
+        Raises:
+            NonFiniteInputError: t, P_s or P_dif is NaN/inf, or the shape hook returned one.
+            SensorError: t went backwards.
+        """
+        f = features
+        if not (math.isfinite(t) and math.isfinite(f.p_s) and math.isfinite(f.p_dif)):
+            raise NonFiniteInputError(
+                f"stage machine inputs must be finite: t={t}, P_s={f.p_s}, P_dif={f.p_dif}; "
+                "drop the frame upstream"
+            )
+        if self._t_prev is not None and t < self._t_prev:
+            raise SensorError(
+                f"time went backwards ({self._t_prev} -> {t}); feed monotonic timestamps"
+            )
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        self._t_prev = t
+        self._emitted = []
+        if self._trial_rot is None:
+            self._emit(t, EventKind.START, Stage.PRESS, "episode start", {"p_des": self._p_des})
+            self._enter(Stage.PRESS, t, finger)
+        before = self.stage
+        self._measure(finger)
+        self._shape_in = shape
+        if self.stage not in HALTED:
+            self._check_faults(t, f)
+        if self.stage not in HALTED:
+            self._handlers[self.stage](t, f, finger)
+        if self.stage is not before:
+            self._measure(finger)  # report against the new stage's start
+        if self.stage in HALTED:
+            refs = STOP
+        elif self.stage is Stage.RETURN:
+            refs = self._return_refs
+        else:
+            if f.contact:
+                v_v = self._press_pid.update(self._p_des, f.p_s, dt)
+                omega_x = self._tilt_pid.update(0.0, f.p_dif, dt)
+            else:  # approach (or regain) the page; both loops start afresh on contact
+                self._press_pid.reset()
+                self._tilt_pid.reset()
+                v_v, omega_x = self.config.v_approach, 0.0
+            refs = TaskReferences(self._v_t, v_v, omega_x)
+        a = self.adaptive
+        mu_f = self._mu_ema.value if self.stage is Stage.UP else math.nan
+        return StageOutput(
+            t, self.stage, refs, self._p_des, refs.v_t, self._alpha, self._d_alpha, self._slide,
+            a.trials,
+            a.p_des_0, a.p_des_1, a.p_des_3, mu_f, tuple(self._emitted), self.fault,
+            self.stage in HALTED,
+        )
+
+    def _measure(self, finger: FingerPose) -> None:
+        """alpha since the trial start; delta_alpha and slide since the stage start.
+
+        :func:`~qpflip.control.adaptive.rotation_about_x` against the trial's and the stage's reference,
+        with the references' columns copied once at :meth:`_enter` (a contiguous copy gives
+        the same dot products as the strided column). ``a.dot(b)`` is the same BLAS dot as
+        ``a @ b`` (same values), for about half the call overhead.
+        """
+        y = finger.rotation[:, 1]
+        (t2, t1), (s2, s1) = self._trial_cols, self._stage_cols
+        self._alpha = math.atan2(float(t2.dot(y)), float(t1.dot(y)))
+        self._d_alpha = math.atan2(float(s2.dot(y)), float(s1.dot(y)))
+        self._slide = distance(self._stage_pos, finger.position)
+
+    # -- stages -----------------------------------------------------------------------------
+
+    def _press(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        err = f.p_s - self._p_des
+        if self._settled.update(t, f.contact and abs(err) <= self.config.press_tolerance):
+            self._enter(Stage.RUB, t, finger, "press force settled",
+                        {"p_s": f.p_s, "p_des": self._p_des})
+
+    def _rub(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        a, cfg = self.adaptive, self.config
+        step = a.rub_step(t, self._d_alpha, self._slide)
+        vals = {"delta_alpha": self._d_alpha, "slide": self._slide, "p_des": a.p_des,
+                "trial": float(a.trials)}
+        if step.became_effective:
+            self._emit(t, EventKind.EFFECTIVE, Stage.RUB, "rubbing effective", vals)
+        for _ in range(step.raised):
+            self._emit(t, EventKind.RAISE, Stage.RUB, "ineffective interval: P_des += dP", vals)
+        self._p_des = a.p_des
+        if step.over_limit:
+            self._to_fault(t, f"adaptive P_des would exceed p_des_limit={cfg.p_des_limit}", vals)
+        elif step.restart and a.trials >= cfg.max_rub_trials:
+            self._to_fault(t, f"too many rub trials (max_rub_trials={cfg.max_rub_trials})", vals)
+        elif step.restart:
+            a.restart()
+            to = Stage.RETURN if cfg.return_to_start else Stage.PRESS
+            self._enter(to, t, finger, "ineffective-rubbing counter tripped", vals)
+        elif self._mu_zero.update(t, a.effective and f.contact and abs(f.mu) <= cfg.mu_zero_eps):
+            self._enter(Stage.UP, t, finger, "mu reached 0", {"mu": f.mu, **vals})
+
+    def _return(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        """Lift off, then turn back and slide back to the rub's start, then press again."""
+        cfg = self.config
+        if f.contact or math.isnan(self._lifted_since):
+            self._lifted_since = math.nan if f.contact else t
+        lifting = f.contact or t - self._lifted_since < cfg.lift_time
+        y_f = finger.rotation[:, 1]  # y_F in the world
+        along = float(y_f.dot(self._rub_start_pos - finger.position))  # distance left along y_F
+        angle = rotation_about_x(self._rub_start_rot, finger.rotation)  # turned since the rub start
+        if lifting:
+            self._return_refs = TaskReferences(0.0, -cfg.v_lift, 0.0)
+            return
+        v_t = min(max(cfg.return_gain * along, -cfg.v_return), cfg.v_return)
+        self._return_refs = TaskReferences(v_t, 0.0, -cfg.return_gain * angle)
+        if abs(along) <= cfg.return_tolerance and abs(angle) <= 10 * cfg.return_tolerance:
+            self._enter(Stage.PRESS, t, finger, "back at the rub start",
+                        {"along": along, "angle": angle, "p_des": self._p_des})
+
+    def _up(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        if not f.contact:
+            self._mu_zero.reset()
+            return
+        cfg = self.config
+        y = self._mu_ema.update(t, f.mu)  # signed: "mu reaches its local minimum" (sec. III-C)
+        self._p_s_up = self._p_s_ema.update(t, f.p_s)
+        self._zero_armed = (self._zero_armed or abs(y) > cfg.mu_zero_eps + cfg.up_min_margin
+                            or t - self._t0 >= cfg.up_zero_arm_time)
+        vals = {"mu": f.mu, "mu_filtered": y, "p_des": self._p_des}
+        if self._mu_min.update(t, y):
+            vals["mu_min"] = self._mu_min.trough
+            self._enter(Stage.SHAPE, t, finger, "mu local minimum", vals)
+        elif self._mu_zero.update(t, self._zero_armed and abs(y) <= cfg.mu_zero_eps):
+            self._enter(Stage.SHAPE, t, finger, "mu reached 0", vals)
+
+    def _shape(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
+        cfg = self.config
+        if self.shape_controller is not None:
+            dp, v_t = self.shape_controller.update(t, self._shape_in)
+            if not (math.isfinite(dp) and math.isfinite(v_t)):
+                raise NonFiniteInputError(
+                    f"shape controller returned dP_des={dp}, V_t={v_t}; fix the hook"
+                )
+            # P_des leads the measured force by at most shape_p_lead: a page at its buckling
+            # plateau cannot carry more, and a reference far beyond it only winds the loops up.
+            p_des = min(max(self._p_des + dp, f.p_s - cfg.shape_p_lead), f.p_s + cfg.shape_p_lead)
+            self._p_des = min(max(p_des, cfg.shape_p_des_min), cfg.p_des_limit)
+            self._v_t = min(max(v_t, -cfg.shape_v_t_max), cfg.shape_v_t_max)
+        if t - self._t0 >= cfg.shape_duration:
+            self._enter(Stage.DONE, t, finger, "shape control time elapsed", {"p_des": self._p_des})
+
+    # -- transitions ------------------------------------------------------------------------
+
+    def _check_faults(self, t: float, f: TactileFeatures) -> None:
+        cfg = self.config
+        if f.contact and self.stage is not Stage.RETURN:  # leaving the page is Return's job
+            self._touched, self._last_contact = True, t
+        if f.p_s > cfg.p_max:
+            self._to_fault(t, f"P_s above p_max={cfg.p_max}", {"p_s": f.p_s, "p_des": self._p_des})
+        elif self._touched and t - self._last_contact > cfg.contact_loss_timeout:
+            self._to_fault(t, "contact lost", {"lost_for": t - self._last_contact, "p_s": f.p_s})
+        elif t - self._t0 > self._timeouts.get(self.stage, math.inf):
+            vals = {"elapsed": t - self._t0, "p_s": f.p_s, "p_des": self._p_des}
+            self._to_fault(t, f"{self.stage.value} stage timeout", vals)
+
+    def _to_fault(self, t: float, reason: str, values: Mapping[str, float]) -> None:
+        self.fault = reason
+        self._enter(Stage.FAULT, t, None, reason, values)
+
+    def _enter(self, stage: Stage, t: float, finger: FingerPose | None, reason: str = "",
+               values: Mapping[str, float] | None = None) -> None:
+        if reason:
+            self._emit(t, EventKind.TRANSITION, stage, reason, values or {}, from_stage=self.stage)
+        self.stage, self._t0 = stage, t
+        if finger is not None:
+            self._stage_rot, self._stage_pos = finger.rotation, finger.position
+            self._stage_cols = _ref_columns(finger.rotation)
+        self._mu_zero.reset()
+        cfg, a = self.config, self.adaptive
+        if stage is Stage.PRESS:
+            self._trial_rot = finger.rotation
+            self._trial_cols = _ref_columns(finger.rotation)
+            self._p_des, self._v_t = a.begin_press(), 0.0
+            self._settled.reset()
+        elif stage is Stage.RUB:
+            a.begin_rub(t)
+            self._v_t = cfg.v_t_rub
+            if self._rub_start_pos is None and finger is not None:  # where trial 1's rub began
+                self._rub_start_pos, self._rub_start_rot = finger.position, finger.rotation
+        elif stage is Stage.RETURN:
+            self._v_t, self._lifted_since = 0.0, math.nan
+            self._return_refs = TaskReferences(0.0, -cfg.v_lift, 0.0)  # first, lift off
+            self._touched = False  # leaving the page is the point: re-arm contact-loss on touch
+            self._press_pid.reset()
+            self._tilt_pid.reset()
+        elif stage is Stage.UP:
+            self._p_des, self._v_t = a.finish_rub(), cfg.v_t_up
+            self._mu_ema = Ema(cfg.up_mu_tau)
+            self._p_s_ema = Ema(cfg.up_mu_tau)
+            self._p_s_up = math.nan
+            self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
+            self._zero_armed = False
+        elif stage is Stage.SHAPE:
+            self._v_t = 0.0
+            if math.isfinite(self._p_s_up):  # bumpless: start from the force the page carries
+                self._p_des = min(max(self._p_s_up, cfg.shape_p_des_min), self._p_des)
+            reset = getattr(self.shape_controller, "reset", None)
+            if callable(reset):
+                reset()
+        else:
+            self._v_t = 0.0
+            self._press_pid.reset()
+            self._tilt_pid.reset()
+
+    def _emit(self, t: float, kind: EventKind, to_stage: Stage, reason: str,
+              values: Mapping[str, float], from_stage: Stage | None = None) -> None:
+        event = StageEvent(t, kind, from_stage or self.stage, to_stage, reason, dict(values))
+        self._emitted.append(event)
+        self.events.append(event)
+
+
+def _ref_columns(rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Contiguous copies of a reference rotation's z and y columns, for :meth:`StageMachine._measure`."""
+    return rotation[:, 2].copy(), rotation[:, 1].copy()
