@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qpflip.control.adaptive import AdaptivePressForce, FingerPose, distance, rotation_about_x
-from qpflip.errors import ConfigError, NonFiniteInputError, ShapeError
 from qpflip.control.stage_config import StageConfig
+from qpflip.errors import ConfigError, NonFiniteInputError, ShapeError
 
 CFG = StageConfig(p_des_0=1000.0, dp=150.0, ineffective_interval=0.1, slide_threshold=0.01,
                   p_des_limit=1500.0, p_max=15000.0)

@@ -8,14 +8,8 @@ import numpy as np
 import pytest
 
 from qpflip.errors import ConfigError, ShapeError
-from qpflip.sim.camera import (
-    CameraConfig,
-    FrameClock,
-    ImagingConfig,
-    SyntheticCamera,
-    bent_edge,
-    marker_points,
-)
+from qpflip.sim.camera import SyntheticCamera, bent_edge, marker_points
+from qpflip.sim.camera_config import CameraConfig, FrameClock, ImagingConfig
 from qpflip.vision.bezier import BezierFitter
 from qpflip.vision.markers import MarkerConfig
 from qpflip.vision.shape_features import ShapeEstimator, VisionConfig, polygon_features

@@ -10,8 +10,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpflip.app.shape_episodes import (REACH_LIMIT_S, TABLE2_ROWS, THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX,
-                                   run_shape_episode, settle_index, shape_series, write_shape_episode)
+from qpflip.app.episodes import (
+    REACH_LIMIT_S,
+    TABLE2_ROWS,
+    THETA_TOLERANCE_DEG,
+    X_C_TOLERANCE_PX,
+    run_shape_episode,
+    settle_index,
+    shape_series,
+    write_shape_episode,
+)
 
 
 def test_settle_index_is_the_start_of_the_final_run_inside_the_tolerances():

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpflip.control.controller import ControllerConfig
 from qpflip.app.episodes import TABLE1_TOLERANCE, run_sim_episode
-from qpflip.servo.robot import FingerRobot
+from qpflip.control.controller import ControllerConfig
 from qpflip.control.stage_config import StageConfig
+from qpflip.servo.robot import FingerRobot
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,15 @@ import pytest
 
 from qpflip.testing import FakeUR, FakeURConfig, PortsInUseError
 from qpflip.testing import fake_ur_protocol as rtde
-from qpflip.testing.fake_ur_robot import (CMD_SET_WATCHDOG, CMD_SPEED_STOP, CMD_SPEEDJ,
-                                          CMD_STOP_SCRIPT, DONE, READY, FakeRobot)
+from qpflip.testing.fake_ur_robot import (
+    CMD_SET_WATCHDOG,
+    CMD_SPEED_STOP,
+    CMD_SPEEDJ,
+    CMD_STOP_SCRIPT,
+    DONE,
+    READY,
+    FakeRobot,
+)
 
 SCRIPT = "def rtde_control():\n    global reg_offset_int = 0\n    sync()\nend\n"
 

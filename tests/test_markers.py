@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from qpflip.errors import ConfigError, SensorError, ShapeError
-from qpflip.sim.camera import ImagingConfig, SyntheticCamera, bent_edge, marker_points
+from qpflip.sim.camera import SyntheticCamera, bent_edge, marker_points
+from qpflip.sim.camera_config import ImagingConfig
 from qpflip.vision.markers import HsvRange, MarkerConfig, MarkerDetector, detect_markers
 from qpflip.vision.shape_features import ShapeEstimator, VisionConfig
 

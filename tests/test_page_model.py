@@ -17,10 +17,10 @@ from qpflip.errors import ConfigError, NonFiniteInputError
 from qpflip.sim import page_lifted, winkler
 from qpflip.sim.books import BOOKS, D_RANGE, NOMINAL_PRESS_Y, Book, get_book
 from qpflip.sim.elastica import cantilever_curve, cantilever_table, hump_curve, hump_table
-from qpflip.testing.page_loop import LoopConfig, PlanarLoop
 from qpflip.sim.pad import PadGeometry, PadPose
 from qpflip.sim.page import PageModel, critical_press_force
 from qpflip.sim.taxels import COUNTS_PER_NEWTON
+from qpflip.testing.page_loop import LoopConfig, PlanarLoop
 
 PAD = PadGeometry()
 TABLE_I = {1: 2180, 2: 2160, 3: 5200, 4: 5440, 5: 8240, 6: 8200, 7: 9500}

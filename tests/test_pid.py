@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from qpflip.errors import ConfigError, NonFiniteInputError
 from qpflip.control.pid import PID, PIDGains
+from qpflip.errors import ConfigError, NonFiniteInputError
 
 DT = 0.002
 TAU_PLANT, K_PLANT = 0.1, 2.0  # first-order plant: tau y' = -y + K u

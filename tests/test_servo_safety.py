@@ -7,9 +7,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from qpflip.app.stress import StressConfig, check_command, run_stress
 from qpflip.servo.baseline import PseudoInverseServo
 from qpflip.servo.qp import QPServo
-from qpflip.app.stress import StressConfig, check_command, run_stress
 from qpflip.servo.tasks import TaskReferences
 
 NOMINAL = np.array([0.01, 0.01, 0.1])

@@ -8,8 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from qpflip.control.shape import ShapeControlConfig, ShapeController
 from qpflip.errors import ConfigError
-from qpflip.control.shape import ShapeControlConfig, ShapeController, TimedShape
+from qpflip.vision.sensor import TimedShape
 
 
 @dataclass(frozen=True)

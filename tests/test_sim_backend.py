@@ -7,8 +7,7 @@ import pytest
 
 from qpflip.backends.base import Backend
 from qpflip.backends.sim import SimBackend, SimConfig
-from qpflip.backends.ur.status import ProtectiveStopError
-from qpflip.errors import BackendError, ShapeError
+from qpflip.errors import BackendError, ProtectiveStopError, ShapeError
 from qpflip.sim.books import get_book
 
 

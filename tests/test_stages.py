@@ -22,10 +22,10 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from qpflip.errors import NonFiniteInputError, SensorError
 from qpflip.control.pid import PIDGains
 from qpflip.control.stages import EventKind, FingerPose, Stage, StageConfig, StageMachine, StageOutput
 from qpflip.control.tactile import TactileFeatures
+from qpflip.errors import NonFiniteInputError, SensorError
 from qpflip.servo.tasks import STOP
 
 DT = 0.002

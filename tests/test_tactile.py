@@ -9,19 +9,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qpflip.errors import ConfigError, NonFiniteInputError, SensorError, ShapeError
+from qpflip.backends.tactile_frame import REST_COUNT, TactileFrame
 from qpflip.control.tactile import (
     PAPER_TO_SERVER,
-    REST_COUNT,
     Baseline,
     TactileConfig,
     TactileFeatures,
-    TactileFrame,
     TactileProcessor,
     press_image,
     tare,
     to_paper_order,
 )
+from qpflip.errors import ConfigError, NonFiniteInputError, SensorError, ShapeError
 
 # Written out by hand from eq. (1): server index k = 4*row + col (row-major from the top-left);
 # the paper numbers down the columns. Entry k is the paper's i in p_i for server taxel k.

@@ -5,21 +5,29 @@ from __future__ import annotations
 import logging
 import socket
 import time
-from typing import Callable, Iterator
+from typing import Callable
 
 import numpy as np
 import pytest
 
 from qpflip.backends.base import Backend, Observation
 from qpflip.backends.loop import run_loop
+from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.backends.ur.backend import URBackend, URConfig
 from qpflip.backends.ur.probe import ControllerVersion, check_supported
-from qpflip.backends.ur.status import (CommandRejectedError, ConnectionLostError,
-                                       ControllerVersionError, ProgramStoppedError,
-                                       ProtectiveStopError, RobotModeError, SafetyStopError,
-                                       StaleDataError, URConnectionError, URStatus, classify)
-from qpflip.errors import ConfigError
-from qpflip.control.tactile import TactileFrame
+from qpflip.backends.ur.status import URStatus, classify
+from qpflip.errors import (
+    CommandRejectedError,
+    ConfigError,
+    ConnectionLostError,
+    ControllerVersionError,
+    ProgramStoppedError,
+    ProtectiveStopError,
+    RobotModeError,
+    SafetyStopError,
+    StaleDataError,
+    URConnectionError,
+)
 from qpflip.testing import FakeUR, FakeURConfig
 
 pytest.importorskip("rtde_control")

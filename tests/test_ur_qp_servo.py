@@ -13,21 +13,21 @@ from __future__ import annotations
 import collections
 import importlib.util
 from dataclasses import dataclass, field, replace
-from typing import Callable, Iterator
+from typing import Callable
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
+from qpflip.app.stress import check_command
 from qpflip.backends.base import Observation
 from qpflip.backends.loop import LoopResult, run_loop
 from qpflip.backends.ur.backend import URBackend
 from qpflip.backends.ur.from_robot import ur_config_from_robot
 from qpflip.config import RobotConfig
 from qpflip.errors import ConfigError
-from qpflip.servo.robot import FingerRobot
 from qpflip.servo.qp import QPServo
-from qpflip.app.stress import check_command
+from qpflip.servo.robot import FingerRobot
 from qpflip.servo.tasks import TaskReferences
 from qpflip.testing import FakeUR, FakeURConfig
 

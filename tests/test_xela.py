@@ -14,14 +14,25 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from qpflip.backends.tactile_frame import REST_COUNT, TactileFrame
 from qpflip.backends.ur.backend import TactileSource
-from qpflip.backends.xela.client import (OffsetClock, XelaClient, XelaConfig, XelaConnectionError,
-                                  XelaNoDataError)
-from qpflip.backends.xela.protocol import (BadJSONError, BadValueError, MissingSensorError,
-                                           TaxelCountError, XelaMessageError, encode_message,
-                                           parse_message)
-from qpflip.errors import ConfigError, SensorError
-from qpflip.control.tactile import REST_COUNT, TactileFrame
+from qpflip.backends.xela.client import (
+    OffsetClock,
+    XelaClient,
+    XelaConfig,
+    XelaConnectionError,
+    XelaNoDataError,
+)
+from qpflip.backends.xela.protocol import encode_message, parse_message
+from qpflip.errors import (
+    BadJSONError,
+    BadValueError,
+    ConfigError,
+    MissingSensorError,
+    SensorError,
+    TaxelCountError,
+    XelaMessageError,
+)
 from qpflip.testing.fake_xela import LOOPBACK, FakeXela, FakeXelaConfig, Fault
 
 #: Every count distinct: taxel k reads (1000 + k, 20000 + k, 40000 + k), so any mix-up of

@@ -26,7 +26,7 @@ DEFAULT_ROBOT_FILE = "ur5.toml"
 
 @dataclass(frozen=True)
 class FingerConfig:
-    """The finger: a stick on the tool flange with the tactile pad at its tip (DESIGN sec. 2)."""
+    """The finger: a stick on the tool flange with the tactile pad at its tip (docs/design.md sec. 2)."""
 
     frame: str = "finger"
     stick_length: float = 0.15
@@ -56,7 +56,7 @@ class LimitsConfig:
 
 @dataclass(frozen=True)
 class ServoConfig:
-    """Weights of the QP of DESIGN sec. 4 and the solver name."""
+    """Weights of the QP of docs/design.md sec. 4 and the solver name."""
 
     solver: str = "daqp"
     task_weights: np.ndarray = field(default_factory=lambda: np.array([100.0] * 3 + [1.0] * 3))

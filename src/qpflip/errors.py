@@ -1,4 +1,10 @@
-"""Typed exceptions. Every error says what was wrong and what to do about it."""
+"""Typed exceptions, one hierarchy under :class:`QpflipError`. Every error says what was wrong and
+what to do about it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
 
 
 class QpflipError(Exception):
@@ -35,3 +41,106 @@ class SensorError(QpflipError):
 
 class BackendError(QpflipError):
     """A backend (simulator or hardware) cannot be reached or refused a command."""
+
+
+# Hardware faults (UR controller over ur_rtde, XELA server over websocket; docs/hardware.md)
+
+
+class URConnectionError(BackendError):
+    """The controller cannot be reached, refused the connection or is not ready for remote use.
+
+    Raised before anything was sent that could move the robot.
+    """
+
+
+class ControllerVersionError(URConnectionError):
+    """The controller runs a software version qpflip does not support."""
+
+
+class RobotFault(BackendError):
+    """The rig must stop: the reason is in the message and in ``reason``.
+
+    Attributes:
+        reason: Short human-readable cause.
+        status: The status sample that showed the fault, if one was read.
+    """
+
+    def __init__(self, reason: str, status: Any = None) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.status = status
+
+
+class ProtectiveStopError(RobotFault):
+    """The safety system made a protective stop (limit, collision, pendant); unlock it there."""
+
+
+class SafetyStopError(RobotFault):
+    """Emergency stop, safeguard stop, violation or fault: the safety system stopped the arm."""
+
+
+class RobotModeError(RobotFault):
+    """The arm is not in RUNNING mode (powered off, idle, booting, backdrive)."""
+
+
+class ProgramStoppedError(RobotFault):
+    """The ur_rtde control script no longer runs (RTDE watchdog, pendant stop, script error)."""
+
+
+class ConnectionLostError(RobotFault):
+    """The RTDE connection to the controller is gone."""
+
+
+class StaleDataError(RobotFault):
+    """The controller's timestamp stopped advancing: the streamed state is frozen."""
+
+
+class CommandRejectedError(RobotFault):
+    """A command was malformed or unsafe (shape, NaN, speed), or ur_rtde refused to send it."""
+
+
+class XelaConnectionError(SensorError):
+    """The XELA server cannot be reached, refused the connection or is not a websocket server."""
+
+
+class XelaNoDataError(SensorError):
+    """Connected, but no usable frame for the sensor arrived in time."""
+
+
+class XelaMessageError(SensorError):
+    """A message from the XELA server was rejected; no frame is made from it.
+
+    Attributes:
+        seq: The message's counter when it could be read (so a rejected message is not
+            also counted as a gap), else None.
+    """
+
+    reason = "malformed"
+
+    def __init__(self, message: str, seq: int | None = None) -> None:
+        super().__init__(message)
+        self.seq = seq
+
+
+class BadJSONError(XelaMessageError):
+    """Not a JSON object (truncated, binary, not UTF-8)."""
+
+    reason = "json"
+
+
+class MissingSensorError(XelaMessageError):
+    """The message has no entry for the requested sensor."""
+
+    reason = "sensor"
+
+
+class TaxelCountError(XelaMessageError):
+    """The sensor does not report 16 taxels x 3 axes (not a 4x4 pad, or a cut message)."""
+
+    reason = "taxels"
+
+
+class BadValueError(XelaMessageError):
+    """A count is not a 16-bit hex (or integer) value."""
+
+    reason = "values"

@@ -1,30 +1,37 @@
-"""Simulated episodes end to end: one book through the controller, its summary, its files.
+"""Simulated episodes end to end: one book through the controller, its judgement, its files.
 
-Used by ``qpflip demo``, ``qpflip sim``, ``qpflip table1`` and the end-to-end tests. The
-controller sees only the backend's observations; the page's ground truth (``backend.contact``)
-and the joint trajectory are read here, after the fact, to judge the run.
+Plain episodes (Press -> Rub -> Up -> Shape Control holding the page; ``qpflip sim``, ``qpflip
+table1``) and Shape Control episodes with the simulated camera (the paper's Table II, sec. IV,
+eq. 7-9; ``qpflip table2``, ``qpflip demo``). The controller sees only the backend's observations
+(tactile frames, joints, camera frames); the page's ground truth (``backend.contact``) and the
+logs are read here, after the fact, to judge the run.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from qpflip.app.plots import plot_first_three_stages
 from qpflip.backends.sim import SimBackend, SimConfig
 from qpflip.config import RobotConfig, load_robot_config
 from qpflip.control.controller import Controller, ControllerConfig, EpisodeResult
 from qpflip.control.log import EpisodeLog
-from qpflip.app.plots import plot_first_three_stages
-from qpflip.servo.robot import FingerRobot
-from qpflip.servo.qp import QPServo
-from qpflip.sim.books import Book, get_book
+from qpflip.control.shape import ShapeControlConfig, ShapeController
 from qpflip.control.stage_config import StageConfig
 from qpflip.control.stages import StageMachine
+from qpflip.servo.qp import QPServo
+from qpflip.servo.robot import FingerRobot
+from qpflip.sim.books import Book, get_book
+from qpflip.sim.camera import SyntheticCamera
+from qpflip.vision.markers import MarkerConfig
+from qpflip.vision.sensor import ShapeSensor
+from qpflip.vision.shape_features import VisionConfig
 
 TABLE1_TOLERANCE = 0.15
 """A found 1P_des within +-15 % of the paper's value passes (issue 4)."""
@@ -105,4 +112,118 @@ def write_episode(episode: SimEpisode, folder: str | Path, stem: str = "episode"
     paths = episode.log.save(folder, stem)
     title = f"{episode.book.name} ({episode.book.stiffness_class} stiffness): {episode.result.outcome}"
     paths["figure"] = plot_first_three_stages(episode.log, folder / f"{stem}.png", title=title)
+    return paths
+
+THETA_TOLERANCE_DEG = 1.0
+"""|E_Theta| within this counts as on target [deg] (issue 5)."""
+X_C_TOLERANCE_PX = 3.0
+"""|E_X_c| within this counts as on target [px] (issue 5)."""
+REACH_LIMIT_S = 15.0
+"""Both targets must be reached, and held to the end, this soon after Shape Control starts [s]."""
+
+
+@dataclass(frozen=True, slots=True)
+class Table2Row:
+    """One row of the paper's Table II: a book (1..7 or "book3") and its shape target."""
+
+    book: int | str
+    theta_des: float
+    x_c_des: float
+
+
+TABLE2_ROWS: tuple[Table2Row, ...] = (Table2Row(1, 183.198, 780.0), Table2Row(3, 215.0, 979.0))
+"""Paper Table II: book 1 (low stiffness) -> (183.198 deg, 780 px), book 2 (medium) -> (215.0 deg,
+979 px); the medium row runs on the simulator's book 3 (Table I's first medium book)."""
+
+
+def run_shape_episode(row: Table2Row, *, sim_config: SimConfig | None = None,
+                      stage_config: StageConfig | None = None, shape_duration: float = 20.0,
+                      controller_config: ControllerConfig | None = None,
+                      progress=None, record_frames: bool = False, **kwargs: Any) -> SimEpisode:
+    """Run one Table II row in simulation and judge its Shape Control.
+
+    The summary gains ``shape`` (see :func:`summarize_shape`); ``episode.shape_sensor`` keeps the
+    last camera frame, its markers and fit for figures.
+    """
+    sim_config = replace(sim_config or SimConfig(), camera=True)
+    camera = SyntheticCamera(sim_config.camera_config)
+    sensor = ShapeSensor(VisionConfig(markers=MarkerConfig(spine_end=camera.spine_pixel())),
+                         record=record_frames)
+    controller = ShapeController(ShapeControlConfig(row.theta_des, row.x_c_des))
+    stage_config = replace(stage_config or StageConfig(), shape_duration=shape_duration)
+    episode = run_sim_episode(row.book, sim_config=sim_config, stage_config=stage_config,
+                              controller_config=controller_config, shape_controller=controller,
+                              shape_sensor=sensor, progress=progress, **kwargs)
+    episode.summary["shape"] = summarize_shape(episode.log, row)
+    return replace(episode, shape_sensor=sensor)
+
+
+def shape_series(log: EpisodeLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t since Shape Control began [s], Theta [deg], X_c [px]) of every frame used in Shape."""
+    t, stage = log.column("t"), log.column("stage")
+    theta, x_c = log.column("theta"), log.column("x_c")
+    in_shape = np.array([s == "shape" for s in stage])
+    if not in_shape.any():
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    t0 = t[np.argmax(in_shape)]
+    frame = in_shape & np.isfinite(theta) & np.isfinite(x_c)
+    return t[frame] - t0, theta[frame], x_c[frame]
+
+
+def settle_index(e_theta: np.ndarray, e_x_c: np.ndarray, theta_tol: float = THETA_TOLERANCE_DEG,
+                 x_c_tol: float = X_C_TOLERANCE_PX) -> int:
+    """Index of the first frame from which both errors stay within their tolerances to the last
+    frame (len(e_theta) if the last frame is outside)."""
+    inside = (np.abs(e_theta) <= theta_tol) & (np.abs(e_x_c) <= x_c_tol)
+    outside = np.flatnonzero(~inside)
+    return 0 if outside.size == 0 else int(outside[-1]) + 1
+
+
+def summarize_shape(log: EpisodeLog, row: Table2Row) -> dict[str, Any]:
+    """Judge Shape Control against Table II: when both errors entered their tolerances for good,
+    the errors at the end (median of the last second of frames), the worst error after reaching,
+    and pass = reached within :data:`REACH_LIMIT_S` and held to the end of the stage."""
+    t, theta, x_c = shape_series(log)
+    e_theta, e_x = theta - row.theta_des, x_c - row.x_c_des
+    out: dict[str, Any] = {"theta_des": row.theta_des, "x_c_des": row.x_c_des, "frames": int(t.size),
+                           "shape_time_s": float(t[-1]) if t.size else 0.0}
+    if t.size == 0:
+        return {**out, "reached_s": math.nan, "pass": False, "final_e_theta": math.nan,
+                "final_e_x_c": math.nan, "max_e_theta_after": math.nan, "max_e_x_c_after": math.nan}
+    first_good = settle_index(e_theta, e_x)
+    reached = float(t[first_good]) if first_good < t.size else math.nan
+    last = t >= t[-1] - 1.0
+    after = slice(first_good, None)
+    out.update({
+        "reached_s": reached,
+        "final_theta": float(np.median(theta[last])), "final_x_c": float(np.median(x_c[last])),
+        "final_e_theta": float(np.median(e_theta[last])), "final_e_x_c": float(np.median(e_x[last])),
+        "max_e_theta_after": float(np.max(np.abs(e_theta[after]))) if first_good < t.size else math.nan,
+        "max_e_x_c_after": float(np.max(np.abs(e_x[after]))) if first_good < t.size else math.nan,
+    })
+    held_long_enough = t[-1] >= REACH_LIMIT_S
+    out["pass"] = bool(math.isfinite(reached) and reached <= REACH_LIMIT_S and held_long_enough)
+    return out
+
+
+def write_shape_episode(episode: SimEpisode, folder: str | Path, stem: str) -> dict[str, Path]:
+    """The episode's files (:func:`~qpflip.app.episodes.write_episode`) and the Fig. 5.1 analogue
+    (``<stem>_shape.png``: Theta and X_c against time, the last camera frame with its fit)."""
+    from qpflip.app.episodes import write_episode
+    from qpflip.app.plots import plot_shape_control
+    from qpflip.vision.debug import draw_shape_debug
+
+    paths = write_episode(episode, folder, stem)
+    s, sensor = episode.summary["shape"], episode.shape_sensor
+    frame = None
+    if sensor is not None and sensor.last_image is not None:
+        frame = draw_shape_debug(sensor.last_image, sensor.last_detection, sensor.last)
+    t, theta, x_c = shape_series(episode.log)
+    reached = s["reached_s"]
+    verdict = f"reached at {reached:.1f} s" if math.isfinite(reached) else "not reached"
+    title = (f"{episode.book.name}: target ({s['theta_des']:g} deg, {s['x_c_des']:g} px), {verdict}, "
+             f"{'pass' if s['pass'] else 'FAIL'}")
+    paths["shape_figure"] = plot_shape_control(
+        t, theta, x_c, s["theta_des"], s["x_c_des"], Path(folder) / f"{stem}_shape.png", frame,
+        (THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX), REACH_LIMIT_S, title)
     return paths

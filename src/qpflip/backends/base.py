@@ -1,4 +1,4 @@
-"""The backend protocol: what the controller may read from and send to a rig (DESIGN sec. 3).
+"""The backend protocol: what the controller may read from and send to a rig (docs/design.md sec. 3).
 
 The controller only ever sees an :class:`Observation`: joint state, a tactile frame and a
 camera image, each with its own timestamp, exactly what a real UR5 + XELA + camera provide.
@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from qpflip.control.tactile import TactileFrame
+from qpflip.backends.tactile_frame import TactileFrame
 
 
 @dataclass(frozen=True, slots=True)

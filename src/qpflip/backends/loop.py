@@ -15,8 +15,8 @@ from typing import Callable
 
 import numpy as np
 
-from qpflip.errors import BackendError
 from qpflip.backends.base import Backend, Observation
+from qpflip.errors import BackendError
 
 log = logging.getLogger(__name__)
 

@@ -1,6 +1,6 @@
 """The simulated rig: a UR5 that integrates joint velocities, the page model, the XELA pad model
 and the synthetic camera, behind the same :class:`~qpflip.backends.base.Backend` interface as the
-real UR5 (DESIGN sec. 3 and 5).
+real UR5 (docs/design.md sec. 3 and 5).
 
 Timing per cycle, as on the rig: :meth:`SimBackend.read` returns the state at ``t_k``;
 :meth:`SimBackend.command` holds ``qd`` over ``[t_k, t_k + dt]`` (optionally through a first-order
@@ -22,16 +22,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from qpflip.backends.base import Observation
 from qpflip.config import NQ, RobotConfig
-from qpflip.errors import BackendError, ShapeError
+from qpflip.errors import BackendError, ProtectiveStopError, ShapeError
 from qpflip.servo.robot import FingerRobot
 from qpflip.sim.books import NOMINAL_PRESS_Y, Book
-from qpflip.sim.camera import CameraConfig, SyntheticCamera, shape_camera_config
+from qpflip.sim.camera import SyntheticCamera
+from qpflip.sim.camera_config import CameraConfig, shape_camera_config
 from qpflip.sim.pad import PadPose
 from qpflip.sim.page import ContactState, PageConfig, PageModel
 from qpflip.sim.taxels import TaxelConfig, TaxelModel
-from qpflip.backends.base import Observation
-from qpflip.backends.ur.status import ProtectiveStopError
 
 
 @dataclass(frozen=True)

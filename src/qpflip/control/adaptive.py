@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpflip.errors import NonFiniteInputError, ShapeError
 from qpflip.control.stage_config import StageConfig
+from qpflip.errors import NonFiniteInputError, ShapeError
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,4 +1,4 @@
-"""The servo cycle (DESIGN sec. 3): it owns nothing but the wiring.
+"""The servo cycle (docs/design.md sec. 3): it owns nothing but the wiring.
 
 ``Backend.read() -> tactile features (eq. 1-2) -> stage machine (sec. III-C/D, references from
 the PIDs of eq. 3-6) -> QPServo.step -> SafetyGuard -> Backend.command -> EpisodeLog``.
@@ -21,14 +21,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpflip.control.adaptive import FingerPose
 from qpflip.backends.base import Backend, Observation
-from qpflip.errors import BackendError, ConfigError, NonFiniteInputError, QpflipError, SensorError
+from qpflip.backends.tactile_frame import TactileFrame
+from qpflip.control.adaptive import FingerPose
 from qpflip.control.log import SCALAR_COLUMNS, EpisodeLog
 from qpflip.control.safety_guard import SafetyConfig, SafetyGuard, Trip
-from qpflip.servo.qp import QPServo, ServoDiagnostics
 from qpflip.control.stages import Stage, StageMachine, StageOutput
-from qpflip.control.tactile import TactileConfig, TactileFeatures, TactileFrame, TactileProcessor, tare
+from qpflip.control.tactile import TactileConfig, TactileFeatures, TactileProcessor, tare
+from qpflip.errors import BackendError, ConfigError, NonFiniteInputError, QpflipError, SensorError
+from qpflip.servo.qp import QPServo, ServoDiagnostics
 from qpflip.servo.tasks import STOP
 
 log = logging.getLogger(__name__)

@@ -22,8 +22,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from qpflip.errors import ConfigError
 from qpflip.control.pid import PID, PIDGains
+from qpflip.errors import ConfigError
+from qpflip.vision.sensor import TimedShape
 
 
 def _theta_gains() -> PIDGains:
@@ -90,7 +91,7 @@ class ShapeController:
         self._v_t = 0.0
         self.last_error: tuple[float, float] = (math.nan, math.nan)
 
-    def update(self, t: float, shape: "TimedShape | None") -> tuple[float, float]:
+    def update(self, t: float, shape: TimedShape | None) -> tuple[float, float]:
         """(increment of P_des [counts], 4V_t [m/s]) for this cycle (eq. 8-9)."""
         cfg = self.config
         if shape is None:  # no new frame: hold P_des, keep V_t until the frame goes stale
@@ -115,11 +116,3 @@ class ShapeController:
         dp = min(max(dp, -limit), limit)
         self._v_t = self._x_c.update(cfg.x_c_des, features.x_c_px, dt)
         return dp, self._v_t
-
-
-@dataclass(frozen=True, slots=True)
-class TimedShape:
-    """Shape features of one camera frame and that frame's timestamp [s]."""
-
-    t: float
-    features: object

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Any, Protocol
 
-from qpflip.errors import ConfigError
 from qpflip.control.pid import PIDGains
+from qpflip.errors import ConfigError
 from qpflip.servo.tasks import TaskReferences
 
 

@@ -34,7 +34,6 @@ from typing import Any
 import numpy as np
 
 from qpflip.control.adaptive import AdaptivePressForce, FingerPose, distance, rotation_about_x
-from qpflip.errors import NonFiniteInputError, SensorError
 from qpflip.control.pid import PID
 from qpflip.control.signals import Ema, HoldTimer, LocalMinimum
 from qpflip.control.stage_config import (
@@ -47,6 +46,7 @@ from qpflip.control.stage_config import (
     StageOutput,
 )
 from qpflip.control.tactile import TactileFeatures
+from qpflip.errors import NonFiniteInputError, SensorError
 from qpflip.servo.tasks import STOP, TaskReferences
 
 __all__ = [

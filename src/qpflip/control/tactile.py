@@ -15,7 +15,7 @@ Axes and signs. Each taxel reports (x, y, z) counts, about 32768 at rest.
 - Tangential force = tared counts of the XELA axis mounted along the finger's tangential axis
   y_F: by default the XELA y axis, taken as pointing along +y_F (``tangential_axis = 1``,
   ``tangential_sign = +1``); change both for another mounting.
-- Left half = columns 0-1 (p1..p8), which lie at -y_F (DESIGN sec. 2); right half = columns 2-3.
+- Left half = columns 0-1 (p1..p8), which lie at -y_F (docs/design.md sec. 2); right half = columns 2-3.
 """
 
 from __future__ import annotations
@@ -26,12 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qpflip.backends.tactile_frame import GRID, N_TAXELS, REST_COUNT, TactileFrame
 from qpflip.errors import ConfigError, NonFiniteInputError, SensorError, ShapeError
-
-N_TAXELS = 16
-GRID = 4
-REST_COUNT = 32768.0
-"""Raw XELA reading of an unloaded taxel (16-bit mid-scale)."""
 
 #: PAPER_TO_SERVER[i] = server index of the paper's taxel p_(i+1) (eq. 1). The map is a
 #: transpose of the 4x4 grid, so it is its own inverse: it also gives SERVER_TO_PAPER.
@@ -40,63 +36,6 @@ PAPER_TO_SERVER.flags.writeable = False
 #: Server indices of the left half (columns 0-1 = p1..p8) and right half (p9..p16).
 LEFT: np.ndarray = PAPER_TO_SERVER[:8].copy()
 RIGHT: np.ndarray = PAPER_TO_SERVER[8:].copy()
-
-
-@dataclass(frozen=True, slots=True)
-class TactileFrame:
-    """One raw frame from the 4x4 three-axis pad.
-
-    Attributes:
-        t: Sensor timestamp [s].
-        raw: (16, 3) raw counts (x, y, z) per taxel, in the XELA server's order: row-major
-            from the top-left taxel as seen looking at the pad.
-
-    Raises:
-        ShapeError: ``raw`` is not (16, 3) numbers.
-        NonFiniteInputError: ``t`` or a raw value is NaN or inf.
-    """
-
-    t: float
-    raw: np.ndarray
-
-    def __post_init__(self) -> None:
-        try:
-            raw = np.asarray(self.raw, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ShapeError(f"tactile raw values must be numbers, got {self.raw!r:.80}") from exc
-        if raw.shape != (N_TAXELS, 3):
-            raise ShapeError(
-                f"tactile frame must be (16, 3) counts (x, y, z per taxel), got shape {raw.shape}; "
-                "use TactileFrame.from_flat for the server's flat list of 48 values"
-            )
-        if not math.isfinite(self.t):
-            raise NonFiniteInputError(f"tactile frame timestamp must be finite, got {self.t}")
-        bad = ~np.isfinite(raw)
-        if bad.any():
-            taxels = sorted(set(np.nonzero(bad)[0].tolist()))
-            raise NonFiniteInputError(
-                f"tactile frame at t={self.t} has NaN/inf counts at server taxels {taxels}; "
-                "drop the frame and check the XELA stream"
-            )
-        object.__setattr__(self, "raw", raw)
-
-    @classmethod
-    def trusted(cls, t: float, raw: np.ndarray) -> TactileFrame:
-        """Wrap a (16, 3) float64 array of finite counts and a finite timestamp without
-        re-checking them: for producers that guarantee both (the simulated pad, per cycle).
-        Anything from outside (a server, a file, a user) goes through the checked constructor."""
-        frame = object.__new__(cls)
-        object.__setattr__(frame, "t", t)
-        object.__setattr__(frame, "raw", raw)
-        return frame
-
-    @classmethod
-    def from_flat(cls, t: float, values: Sequence[float] | np.ndarray) -> TactileFrame:
-        """Build a frame from the server's flat list ``[x0, y0, z0, x1, ..., z15]`` (48 values)."""
-        flat = np.asarray(values, dtype=float)
-        if flat.shape != (3 * N_TAXELS,):
-            raise ShapeError(f"expected 48 flat values (16 taxels x, y, z), got shape {flat.shape}")
-        return cls(t, flat.reshape(N_TAXELS, 3))
 
 
 def to_paper_order(values: np.ndarray) -> np.ndarray:

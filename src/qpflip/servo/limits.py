@@ -1,4 +1,4 @@
-r"""Joint velocity boxes that keep every command within the joint limits (DESIGN sec. 4).
+r"""Joint velocity boxes that keep every command within the joint limits (docs/design.md sec. 4).
 
 For joint i with working range shrunk by the margin, ``[q_lo, q_hi] = [q_min + m, q_max - m]``,
 the command qd_i is boxed by the intersection of

@@ -1,4 +1,4 @@
-r"""QPServo: the paper's three decoupled objectives as one small QP per cycle (DESIGN sec. 4).
+r"""QPServo: the paper's three decoupled objectives as one small QP per cycle (docs/design.md sec. 4).
 
 Decision variable: joint velocities :math:`\dot q \in \mathbb{R}^6`. With the finger Jacobian
 ``J`` (LOCAL, rows [v; w] in F), the task twist ``xi* = [0, V_t, V_v, omega_x, 0, 0]`` of
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -40,13 +41,22 @@ from qpflip.servo.solvers import BoxQPSolver, make_solver
 from qpflip.servo.tasks import STOP, TaskReferences
 
 
+class ServoStatus(StrEnum):
+    """How a servo step ended (compares equal to its string value)."""
+
+    OK = "ok"
+    NONFINITE_REFERENCE = "nonfinite_reference"  # a reference was NaN/inf: replaced by STOP
+    SOLVER_FAILED = "solver_failed"  # the solver failed: hardest allowed deceleration
+    CONFLICT = "conflict"  # the limit boxes did not intersect: resolved by priority
+
+
 @dataclass(slots=True)
 class ServoDiagnostics:
     """What one servo step did. ``residual`` and ``binding`` are computed on request.
 
     Attributes:
-        status: ``"ok"``, ``"nonfinite_reference"``, ``"solver_failed"`` or ``"conflict"``
-            (the limit boxes did not intersect and were resolved by priority).
+        status: A :class:`ServoStatus` (``"ok"``, ``"nonfinite_reference"``,
+            ``"solver_failed"`` or ``"conflict"``).
         solver: Solver name.
         solve_time: The solver call alone [s].
         step_time: The whole step: kinematics + limits + QP build + solve [s].
@@ -54,7 +64,7 @@ class ServoDiagnostics:
         conflict: (6,) joints whose limit boxes did not intersect.
     """
 
-    status: str
+    status: ServoStatus
     solver: str
     solve_time: float
     step_time: float
@@ -164,24 +174,27 @@ class QPServo:
         q = _as_vector("q", q)
         qd_prev = _as_vector("qd_prev", qd_prev)
         lb, ub = self.box.compute(q, qd_prev)  # raises NonFiniteInputError on NaN/inf state
-        status = "ok"
+        status = ServoStatus.OK
         if not refs.is_finite():
-            refs, status = STOP, "nonfinite_reference"
+            refs, status = STOP, ServoStatus.NONFINITE_REFERENCE
         J = self.robot.jacobian_unchecked(q) if jacobian is None else jacobian
         H, f = self.build(q, J, refs)
         result = self.solver.solve(H, f, lb, ub)
         if result.ok:  # project onto the box: no solver tolerance can leak into a violation
             qd = np.maximum(result.x, lb)
-            if status == "ok" and self.box.any_conflict:
-                status = "conflict"
+            if status is ServoStatus.OK and self.box.any_conflict:
+                status = ServoStatus.CONFLICT
         else:  # the box point closest to rest: the hardest allowed deceleration
             qd = np.maximum(0.0, lb)
-            status = "solver_failed"
+            status = ServoStatus.SOLVER_FAILED
         np.minimum(qd, ub, out=qd)
         step_time = (time.perf_counter_ns() - t0) * 1e-9
+        lb_copy, ub_copy = self.box.copy_bounds()
         diag = ServoDiagnostics(
-            status, self.solver.name, result.solve_time, step_time, result.iterations,
-            self.box.conflict.copy() if self.box.any_conflict else self._no_conflict,
-            J, refs, qd, q, qd_prev, *self.box.copy_bounds(), self.box,
+            status=status, solver=self.solver.name, solve_time=result.solve_time,
+            step_time=step_time, iterations=result.iterations,
+            conflict=self.box.conflict.copy() if self.box.any_conflict else self._no_conflict,
+            _J=J, _refs=refs, _qd=qd, _q=q, _qd_prev=qd_prev, _lb=lb_copy, _ub=ub_copy,
+            _box=self.box,
         )
         return qd, diag

@@ -1,4 +1,4 @@
-"""Pinocchio model of the arm with the finger frame F added (DESIGN sec. 2).
+"""Pinocchio model of the arm with the finger frame F added (docs/design.md sec. 2).
 
 F's origin is the centre of the tactile pad at the tip of a stick on ``tool0``; z_F points out of
 the pad into the object. :meth:`FingerRobot.kinematics` returns F's world pose and its 6x6

@@ -1,4 +1,4 @@
-"""Box-constrained QP solvers kept alive across control cycles (DESIGN sec. 4).
+"""Box-constrained QP solvers kept alive across control cycles (docs/design.md sec. 4).
 
 Every solver solves ``min 1/2 x'Hx + f'x  s.t.  lb <= x <= ub`` for a small dense SPD ``H``.
 The three native ones keep one workspace per servo and are *updated* each cycle (no re-setup),

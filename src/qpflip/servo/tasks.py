@@ -1,4 +1,4 @@
-"""Task rows of the finger twist and their references (DESIGN sec. 4, paper eq. 3-6).
+"""Task rows of the finger twist and their references (docs/design.md sec. 4, paper eq. 3-6).
 
 The QP tracks a reference twist of the finger frame F, expressed in F (Pinocchio LOCAL):
 

@@ -1,4 +1,4 @@
-"""The finger pad: geometry of the 4x4 taxel array and its planar pose (DESIGN sec. 2).
+"""The finger pad: geometry of the 4x4 taxel array and its planar pose (docs/design.md sec. 2).
 
 Frames. World W: spine along x_W at y_W = 0, page along +y_W, z_W up. Finger frame F at the
 pad centre: z_F out of the pad into the object, y_F the rubbing direction, x_F along the spine.

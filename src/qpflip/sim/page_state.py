@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from qpflip.sim import winkler
 from qpflip.sim.books import Book
 from qpflip.sim.elastica import CantileverTable, HumpTable
 from qpflip.sim.pad import PadGeometry

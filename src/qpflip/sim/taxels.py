@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qpflip.backends.tactile_frame import REST_COUNT, TactileFrame
 from qpflip.errors import ConfigError, NonFiniteInputError
-from qpflip.control.tactile import REST_COUNT, TactileFrame
 from qpflip.sim import winkler
 from qpflip.sim.pad import PadGeometry
 

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import struct
 
+from qpflip.backends.ur.status import RuntimeState, SafetyMode
 from qpflip.testing import fake_ur_protocol as rtde
 from qpflip.testing.fake_ur_config import FakeURConfig
 from qpflip.testing.fake_ur_robot import FakeRobot
-from qpflip.backends.ur.status import RuntimeState, SafetyMode
 
 
 class RTDESession:

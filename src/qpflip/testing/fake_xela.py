@@ -28,11 +28,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qpflip.backends.tactile_frame import N_TAXELS, REST_COUNT
 from qpflip.backends.xela.protocol import encode_message, welcome_message
 from qpflip.errors import ConfigError
-from qpflip.control.tactile import N_TAXELS, REST_COUNT
-from qpflip.testing.fake_xela_ws import (OP_BINARY, OP_CLOSE, OP_PING, OP_PONG, OP_TEXT, FrameReader,
-                           encode_frame, handshake)
+from qpflip.testing.fake_xela_ws import (
+    OP_BINARY,
+    OP_CLOSE,
+    OP_PING,
+    OP_PONG,
+    OP_TEXT,
+    FrameReader,
+    encode_frame,
+    handshake,
+)
 
 LOOPBACK = "127.0.0.1"
 Values = Callable[[float], np.ndarray]

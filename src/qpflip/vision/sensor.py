@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from qpflip.control.shape import TimedShape
 from qpflip.vision.shape_features import ShapeEstimator, VisionConfig
+
+
+@dataclass(frozen=True, slots=True)
+class TimedShape:
+    """Shape features of one camera frame and that frame's timestamp [s]."""
+
+    t: float
+    features: object
 
 
 class ShapeSensor:

@@ -1,83 +1,43 @@
 """The UR5 backend on ur_rtde 1.6.5 (``pip install qpflip[hardware]``).
 
-One cycle: :meth:`URBackend.read` sleeps (``waitPeriod``) until shortly before the next RTDE
-data package is due, polls ``getTimestamp()`` until that package is there, reads the joint state
-from it and polls robot mode, safety mode, protective stop, program state, speed scaling and data
-freshness; :meth:`URBackend.command` kicks the watchdog and sends ``speedJ(qd, a, period)`` (or a
-clamped ``servoJ``).
-
-Pacing. The loop is paced by the controller's data stream, not by the PC clock: a loop timed
-only by ``initPeriod``/``waitPeriod`` drifts in phase against the stream and, on 5-15 % of the
-cycles, reads the package it read the cycle before (and misses one later). So each period is
-anchored at the moment the last new package was seen, the sleep ends ``_WAKE_EARLY`` (0.3 ms)
-before the next one is due, and the rest is a poll with short sleeps (``_POLL_SLEEP``: the GIL
-is released, so the XELA reader thread keeps running). ``read()`` never returns
-the same package twice: no new package within ``stale_timeout`` is a :class:`StaleDataError`.
-
-Any fault stops the robot *before* the typed :class:`RobotFault` is raised, so a controller only
-has to catch :class:`~qpflip.errors.BackendError` and leave. The stop is ``speedStop`` then, on
-close, ``stopScript``, each bounded in time. Both block in ur_rtde until the controller answers,
-so on a dead or frozen link they are not called: the robot is then stopped by the controller's
-RTDE watchdog (armed at start with ``setWatchdog``).
+One cycle: :meth:`URBackend.read` waits for the next RTDE data package (paced by the stream,
+:mod:`qpflip.backends.ur.stream`), reads the joint state and the robot's status from it;
+:meth:`URBackend.command` kicks the watchdog and sends ``speedJ(qd, a, period)`` (or a clamped
+``servoJ``). Any fault stops the robot *before* the typed :class:`~qpflip.errors.RobotFault` is
+raised, so a controller only has to catch :class:`~qpflip.errors.BackendError` and leave. Pacing,
+the stop sequence on a dead link and the watchdog: docs/hardware.md, "The UR backend's cycle".
 """
 
 from __future__ import annotations
 
 import logging
-import signal
-import threading
 import time
 from collections import deque
-from contextlib import contextmanager
 from datetime import timedelta
-from typing import Any, Callable, Iterator, NoReturn
+from typing import Any, Callable, NoReturn
 
 import numpy as np
 
-from qpflip.errors import BackendError
-from qpflip.control.tactile import TactileFrame
 from qpflip.backends.base import Observation
+from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.backends.ur.config import URConfig
+from qpflip.backends.ur.guards import call_bounded, sigint_deferred
 from qpflip.backends.ur.probe import ControllerVersion, probe_controller
-from qpflip.backends.ur.status import (CommandRejectedError, ConnectionLostError, RobotFault, StaleDataError,
-                        URConnectionError, URStatus, classify)
+from qpflip.backends.ur.status import URStatus, classify
+from qpflip.backends.ur.stream import POLL_SLEEP, RECEIVE_VARIABLES, WAKE_EARLY, read_joint_state, read_status
+from qpflip.errors import (
+    BackendError,
+    CommandRejectedError,
+    ConnectionLostError,
+    RobotFault,
+    StaleDataError,
+    URConnectionError,
+)
 
 log = logging.getLogger(__name__)
 
-#: RTDE variables the receive interface subscribes to (all are known to 3.4+ and 5.x).
-RECEIVE_VARIABLES = ["timestamp", "actual_q", "actual_qd", "robot_mode", "safety_mode",
-                     "runtime_state", "safety_status_bits", "robot_status_bits", "speed_scaling",
-                     "target_speed_fraction"]
-
-#: read() wakes this long [s] before the next data package is due, then polls. It covers the
-#: packages' arrival jitter (a package that comes earlier is only seen at the wake-up). Kept
-#: short: ur_rtde's waitPeriod busy-waits its last few ms (releasing the GIL), so every
-#: 0.1 ms taken from it is polled instead (at 125 Hz, 0.3 ms costs ~5 % of a core, 2 ms ~30 %).
-_WAKE_EARLY = 0.3e-3
-#: Sleep between two timestamp polls [s] (Linux rounds 50 us up to about 60-150 us).
-_POLL_SLEEP = 50e-6
-#: Attempts at reading timestamp, q, qd and the timestamp again from one package.
-_CONSISTENT_READ_ATTEMPTS = 3
-
 TactileSource = Callable[[], TactileFrame | None]
 CameraSource = Callable[[], tuple[np.ndarray, float] | None]
-
-
-@contextmanager
-def _sigint_deferred() -> Iterator[None]:
-    """Hold Ctrl-C until the block is done (a stop sequence must not be cut in half)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    pending: list[int] = []
-    old = signal.getsignal(signal.SIGINT)
-    signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
-        if pending:
-            raise KeyboardInterrupt
 
 
 class URBackend:
@@ -190,7 +150,7 @@ class URBackend:
         # No local may hold a ur_rtde object: a fault's traceback would keep it (and its
         # sockets) alive after close().
         if self._cycle is not None:
-            early = timedelta(seconds=min(_WAKE_EARLY, 0.25 * self.period))
+            early = timedelta(seconds=min(WAKE_EARLY, 0.25 * self.period))
             self._timer().waitPeriod(self._cycle - early)
         fresh = self._wait_new_package()
         self._cycle = self._timer().initPeriod()  # anchor the next period on this package
@@ -263,14 +223,14 @@ class URBackend:
                 log.info("dry run: would send %s(%g)", self._stop_name(),
                          self.config.stop_deceleration)
             return
-        with _sigint_deferred():
+        with sigint_deferred():
             self._safe_stop()
 
     def close(self) -> None:
         """Stop, stop the control script, disconnect (idempotent, bounded in time)."""
         if self._closed:
             return
-        with _sigint_deferred():
+        with sigint_deferred():
             self._closed = True
             if self._rtde_c is not None:
                 self._safe_stop()
@@ -317,31 +277,14 @@ class URBackend:
                     return True
                 if now - self._last_change > self.config.stale_timeout or not r.isConnected():
                     return False
-                time.sleep(_POLL_SLEEP)
+                time.sleep(POLL_SLEEP)
         except RuntimeError:
             return False
 
     def _read_joint_state(self) -> tuple[float, Any, Any]:
-        """Timestamp, actual q and qd of one package.
-
-        ur_rtde 1.6.5 writes a whole received package under one lock (RTDE::receiveData) and
-        each getter takes that lock, so one getter never sees half a package. Two getters can
-        straddle an update, so the timestamp is read before and after q and qd, and the read
-        is retried if it moved.
-        """
-        r = self._rtde_r
-        for _ in range(_CONSISTENT_READ_ATTEMPTS):
-            t = r.getTimestamp()
-            q, qd = r.getActualQ(), r.getActualQd()
-            t_after = r.getTimestamp()
-            if t_after == t:
-                return t, q, qd
-        # Packages 2-8 ms apart changed under each of a few microsecond-long reads: keep the
-        # last one, stamped with the later time (q is at most one package older than t says).
-        self.torn_reads += 1
-        log.warning("joint state read across a package update %d times in a row",
-                    _CONSISTENT_READ_ATTEMPTS)
-        return t_after, q, qd
+        t, q, qd, torn = read_joint_state(self._rtde_r)
+        self.torn_reads += torn
+        return t, q, qd
 
     def _timer(self) -> Any:
         return self._rtde_c if self._rtde_c is not None else self._rtde_r
@@ -367,12 +310,7 @@ class URBackend:
         return status
 
     def _read_status(self) -> URStatus:
-        r = self._rtde_r
-        return URStatus(t=r.getTimestamp(), robot_mode=r.getRobotMode(),
-                        safety_mode=r.getSafetyMode(), runtime_state=r.getRuntimeState(),
-                        safety_status_bits=r.getSafetyStatusBits(),
-                        speed_scaling=r.getSpeedScaling(),
-                        target_speed_fraction=r.getTargetSpeedFraction())
+        return read_status(self._rtde_r)
 
     def _diagnose(self) -> tuple[URStatus | None, RobotFault | None]:
         """Poll the status and classify it; link errors become faults too."""
@@ -431,21 +369,5 @@ class URBackend:
                                                       self.period), "speedJ(0)")
 
     def _bounded(self, call: Callable[[], Any], what: str) -> Any:
-        """Run a blocking ur_rtde call with a time bound (ur_rtde releases the GIL)."""
-        result: dict[str, Any] = {}
-
-        def run() -> None:
-            try:
-                result["value"] = call()
-            except Exception as e:  # reported below, never raised from a stop path
-                result["error"] = e
-
-        worker = threading.Thread(target=run, name=f"ur-{what}", daemon=True)
-        worker.start()
-        worker.join(self.config.stop_timeout)
-        if worker.is_alive():
-            log.error("%s did not return within %g s; abandoned", what, self.config.stop_timeout)
-            return None
-        if "error" in result:
-            log.warning("%s failed: %s", what, result["error"])
-        return result.get("value")
+        """Run a blocking ur_rtde call with the stop time bound (see :func:`call_bounded`)."""
+        return call_bounded(call, what, self.config.stop_timeout)

@@ -37,9 +37,9 @@ from typing import Any
 
 import numpy as np
 
+from qpflip.backends.ur.config import URConfig
 from qpflip.config import RobotConfig
 from qpflip.errors import ConfigError
-from qpflip.backends.ur.config import URConfig
 
 #: The URConfig fields this module derives from the robot file.
 DERIVED_FIELDS = ("q_min", "q_max", "qd_limit", "acceleration", "stop_deceleration")

@@ -13,7 +13,7 @@ import socket
 import struct
 from dataclasses import dataclass
 
-from qpflip.backends.ur.status import ControllerVersionError, URConnectionError
+from qpflip.errors import ControllerVersionError, URConnectionError
 
 DASHBOARD_PORT = 29999
 SCRIPT_PORT = 30003

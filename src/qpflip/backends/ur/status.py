@@ -10,7 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-from qpflip.errors import BackendError
+from qpflip.errors import (
+    ProgramStoppedError,
+    ProtectiveStopError,
+    RobotFault,
+    RobotModeError,
+    SafetyStopError,
+)
 
 
 class RobotMode(IntEnum):
@@ -113,59 +119,6 @@ class URStatus:
                 f"safety_mode={_name(SafetyMode, self.safety_mode)} "
                 f"runtime_state={_name(RuntimeState, self.runtime_state)} "
                 f"speed_scaling={self.speed_scaling:.2f}")
-
-
-class URConnectionError(BackendError):
-    """The controller cannot be reached, refused the connection or is not ready for remote use.
-
-    Raised before anything was sent that could move the robot.
-    """
-
-
-class ControllerVersionError(URConnectionError):
-    """The controller runs a software version qpflip does not support."""
-
-
-class RobotFault(BackendError):
-    """The rig must stop: the reason is in the message and in ``reason``.
-
-    Attributes:
-        reason: Short human-readable cause.
-        status: The status sample that showed the fault, if one was read.
-    """
-
-    def __init__(self, reason: str, status: URStatus | None = None) -> None:
-        super().__init__(reason)
-        self.reason = reason
-        self.status = status
-
-
-class ProtectiveStopError(RobotFault):
-    """The safety system made a protective stop (limit, collision, pendant); unlock it there."""
-
-
-class SafetyStopError(RobotFault):
-    """Emergency stop, safeguard stop, violation or fault: the safety system stopped the arm."""
-
-
-class RobotModeError(RobotFault):
-    """The arm is not in RUNNING mode (powered off, idle, booting, backdrive)."""
-
-
-class ProgramStoppedError(RobotFault):
-    """The ur_rtde control script no longer runs (RTDE watchdog, pendant stop, script error)."""
-
-
-class ConnectionLostError(RobotFault):
-    """The RTDE connection to the controller is gone."""
-
-
-class StaleDataError(RobotFault):
-    """The controller's timestamp stopped advancing: the streamed state is frozen."""
-
-
-class CommandRejectedError(RobotFault):
-    """A command was malformed or unsafe (shape, NaN, speed), or ur_rtde refused to send it."""
 
 
 def classify(status: URStatus, program_expected: bool) -> RobotFault | None:

@@ -27,11 +27,10 @@ from collections import Counter, deque
 from typing import Any
 from urllib.parse import urlsplit
 
-from qpflip.errors import ConfigError, QpflipError
-from qpflip.control.tactile import TactileFrame
-from qpflip.backends.xela.config import (DEFAULT_URL, Clock, OffsetClock, XelaConfig, XelaConnectionError,
-                          XelaNoDataError, XelaStats)
-from qpflip.backends.xela.protocol import XelaMessageError, parse_message
+from qpflip.backends.tactile_frame import TactileFrame
+from qpflip.backends.xela.config import DEFAULT_URL, Clock, OffsetClock, XelaConfig, XelaStats
+from qpflip.backends.xela.protocol import parse_message
+from qpflip.errors import ConfigError, QpflipError, XelaConnectionError, XelaMessageError, XelaNoDataError
 
 try:
     import websocket

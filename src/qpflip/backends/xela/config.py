@@ -7,18 +7,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from qpflip.errors import ConfigError, SensorError
+from qpflip.errors import ConfigError
 
 Clock = Callable[[], float]
 DEFAULT_URL = "ws://127.0.0.1:5000"
-
-
-class XelaConnectionError(SensorError):
-    """The XELA server cannot be reached, refused the connection or is not a websocket server."""
-
-
-class XelaNoDataError(SensorError):
-    """Connected, but no usable frame for the sensor arrived in time."""
 
 
 class OffsetClock:

@@ -25,52 +25,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpflip.errors import SensorError
-from qpflip.control.tactile import N_TAXELS
+from qpflip.backends.tactile_frame import N_TAXELS
+from qpflip.errors import BadJSONError, BadValueError, MissingSensorError, TaxelCountError
 
 AXES = 3
 WELCOME = "Welcome"
 MAX_COUNT = 0xFFFF
 _HEX = re.compile(r"[0-9A-Fa-f]{1,4}")
-
-
-class XelaMessageError(SensorError):
-    """A message from the XELA server was rejected; no frame is made from it.
-
-    Attributes:
-        seq: The message's counter when it could be read (so a rejected message is not
-            also counted as a gap), else None.
-    """
-
-    reason = "malformed"
-
-    def __init__(self, message: str, seq: int | None = None) -> None:
-        super().__init__(message)
-        self.seq = seq
-
-
-class BadJSONError(XelaMessageError):
-    """Not a JSON object (truncated, binary, not UTF-8)."""
-
-    reason = "json"
-
-
-class MissingSensorError(XelaMessageError):
-    """The message has no entry for the requested sensor."""
-
-    reason = "sensor"
-
-
-class TaxelCountError(XelaMessageError):
-    """The sensor does not report 16 taxels x 3 axes (not a 4x4 pad, or a cut message)."""
-
-    reason = "taxels"
-
-
-class BadValueError(XelaMessageError):
-    """A count is not a 16-bit hex (or integer) value."""
-
-    reason = "values"
 
 
 @dataclass(frozen=True, slots=True)
