@@ -20,12 +20,12 @@ import time
 
 import numpy as np
 
+from qpflip.app.episodes import run_sim_episode
+from qpflip.app.timing import TimingStats, markdown_table
 from qpflip.config import load_robot_config
 from qpflip.control.controller import Controller, ControllerConfig
-from qpflip.app.episodes import run_sim_episode
 from qpflip.servo.robot import FingerRobot
 from qpflip.sim.elastica import cantilever_table, hump_table
-from qpflip.app.timing import TimingStats, markdown_table
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,7 +2,7 @@
 
 Run: python benchmarks/page_model_step.py [book]. Replays the poses of one harness episode
 through a fresh model and reports median / p99 / max per call and per regime (never asserted
-in tests; DESIGN sec. 7).
+in tests; docs/design.md sec. 7).
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import time
 import numpy as np
 
 from qpflip.sim.books import get_book
-from qpflip.testing.page_loop import PlanarLoop
 from qpflip.sim.page import PageModel
 from qpflip.sim.taxels import TaxelModel
+from qpflip.testing.page_loop import PlanarLoop
 
 
 def main(book_id: int = 1) -> None:

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from qpflip.app.timing import TimingStats, markdown_table
 from qpflip.config import RobotConfig, load_robot_config
 from qpflip.servo.qp import QPServo
 from qpflip.servo.solvers import NATIVE_SOLVERS
 from qpflip.servo.tasks import TaskReferences
-from qpflip.app.timing import TimingStats, markdown_table
 
 
 def page_flip_references(steps: int, period: float, seed: int = 0) -> list[TaskReferences]:
@@ -107,8 +107,8 @@ def time_floor(qps) -> np.ndarray:
 def time_pink(config: RobotConfig, inputs) -> np.ndarray | None:
     """Pink's per-cycle cost on the equivalent task and limits [s], or None if pink is missing."""
     try:
-        import pinocchio as pin
         import pink
+        import pinocchio as pin
         from pink.limits import AccelerationLimit, ConfigurationLimit, VelocityLimit
         from pink.tasks import FrameTask
     except ImportError:

@@ -16,7 +16,8 @@ import time
 
 import numpy as np
 
-from qpflip.sim.camera import ImagingConfig, SyntheticCamera, bent_edge
+from qpflip.sim.camera import SyntheticCamera, bent_edge
+from qpflip.sim.camera_config import ImagingConfig
 from qpflip.vision.markers import MarkerConfig
 from qpflip.vision.shape_features import ShapeEstimator, VisionConfig
 
@@ -45,7 +46,7 @@ def _stats(us: np.ndarray) -> str:
 
 def shape_control_frames(n: int) -> list[np.ndarray]:
     """Up to n frames the controller measured in Shape Control of Table II row 1."""
-    from qpflip.app.shape_episodes import TABLE2_ROWS, run_shape_episode
+    from qpflip.app.episodes import TABLE2_ROWS, run_shape_episode
 
     episode = run_shape_episode(TABLE2_ROWS[0], shape_duration=n / 30.0 + 1.0, record_frames=True)
     return episode.shape_sensor.recorded[:n]
@@ -73,7 +74,7 @@ def time_frames(cam: SyntheticCamera, imgs: list[np.ndarray], label: str) -> Non
 
 
 def main(n: int = 300) -> None:
-    from qpflip.sim.camera import shape_camera_config
+    from qpflip.sim.camera_config import shape_camera_config
 
     time_frames(SyntheticCamera(), frames(n), "wide camera, bent arcs")
     time_frames(SyntheticCamera(shape_camera_config()), shape_control_frames(n),
