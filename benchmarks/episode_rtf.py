@@ -56,21 +56,48 @@ def main(argv: list[str] | None = None) -> int:
         for b in [x for x in args.books.split(",") if x]:
             cycle_times.clear()
             t_ep = time.perf_counter()
-            ep = run_sim_episode(b, robot=robot, kinematics=kin,
-                                 controller_config=ControllerConfig(max_duration=args.duration))
+            ep = run_sim_episode(
+                b, robot=robot, kinematics=kin, controller_config=ControllerConfig(max_duration=args.duration)
+            )
             _ = ep.log.rows  # the per-cycle log rows are built after the run: count them too
             wall = time.perf_counter() - t_ep
             s = ep.summary
             st = TimingStats.from_seconds(np.array(cycle_times))
-            rows.append([ep.book.name, s["outcome"], f"{s['duration_s']:.1f}", f"{wall:.2f}",
-                         f"{s['duration_s'] / wall:.0f}x", f"{st.median_us:.0f}", f"{st.p99_us:.0f}",
-                         f"{st.max_us:.0f}", str(int((np.array(cycle_times) > robot.period).sum()))])
+            rows.append(
+                [
+                    ep.book.name,
+                    s["outcome"],
+                    f"{s['duration_s']:.1f}",
+                    f"{wall:.2f}",
+                    f"{s['duration_s'] / wall:.0f}x",
+                    f"{st.median_us:.0f}",
+                    f"{st.p99_us:.0f}",
+                    f"{st.max_us:.0f}",
+                    str(int((np.array(cycle_times) > robot.period).sum())),
+                ]
+            )
     finally:
         Controller._cycle = original
-    print(f"Whole simulated episodes at {1 / robot.period:.0f} Hz (once per process, not in the rows: "
-          f"model load {startup:.2f} s, elastica tables {tables:.2f} s)\n")
-    print(markdown_table(["book", "outcome", "sim s", "wall s", "real-time factor", "cycle median us",
-                          "cycle p99 us", "cycle max us", "cycles > 8 ms"], rows))
+    print(
+        f"Whole simulated episodes at {1 / robot.period:.0f} Hz (once per process, not in the rows: "
+        f"model load {startup:.2f} s, elastica tables {tables:.2f} s)\n"
+    )
+    print(
+        markdown_table(
+            [
+                "book",
+                "outcome",
+                "sim s",
+                "wall s",
+                "real-time factor",
+                "cycle median us",
+                "cycle p99 us",
+                "cycle max us",
+                "cycles > 8 ms",
+            ],
+            rows,
+        )
+    )
     return 0
 
 

@@ -42,8 +42,10 @@ def main(book_id: int = 1) -> None:
         model.state.curve()
         curve_us.append((time.perf_counter() - t0) * 1e6)
     step, read, modes = np.array(step_us), np.array(read_us), np.array(modes)
-    print(f"{book.name}: {len(poses)} steps of {dt * 1e3:.0f} ms "
-          f"({len(poses) * dt:.1f} s simulated), events {[e[1] for e in ep.events]}")
+    print(
+        f"{book.name}: {len(poses)} steps of {dt * 1e3:.0f} ms "
+        f"({len(poses) * dt:.1f} s simulated), events {[e[1] for e in ep.events]}"
+    )
     row = "{:<22} median {:7.1f} us   p99 {:7.1f} us   max {:8.1f} us"
     print(row.format("PageModel.step", *_stats(step)))
     for mode in ("free", "supported", "lifted"):
@@ -52,8 +54,10 @@ def main(book_id: int = 1) -> None:
     print(row.format("TaxelModel.read", *_stats(read)))
     print(row.format("ContactState.curve", *_stats(np.array(curve_us))))
     budget = step + read
-    print(f"page + taxels per 8 ms cycle: median {np.median(budget):.1f} us -> "
-          f"{8000.0 / np.median(budget):.0f}x real time for the plant alone")
+    print(
+        f"page + taxels per 8 ms cycle: median {np.median(budget):.1f} us -> "
+        f"{8000.0 / np.median(budget):.0f}x real time for the plant alone"
+    )
 
 
 def _stats(x: np.ndarray) -> tuple[float, float, float]:

@@ -122,7 +122,9 @@ def time_pink(config: RobotConfig, inputs) -> np.ndarray | None:
     model.upperPositionLimit = lim.q_max - lim.position_margin
     model.velocityLimit = np.asarray(lim.velocity_max, dtype=float)
     w = np.asarray(config.servo.task_weights)
-    task = FrameTask(config.finger.frame, position_cost=np.sqrt(w[:3]).tolist(), orientation_cost=np.sqrt(w[3:]).tolist())
+    task = FrameTask(
+        config.finger.frame, position_cost=np.sqrt(w[:3]).tolist(), orientation_cost=np.sqrt(w[3:]).tolist()
+    )
     accel = AccelerationLimit(model, np.asarray(lim.acceleration_max, dtype=float))
     limits = [ConfigurationLimit(model), VelocityLimit(model), accel]
     dt = config.period
@@ -137,8 +139,15 @@ def time_pink(config: RobotConfig, inputs) -> np.ndarray | None:
             pose = configuration.get_transform_frame_to_world(config.finger.frame)
             task.set_target(pose * pin.exp6(pin.Motion(r.twist() * dt)))
             accel.set_last_integration(qd_prev, dt)
-            pink.solve_ik(configuration, [task], dt, solver="daqp", damping=config.servo.damping,
-                          limits=limits, safety_break=False)
+            pink.solve_ik(
+                configuration,
+                [task],
+                dt,
+                solver="daqp",
+                damping=config.servo.damping,
+                limits=limits,
+                safety_break=False,
+            )
             out[i] = (time.perf_counter_ns() - t0) * 1e-9
     finally:
         gc.enable()
@@ -171,8 +180,12 @@ def run(steps: int = 10_000, period: float = 0.008, solvers: tuple[str, ...] = N
         stats = TimingStats.from_seconds(pink_t)
         medians["pink"] = stats.median_us
         rows.append(["peer: pink.solve_ik + Configuration.update"] + stats.row())
-    lines = [f"Servo step, {steps} cycles, period {period * 1e3:g} ms, UR5 + finger, {len(inputs)} QPs per solver", "",
-             markdown_table(header, rows), ""]
+    lines = [
+        f"Servo step, {steps} cycles, period {period * 1e3:g} ms, UR5 + finger, {len(inputs)} QPs per solver",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
     step = medians.get("daqp: whole step")
     if step is not None and "floor" in medians:
         lines.append(f"- daqp whole step / bare solve (floor), medians: {step / medians['floor']:.2f}x")

@@ -33,15 +33,15 @@ def frames(n: int, seed: int = 0) -> list[np.ndarray]:
         finger = None
         if i % 3 == 0:
             y, z = edge[len(edge) // 2]
-            finger = np.array([[y - 0.01, z + 0.006], [y + 0.01, z + 0.006],
-                               [y + 0.01, 0.5], [y - 0.01, 0.5]])
+            finger = np.array(
+                [[y - 0.01, z + 0.006], [y + 0.01, z + 0.006], [y + 0.01, 0.5], [y - 0.01, 0.5]]
+            )
         out.append(cam.render(edge, i / 30.0, rng, finger))
     return out
 
 
 def _stats(us: np.ndarray) -> str:
-    return (f"median {np.median(us):7.1f} us   p99 {np.percentile(us, 99):7.1f} us   "
-            f"max {us.max():7.1f} us")
+    return f"median {np.median(us):7.1f} us   p99 {np.percentile(us, 99):7.1f} us   max {us.max():7.1f} us"
 
 
 def shape_control_frames(n: int) -> list[np.ndarray]:
@@ -77,8 +77,11 @@ def main(n: int = 300) -> None:
     from qpflip.sim.camera_config import shape_camera_config
 
     time_frames(SyntheticCamera(), frames(n), "wide camera, bent arcs")
-    time_frames(SyntheticCamera(shape_camera_config()), shape_control_frames(n),
-                "Shape Control camera, Table II row 1 closed loop")
+    time_frames(
+        SyntheticCamera(shape_camera_config()),
+        shape_control_frames(n),
+        "Shape Control camera, Table II row 1 closed loop",
+    )
 
 
 if __name__ == "__main__":

@@ -13,8 +13,14 @@ from qpflip.control.adaptive import AdaptivePressForce, FingerPose, distance, ro
 from qpflip.control.stage_config import StageConfig
 from qpflip.errors import ConfigError, NonFiniteInputError, ShapeError
 
-CFG = StageConfig(p_des_0=1000.0, dp=150.0, ineffective_interval=0.1, slide_threshold=0.01,
-                  p_des_limit=1500.0, p_max=15000.0)
+CFG = StageConfig(
+    p_des_0=1000.0,
+    dp=150.0,
+    ineffective_interval=0.1,
+    slide_threshold=0.01,
+    p_des_limit=1500.0,
+    p_max=15000.0,
+)
 C = CFG.delta_alpha_c
 
 
@@ -33,7 +39,8 @@ def ry(a: float) -> np.ndarray:
 def test_alpha_is_the_body_rotation_about_x(a: float, b: float, base: float) -> None:
     r0 = ry(base) @ rx(0.3)  # any start orientation of F in the world
     assert rotation_about_x(r0 @ rx(b), r0 @ rx(b + a)) == pytest.approx(
-        math.remainder(a, 2 * math.pi), abs=1e-9)
+        math.remainder(a, 2 * math.pi), abs=1e-9
+    )
 
 
 def test_alpha_ignores_rotation_about_other_axes() -> None:

@@ -59,9 +59,12 @@ def test_exact_recovery_from_chord_length_with_gauss_newton(ctrl):
 @pytest.mark.parametrize("ctrl", ARCHES)
 def test_hoschek_lowers_residual_toward_the_orthogonal_fit(ctrl):
     q = bezier_points(ctrl, PARAMS_7)
-    rms = [BezierFitter(BezierFitConfig(reparam="hoschek", reparam_iterations=k,
-                                        reparam_tol=0.0)).fit(q).residual_rms_px
-           for k in (0, 2, 8, 30)]
+    rms = [
+        BezierFitter(BezierFitConfig(reparam="hoschek", reparam_iterations=k, reparam_tol=0.0))
+        .fit(q)
+        .residual_rms_px
+        for k in (0, 2, 8, 30)
+    ]
     assert all(b <= a + 1e-12 for a, b in zip(rms, rms[1:]))
     assert rms[-1] < 0.5 * rms[0]
 
@@ -83,14 +86,17 @@ def test_noise_error_matches_derived_covariance():
     a = fitter.basis(PARAMS_7)
     # anchored: inner = pinv(A_inner) (Q - a_0 Q_0 - a_3 Q_6), a linear map L (2 x 7) per axis
     e = np.eye(7)
-    lin = np.linalg.lstsq(a[:, 1:3], e - np.outer(a[:, 0], e[0]) - np.outer(a[:, 3], e[6]),
-                          rcond=None)[0]
+    lin = np.linalg.lstsq(a[:, 1:3], e - np.outer(a[:, 0], e[0]) - np.outer(a[:, 3], e[6]), rcond=None)[0]
     predicted = sigma * np.sqrt(np.sum(lin * lin, axis=1))  # std of each inner point, per axis
     rng = np.random.default_rng(0)
     clean = fitter.evaluate(ctrl, PARAMS_7)
-    errs = np.array([fitter.fit(clean + rng.normal(0.0, sigma, clean.shape),
-                                params=PARAMS_7).control_points[1:3] - ctrl[1:3]
-                     for _ in range(2000)])
+    errs = np.array(
+        [
+            fitter.fit(clean + rng.normal(0.0, sigma, clean.shape), params=PARAMS_7).control_points[1:3]
+            - ctrl[1:3]
+            for _ in range(2000)
+        ]
+    )
     measured = errs.std(axis=0)  # (2 inner points, 2 axes)
     assert measured == pytest.approx(np.column_stack([predicted, predicted]), rel=0.1)
     assert np.abs(errs).max() < 5.0 * predicted.max()
@@ -104,8 +110,9 @@ def test_noise_bound_on_theta_and_x_c_of_default_fit():
     for ctrl in ARCHES[:2]:
         q = bezier_points(ctrl, np.linspace(0.0, 1.0, 7))
         base = np.array(polygon_features(fitter.fit(q).control_points))
-        feats = np.array([polygon_features(fitter.fit(q + rng.normal(0, 0.3, q.shape))
-                                           .control_points) for _ in range(400)])
+        feats = np.array(
+            [polygon_features(fitter.fit(q + rng.normal(0, 0.3, q.shape)).control_points) for _ in range(400)]
+        )
         assert np.all(feats.std(axis=0) < [1.2, 1.5])
         assert np.all(np.abs(feats.mean(axis=0) - base) < [0.3, 0.3])
 
@@ -128,8 +135,9 @@ def test_basis_is_a_partition_of_unity_and_evaluates_like_bezier_points():
     assert fitter.basis(t).sum(axis=1) == pytest.approx(np.ones(11))
     ctrl = np.arange(10.0).reshape(5, 2) ** 1.5
     assert fitter.evaluate(ctrl, t) == pytest.approx(bezier_points(ctrl, t))
-    assert chord_length_params(np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]])) == \
-        pytest.approx([0.0, 1 / 3, 1.0])
+    assert chord_length_params(np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]])) == pytest.approx(
+        [0.0, 1 / 3, 1.0]
+    )
 
 
 def test_estimator_reports_no_shape_for_bad_markers():
@@ -141,8 +149,15 @@ def test_estimator_reports_no_shape_for_bad_markers():
     good = MarkerDetection(q, np.full(7, 80.0), np.full(7, 0.9), 7, True, "ok", 1.0)
     shape = est.from_markers(good)
     assert shape.ok and shape.control_points.shape == (4, 2)
-    scattered = MarkerDetection(q + [[0, 0], [30, 0], [0, -30], [0, 0], [-30, 0], [0, 30],
-                                     [0, 0]], np.full(7, 80.0), np.full(7, 0.9), 7, True, "ok", 1.0)
+    scattered = MarkerDetection(
+        q + [[0, 0], [30, 0], [0, -30], [0, 0], [-30, 0], [0, 30], [0, 0]],
+        np.full(7, 80.0),
+        np.full(7, 0.9),
+        7,
+        True,
+        "ok",
+        1.0,
+    )
     shape = est.from_markers(scattered)
     assert not shape.ok and "residual" in shape.reason
 
@@ -177,7 +192,7 @@ def test_debug_overlay_draws_on_a_copy():
     out = draw_shape_debug(img, det, feats)
     assert np.array_equal(img, before)
     assert out.shape == img.shape and np.count_nonzero(np.any(out != img, axis=2)) > 500
-    bad = ShapeEstimator().from_markers(det.__class__(det.centroids[:2], det.areas[:2],
-                                                      det.circularities[:2], 2, False, "too few",
-                                                      np.nan))
+    bad = ShapeEstimator().from_markers(
+        det.__class__(det.centroids[:2], det.areas[:2], det.circularities[:2], 2, False, "too few", np.nan)
+    )
     assert draw_shape_debug(img, det, bad).shape == img.shape

@@ -73,8 +73,14 @@ def test_marker_truth_pixels_are_drawn_red(cam):
 def test_finger_occludes_markers_and_truth_reports_it(cam):
     edge = bent_edge(0.22, 81.583, 138.597)
     mid = marker_points(edge, 7)[3]
-    finger = np.array([[mid[0] - 0.01, mid[1] - 0.01], [mid[0] + 0.01, mid[1] - 0.01],
-                       [mid[0] + 0.01, 0.4], [mid[0] - 0.01, 0.4]])
+    finger = np.array(
+        [
+            [mid[0] - 0.01, mid[1] - 0.01],
+            [mid[0] + 0.01, mid[1] - 0.01],
+            [mid[0] + 0.01, 0.4],
+            [mid[0] - 0.01, 0.4],
+        ]
+    )
     truth = cam.marker_truth(edge, finger)
     assert truth.visible[3] == 0.0
     assert truth.visible[[0, 1, 5, 6]] == pytest.approx(1.0)
@@ -128,8 +134,9 @@ def test_table_ii_targets_reached_by_documented_curves(cam, curve, target):
     # the same from rendered, noisy frames through the whole pipeline
     est = ShapeEstimator(VisionConfig(markers=MarkerConfig(spine_end=cam.spine_pixel())))
     rng = np.random.default_rng(7)
-    got = np.array([[f.theta_deg, f.x_c_px]
-                    for f in (est.measure(cam.render(edge, 0.0, rng))[1] for _ in range(5))])
+    got = np.array(
+        [[f.theta_deg, f.x_c_px] for f in (est.measure(cam.render(edge, 0.0, rng))[1] for _ in range(5))]
+    )
     assert np.all(np.abs(got - target) < [2.0, 3.0])  # 3x the measured spread, see docs
 
 

@@ -36,8 +36,21 @@ def test_safety_reports_unknown_solver_as_an_error(capsys):
 def test_bench_runs_as_a_command(tmp_path):
     out = tmp_path / "bench.md"
     result = subprocess.run(
-        [sys.executable, "-m", "qpflip.app.cli", "bench", "--steps", "200", "--solvers", "daqp", "--out", str(out)],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "qpflip.app.cli",
+            "bench",
+            "--steps",
+            "200",
+            "--solvers",
+            "daqp",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert result.returncode == 0, result.stderr
     text = out.read_text()
@@ -64,8 +77,23 @@ def test_sim_writes_log_summary_events_and_figure(tmp_path, capsys):
     summary = json.loads((tmp_path / "book1_summary.json").read_text())
     assert summary["book"] == "book1" and summary["joint_limit_violations"] == 0
     header = (tmp_path / "book1.csv").read_text().splitlines()[0].split(",")
-    for column in ("t", "q0", "qd_cmd5", "stage", "p_s", "p_dif", "t_s", "mu", "p_des", "alpha",
-                   "delta_alpha", "v_t", "solve_us", "binding", "events"):
+    for column in (
+        "t",
+        "q0",
+        "qd_cmd5",
+        "stage",
+        "p_s",
+        "p_dif",
+        "t_s",
+        "mu",
+        "p_des",
+        "alpha",
+        "delta_alpha",
+        "v_t",
+        "solve_us",
+        "binding",
+        "events",
+    ):
         assert column in header
 
 

@@ -26,7 +26,9 @@ def test_bundled_file_loads_with_its_values(ur5_config):
 
 
 def test_repository_robots_folder_points_at_the_bundled_files():
-    assert (Path(__file__).parents[1] / "robots" / "ur5.toml").read_text() == (ROBOTS_DIR / "ur5.toml").read_text()
+    assert (Path(__file__).parents[1] / "robots" / "ur5.toml").read_text() == (
+        ROBOTS_DIR / "ur5.toml"
+    ).read_text()
 
 
 @pytest.mark.parametrize(

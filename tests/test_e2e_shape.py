@@ -42,7 +42,10 @@ def test_table2_target_reached_within_15_s_and_held(row, ur5_config, ur5_robot, 
     t, theta, x_c = shape_series(episode.log)
     assert t.size >= 0.9 * 30.0 * sh["shape_time_s"]  # about every 30 fps frame was used
     # the target is not where Shape Control started: the loops moved the page there
-    assert abs(theta[0] - row.theta_des) > 3 * THETA_TOLERANCE_DEG or abs(x_c[0] - row.x_c_des) > 10 * X_C_TOLERANCE_PX
+    assert (
+        abs(theta[0] - row.theta_des) > 3 * THETA_TOLERANCE_DEG
+        or abs(x_c[0] - row.x_c_des) > 10 * X_C_TOLERANCE_PX
+    )
     assert s["joint_limit_violations"] == 0
     assert s["max_p_s"] <= s["p_max"]
     assert episode.backend.contact.separated  # the page is still held off the block

@@ -23,8 +23,9 @@ def kinematics(ur5_config):
 
 @pytest.mark.parametrize("book", [1, 3, 5], ids=["low", "medium", "high"])
 def test_book_flips_with_adaptive_restarts_within_limits(book, ur5_config, kinematics):
-    episode = run_sim_episode(book, robot=ur5_config, kinematics=kinematics,
-                              controller_config=ControllerConfig(max_duration=200.0))
+    episode = run_sim_episode(
+        book, robot=ur5_config, kinematics=kinematics, controller_config=ControllerConfig(max_duration=200.0)
+    )
     s = episode.summary
     reached = s["stages_reached"]
     assert reached[:3] == ["press", "rub", "return"], reached

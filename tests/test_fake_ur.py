@@ -27,12 +27,16 @@ SCRIPT = "def rtde_control():\n    global reg_offset_int = 0\n    sync()\nend\n"
 
 # -- wire format --------------------------------------------------------------------------
 def test_recipe_round_trip_and_framing() -> None:
-    recipe = rtde.Recipe(3, ("input_int_register_0", "input_double_register_0", "actual_q"),
-                         ("INT32", "DOUBLE", "VECTOR6D"))
+    recipe = rtde.Recipe(
+        3, ("input_int_register_0", "input_double_register_0", "actual_q"), ("INT32", "DOUBLE", "VECTOR6D")
+    )
     payload = recipe.pack([9, 0.5, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)])
     assert payload[0] == 3
-    assert recipe.unpack(payload) == {"input_int_register_0": 9, "input_double_register_0": 0.5,
-                                      "actual_q": (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)}
+    assert recipe.unpack(payload) == {
+        "input_int_register_0": 9,
+        "input_double_register_0": 0.5,
+        "actual_q": (1.0, 2.0, 3.0, 4.0, 5.0, 6.0),
+    }
     stream = rtde.frame(rtde.DATA_PACKAGE, payload) + rtde.frame(rtde.START)
     reader = rtde.FrameReader()
     assert reader.feed(stream[:5]) == []  # incomplete message waits for more bytes
@@ -165,10 +169,16 @@ def test_process_exits_after_its_lifetime() -> None:
 
 def test_process_exits_when_its_parent_dies() -> None:
     parent = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time\nfrom qpflip.testing import FakeUR, FakeURConfig\n"
-         "f = FakeUR(FakeURConfig(max_lifetime=20)).start()\n"
-         "print(f.pid, flush=True)\ntime.sleep(30)\n"],
-        stdout=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\nfrom qpflip.testing import FakeUR, FakeURConfig\n"
+            "f = FakeUR(FakeURConfig(max_lifetime=20)).start()\n"
+            "print(f.pid, flush=True)\ntime.sleep(30)\n",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         pid = int(parent.stdout.readline())  # type: ignore[union-attr]
         parent.kill()

@@ -49,10 +49,16 @@ def test_contracts_hold_on_the_package() -> None:
         ("control/stages.py", "qpflip.sim.books", "control imports from backends only the protocol types"),
         ("vision/markers.py", "qpflip.control.shape", "vision imports nothing from control"),
         ("sim/page.py", "qpflip.backends.ur.status", "sim imports nothing from the hardware clients"),
-        ("backends/sim.py", "qpflip.backends.xela.config", "the simulated backend imports nothing from the hardware"),
+        (
+            "backends/sim.py",
+            "qpflip.backends.xela.config",
+            "the simulated backend imports nothing from the hardware",
+        ),
     ],
 )
-def test_a_forbidden_import_breaks_its_contract(tmp_path: Path, module: str, forbidden: str, contract: str) -> None:
+def test_a_forbidden_import_breaks_its_contract(
+    tmp_path: Path, module: str, forbidden: str, contract: str
+) -> None:
     src = _copy_tree(tmp_path)
     target = src / "qpflip" / module
     target.write_text(target.read_text() + f"\nimport {forbidden}  # noqa: E402, F401\n")

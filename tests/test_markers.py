@@ -86,8 +86,14 @@ def test_partly_hidden_marker_is_dropped_or_nearly_unbiased(cam, detector):
     mid = marker_points(edge, 7)[3]
     seen = []
     for off in np.linspace(-0.003, 0.004, 8):
-        finger = np.array([[mid[0] + off, mid[1] - 0.01], [mid[0] + 0.03, mid[1] - 0.01],
-                           [mid[0] + 0.03, 0.5], [mid[0] + off, 0.5]])
+        finger = np.array(
+            [
+                [mid[0] + off, mid[1] - 0.01],
+                [mid[0] + 0.03, mid[1] - 0.01],
+                [mid[0] + 0.03, 0.5],
+                [mid[0] + off, 0.5],
+            ]
+        )
         truth = cam.marker_truth(edge, finger)
         det = detector.detect(cam.render(edge, 0.0, np.random.default_rng(3), finger))
         idx = [int(np.argmin(np.hypot(*(truth.pixels - c).T))) for c in det.centroids]
@@ -132,8 +138,9 @@ def test_red_wraps_around_hue_zero():
         cv2.circle(img, (20 + 40 * i, 60), 7, bgr, -1)
     both = detect_markers(img, MarkerConfig(expected_count=5))
     assert both.count == 5 and both.ok
-    only_low = detect_markers(img, MarkerConfig(
-        hsv_ranges=(HsvRange((0, 90, 40), (10, 255, 255)),), min_count=1, expected_count=5))
+    only_low = detect_markers(
+        img, MarkerConfig(hsv_ranges=(HsvRange((0, 90, 40), (10, 255, 255)),), min_count=1, expected_count=5)
+    )
     assert only_low.count == 3
 
 

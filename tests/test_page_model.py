@@ -40,8 +40,7 @@ def arc_length(curve: np.ndarray) -> float:
 def test_seven_presets_in_the_physical_ranges() -> None:
     assert sorted(BOOKS) == list(range(1, 8))
     classes = {n: b.stiffness_class for n, b in BOOKS.items()}
-    assert classes == {1: "low", 2: "low", 3: "medium", 4: "medium", 5: "high", 6: "high",
-                       7: "high"}
+    assert classes == {1: "low", 2: "low", 3: "medium", 4: "medium", 5: "high", 6: "high", 7: "high"}
     for n, b in BOOKS.items():
         assert D_RANGE[0] <= b.bending_stiffness <= D_RANGE[1]
         assert b.mu_finger_kinetic > b.mu_paper_static + 0.3  # rubber grips well above paper
@@ -103,6 +102,7 @@ def test_cantilever_tip_load_matches_bisshopp_drucker() -> None:
     # Horizontal cantilever, vertical tip load with alpha = P L^2 / EI = 1 (Bisshopp & Drucker
     # 1945): tip deflection 0.3017 L, horizontal shortening 0.0564 L, tip slope 0.4613 rad.
     t = cantilever_table()
+
     def beta(phi_t: float) -> float:  # direction of the tip force; want -pi/2 (straight down)
         return t.lookup(1.0, phi_t)[2] - phi_t + math.pi / 2
 
@@ -205,7 +205,7 @@ def rub_at(book: Book, p_des: float, travel: float = 0.008):
 def test_below_the_critical_force_the_pad_slides(n: int) -> None:
     book = BOOKS[n]
     loop, rub, th0 = rub_at(book, 0.8 * counts(critical_press_force(book)))
-    late = rub[len(rub) // 4:]
+    late = rub[len(rub) // 4 :]
     mu = np.array([s.mu for s in late])
     assert np.all(np.abs(mu - book.mu_finger_kinetic) < 0.05)  # kinetic rubber friction
     assert max(abs(s.pose.theta - th0) for s in rub) < math.radians(0.5)  # no tilt
@@ -221,8 +221,7 @@ def test_above_the_critical_force_the_page_sticks_buckles_and_the_finger_turns(n
     shear = book.mu_finger_static * last.normal_force / PAD.shear_stiffness  # rubber first
     assert 0.006 - shear - 1e-3 < last.dragged_length <= 0.006  # the page went with the pad
     span = NOMINAL_PRESS_Y - PAD.side / 2
-    assert last.buckle_height == pytest.approx(2 / math.pi * math.sqrt(span * last.dragged_length),
-                                               rel=0.15)
+    assert last.buckle_height == pytest.approx(2 / math.pi * math.sqrt(span * last.dragged_length), rel=0.15)
     assert last.page_angle < 0.0  # the page under the pad descends toward the free edge
     assert abs(rub[-1].pose.theta - th0) > math.radians(2.0)  # effective rubbing
     assert abs(rub[-1].pose.theta - last.page_angle) < math.radians(1.5)  # P_dif loop follows
@@ -319,7 +318,7 @@ def test_up_mu_has_a_local_minimum_while_the_pad_stays_on_the_lifted_page(n: int
     assert max(abs(s.contact.relative_tilt) for s in settled) < math.radians(2.0)  # perpendicular
     mu = np.array([s.contact.mu for s in on])
     i = int(np.argmin(mu))
-    assert 0.5 <= i * dt and i < len(mu) - round(0.5 / dt)  # interior, not at either end
+    assert i * dt >= 0.5 and i < len(mu) - round(0.5 / dt)  # interior, not at either end
     assert mu[i] < mu[0] - 0.05 and mu[i:].max() > mu[i] + 0.03  # falls, then rises
     # what the taxels show (0.1 s moving average) has the same minimum
     k = round(0.1 / dt)

@@ -13,17 +13,25 @@ from qpflip.config import load_robot_config
 from qpflip.testing import FakeUR, FakeURConfig
 from qpflip.testing.fake_xela import FakeXela, FakeXelaConfig
 
-needs_ur_rtde = pytest.mark.skipif(importlib.util.find_spec("rtde_control") is None,
-                                   reason="ur_rtde is not installed (pip install qpflip[hardware])")
+needs_ur_rtde = pytest.mark.skipif(
+    importlib.util.find_spec("rtde_control") is None,
+    reason="ur_rtde is not installed (pip install qpflip[hardware])",
+)
 
 
 @pytest.fixture
 def fakes():
     robot = load_robot_config()
     lim = robot.limits
-    ur = FakeUR(FakeURConfig(version=(3, 15, 7, 106331), q0=tuple(robot.q_nominal.tolist()),
-                             q_min=tuple(lim.q_min.tolist()), q_max=tuple(lim.q_max.tolist()),
-                             max_lifetime=30.0)).start()
+    ur = FakeUR(
+        FakeURConfig(
+            version=(3, 15, 7, 106331),
+            q0=tuple(robot.q_nominal.tolist()),
+            q_min=tuple(lim.q_min.tolist()),
+            q_max=tuple(lim.q_max.tolist()),
+            max_lifetime=30.0,
+        )
+    ).start()
     xela = FakeXela(FakeXelaConfig(max_lifetime=30.0))
     try:
         yield ur, xela
@@ -37,8 +45,20 @@ def fakes():
 def test_dry_run_reads_logs_and_sends_nothing(fakes, tmp_path, capsys):
     ur, xela = fakes
     q0 = np.array(ur.state()["q"])
-    rc = main(["run", "--robot", "127.0.0.1", "--xela", xela.url, "--dry-run", "--duration", "1.0",
-               "--out", str(tmp_path)])
+    rc = main(
+        [
+            "run",
+            "--robot",
+            "127.0.0.1",
+            "--xela",
+            xela.url,
+            "--dry-run",
+            "--duration",
+            "1.0",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     captured = capsys.readouterr()
     out = captured.out
     assert rc == 0, out + captured.err

@@ -29,17 +29,20 @@ def test_fresh_inputs_pass():
         assert guard.check(k * 0.008, obs(k * 0.008), 100.0, np.zeros(3)) is None
 
 
-@pytest.mark.parametrize("case, reason", [
-    ("nan_q", "joint state is not finite"),
-    ("frozen", "frozen stream"),
-    ("backwards", "went backwards"),
-    ("no_tactile", "no tactile frame"),
-    ("stale_tactile", "tactile frame is stale"),
-    ("force", "press force above the ceiling"),
-    ("workspace", "outside the workspace"),
-    ("camera", "no camera frame during shape control"),
-    ("stale_camera", "camera frame is stale"),
-])
+@pytest.mark.parametrize(
+    "case, reason",
+    [
+        ("nan_q", "joint state is not finite"),
+        ("frozen", "frozen stream"),
+        ("backwards", "went backwards"),
+        ("no_tactile", "no tactile frame"),
+        ("stale_tactile", "tactile frame is stale"),
+        ("force", "press force above the ceiling"),
+        ("workspace", "outside the workspace"),
+        ("camera", "no camera frame during shape control"),
+        ("stale_camera", "camera frame is stale"),
+    ],
+)
 def test_each_problem_trips_with_its_reason(case, reason):
     guard = SafetyGuard(SafetyConfig(), 0.008)
     guard.check(0.0, obs(0.0), 0.0, np.zeros(3))

@@ -43,8 +43,10 @@ def test_unconstrained_solution_is_weighted_damped_least_squares(loose_config, u
         assert np.max(np.abs(qd - expected)) <= tol * max(1.0, np.max(np.abs(expected)))
 
 
-@pytest.mark.parametrize("row, refs", [(1, TaskReferences(v_t=0.01)), (2, TaskReferences(v_v=0.01)),
-                                       (3, TaskReferences(omega_x=0.1))])
+@pytest.mark.parametrize(
+    "row, refs",
+    [(1, TaskReferences(v_t=0.01)), (2, TaskReferences(v_v=0.01)), (3, TaskReferences(omega_x=0.1))],
+)
 def test_each_task_row_is_tracked_alone(ur5_config, ur5_robot, row, refs):
     servo = QPServo(ur5_config, robot=ur5_robot)
     q, qd = ur5_config.q_nominal.copy(), np.zeros(6)

@@ -45,9 +45,18 @@ FLAT = ([0.0, 1 * MM, 2 * MM, 1.0], [0.0, 0.0, 0.3, 0.3])
 # Tilt loop rate kp * C_TILT = 57 /s, so the finger follows the page with a lag of ~17 ms.
 TILT = PIDGains(kp=1e-3, out_min=-2.0, out_max=2.0, reverse=True)
 CFG = StageConfig(
-    p_des_0=1000.0, dp=150.0, ineffective_interval=0.1, slide_threshold=1.45 * MM,
-    v_t_rub=0.005, v_t_up=0.005, press_settle_time=0.1, shape_duration=0.2,
-    press_timeout=2.0, rub_timeout=2.0, up_timeout=3.0, tilt_gains=TILT,
+    p_des_0=1000.0,
+    dp=150.0,
+    ineffective_interval=0.1,
+    slide_threshold=1.45 * MM,
+    v_t_rub=0.005,
+    v_t_up=0.005,
+    press_settle_time=0.1,
+    shape_duration=0.2,
+    press_timeout=2.0,
+    rub_timeout=2.0,
+    up_timeout=3.0,
+    tilt_gains=TILT,
     return_to_start=False,  # the paper's literal restart (Return has its own test below)
     up_zero_arm_time=1.0,  # these profiles hold mu = 0 for 0.2 s after separation, then rise
     # a press loop that stays unsaturated on this scripted plant (the default is tuned for the sim)
@@ -115,8 +124,9 @@ class Rig:
         self.p_s = out.p_des
 
 
-def run(rig: Rig, machine: StageMachine | None = None, t_end: float = 20.0,
-        shape: object | None = None) -> tuple[StageMachine, list[StageOutput]]:
+def run(
+    rig: Rig, machine: StageMachine | None = None, t_end: float = 20.0, shape: object | None = None
+) -> tuple[StageMachine, list[StageOutput]]:
     m = machine or StageMachine(CFG)
     outs = []
     for k in range(round(t_end / DT)):
@@ -158,15 +168,16 @@ def test_adaptive_run_finds_smallest_grid_force_and_restarts_as_counter_implies(
     assert outs[-1].p_des_1 == cfg.p_des_0 + n * cfg.dp
     assert outs[-1].p_des_3 == cfg.k_up * outs[-1].p_des_1
     assert outs[-1].trial == trials
-    expected = ([(Stage.PRESS, Stage.RUB)] + [(Stage.RUB, Stage.PRESS), (Stage.PRESS, Stage.RUB)]
-                * (trials - 1) + [(Stage.RUB, Stage.UP), (Stage.UP, Stage.SHAPE),
-                                  (Stage.SHAPE, Stage.DONE)])
+    expected = (
+        [(Stage.PRESS, Stage.RUB)]
+        + [(Stage.RUB, Stage.PRESS), (Stage.PRESS, Stage.RUB)] * (trials - 1)
+        + [(Stage.RUB, Stage.UP), (Stage.UP, Stage.SHAPE), (Stage.SHAPE, Stage.DONE)]
+    )
     assert transitions(m) == expected
     assert sum(e.kind is EventKind.RAISE for e in m.events) == n
     assert sum(e.kind is EventKind.EFFECTIVE for e in m.events) == 1
     restarts = [e for e in m.events if e.to_stage is Stage.PRESS and e.kind is EventKind.TRANSITION]
-    assert [e.values["p_des"] for e in restarts] == [cfg.p_des_0 + r * i * cfg.dp
-                                                     for i in range(1, trials)]
+    assert [e.values["p_des"] for e in restarts] == [cfg.p_des_0 + r * i * cfg.dp for i in range(1, trials)]
     assert all(e.values["slide"] >= cfg.slide_threshold for e in restarts)
 
 
@@ -178,8 +189,9 @@ def test_stage_references_follow_the_paper() -> None:
     assert all(o.refs.v_t == CFG.v_t_up for o in by_stage[Stage.UP])
     assert all(o.refs.v_t == 0.0 and o.p_des == outs[-1].p_des_3 for o in by_stage[Stage.SHAPE])
     approach = [o for o in outs if o.t < 0.05]
-    assert approach and all(o.refs.v_v == CFG.v_approach and o.stage is Stage.PRESS
-                            for o in approach)  # no contact yet: approach, no fault
+    assert approach and all(
+        o.refs.v_v == CFG.v_approach and o.stage is Stage.PRESS for o in approach
+    )  # no contact yet: approach, no fault
     first_up = next(o for o in outs if o.stage is Stage.UP)
     assert first_up.p_des == 0.5 * first_up.p_des_1
     row = outs[-1].row()
@@ -201,8 +213,11 @@ def test_tilt_loop_turns_the_finger_with_the_page() -> None:
 def test_alpha_from_trial_start_delta_alpha_from_stage_start() -> None:
     tilt = math.radians(0.5)  # a constant imbalance the tilt loop removes by turning the finger
     m, outs = run(Rig(x_crit=1500.0, bias=C_TILT * tilt))
-    k = next(i for i, o in enumerate(outs) if any(e.to_stage is Stage.PRESS for e in o.events
-                                                   if e.kind is EventKind.TRANSITION))
+    k = next(
+        i
+        for i, o in enumerate(outs)
+        if any(e.to_stage is Stage.PRESS for e in o.events if e.kind is EventKind.TRANSITION)
+    )
     trial_1, after = outs[:k], outs[k:]  # outs[k]: the restart, reported against trial 2
     assert trial_1[-1].alpha == pytest.approx(tilt, abs=1e-4)
     assert all(abs(o.delta_alpha) < 1e-4 for o in trial_1 if o.stage is Stage.RUB)
@@ -294,9 +309,11 @@ def test_shape_hook_drives_p_des_and_v_t_then_done() -> None:
 
 def record(p_s: list[float]) -> Tamper:
     """A tamper that changes nothing and keeps every cycle's P_s."""
+
     def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
         p_s.append(f.p_s)
         return f
+
     return tamper
 
 
@@ -316,8 +333,7 @@ def test_shape_p_des_never_leads_the_measured_force_by_more_than_the_lead() -> N
 
 def test_shape_starts_from_the_force_the_page_carries() -> None:
     p_s: list[float] = []
-    m, outs = run(Rig(x_crit=1000.0, tamper=record(p_s)), StageMachine(CFG, FakeShape()),
-                  shape="frame")
+    m, outs = run(Rig(x_crit=1000.0, tamper=record(p_s)), StageMachine(CFG, FakeShape()), shape="frame")
     enter = next(i for i, o in enumerate(outs) if o.stage is Stage.SHAPE)
     p_3 = outs[enter].p_des_3
     ps_up = [ps for o, ps in zip(outs[:enter], p_s) if o.stage is Stage.UP]
@@ -349,6 +365,7 @@ def lose_contact_in(stage: Stage, after: float) -> Tamper:
             state.setdefault("lost", t)
             return TactileFeatures.from_sums(t, 0.0, 0.0, 0.0, THRESHOLD)
         return f
+
     tamper.state = state  # type: ignore[attr-defined]
     return tamper
 
@@ -358,6 +375,7 @@ def overload_in(stage: Stage) -> Tamper:
         if rig.last is not None and rig.last.stage is stage:
             return TactileFeatures.from_sums(t, 8000.0, 8000.0, 0.0, THRESHOLD)
         return f
+
     return tamper
 
 
@@ -397,8 +415,10 @@ def test_press_times_out_when_the_page_is_never_reached() -> None:
 
 def test_rub_times_out_when_mu_never_reaches_zero() -> None:
     never_separates = replace(CFG, rub_timeout=0.5)
-    rig = Rig(x_crit=1000.0, tamper=lambda t, r, f: TactileFeatures.from_sums(
-        t, f.p_l, f.p_r, MU_SLIDE * f.p_s, THRESHOLD))
+    rig = Rig(
+        x_crit=1000.0,
+        tamper=lambda t, r, f: TactileFeatures.from_sums(t, f.p_l, f.p_r, MU_SLIDE * f.p_s, THRESHOLD),
+    )
     m, outs = run(rig, StageMachine(never_separates))
     assert_stopped(m, outs, Stage.RUB, "rub stage timeout")
     assert m.adaptive.effective
@@ -441,8 +461,9 @@ def test_reset_starts_a_new_episode() -> None:
     m, _ = run(Rig(x_crit=1400.0))
     m.reset()
     assert m.stage is Stage.PRESS and m.events == [] and m.adaptive.trials == 0
-    out = m.update(0.0, TactileFeatures.from_sums(0.0, 0.0, 0.0, 0.0, THRESHOLD),
-                   FingerPose(np.zeros(3), np.eye(3)))
+    out = m.update(
+        0.0, TactileFeatures.from_sums(0.0, 0.0, 0.0, 0.0, THRESHOLD), FingerPose(np.zeros(3), np.eye(3))
+    )
     assert out.events[0].kind is EventKind.START and out.p_des == CFG.p_des_0
 
 

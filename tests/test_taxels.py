@@ -21,8 +21,7 @@ PAD = PadGeometry()
 class Contact:
     """The four fields of a ContactState the taxel model reads (plus ``contact``)."""
 
-    def __init__(self, n: float = 0.0, t: float = 0.0, tilt: float = 0.0,
-                 pen: float | None = None) -> None:
+    def __init__(self, n: float = 0.0, t: float = 0.0, tilt: float = 0.0, pen: float | None = None) -> None:
         self.normal_force, self.tangential_force, self.relative_tilt = n, t, tilt
         self.contact = n > 0.0
         s = math.sin(tilt)
@@ -30,14 +29,15 @@ class Contact:
 
 
 def quiet(**kw) -> TaxelModel:
-    return TaxelModel(PAD, TaxelConfig(noise_sigma=0.0, offset_sigma=0.0, **kw),
-                      np.random.default_rng(0))
+    return TaxelModel(PAD, TaxelConfig(noise_sigma=0.0, offset_sigma=0.0, **kw), np.random.default_rng(0))
 
 
 def features(model: TaxelModel, contact: Contact):
     """The project's own eq. (2) features of one fresh frame (tare = the model's offsets)."""
-    proc = TactileProcessor(Baseline(model.offsets, np.zeros((16, 3)), 1),
-                            TactileConfig(contact_threshold=1.0, clamp_negative_normal=False))
+    proc = TactileProcessor(
+        Baseline(model.offsets, np.zeros((16, 3)), 1),
+        TactileConfig(contact_threshold=1.0, clamp_negative_normal=False),
+    )
     return proc.features(TactileFrame(0.0, model.sample(contact)))
 
 
@@ -143,8 +143,9 @@ def test_block_noise_equals_per_sample_draws_across_blocks_and_reset():
     model = TaxelModel(PadGeometry(), cfg, np.random.default_rng(11))
     ref = np.random.default_rng(11)
     offsets = cfg.rest + ref.normal(0.0, cfg.offset_sigma, (16, 3))
-    free = SimpleNamespace(contact=False, normal_force=0.0, tangential_force=0.0,
-                           penetration=0.0, relative_tilt=0.0)
+    free = SimpleNamespace(
+        contact=False, normal_force=0.0, tangential_force=0.0, penetration=0.0, relative_tilt=0.0
+    )
     for k in range(NOISE_BLOCK + 40):  # crosses a block boundary
         if k == 100:
             model.reset()  # the stream goes on: reset forgets the held frame, not the noise
@@ -160,8 +161,13 @@ def test_sample_is_offsets_plus_gain_forces_plus_noise_clipped_including_saturat
     rng = np.random.default_rng(2)
     for k in range(600):
         n = [0.0, 0.4, 40.0, 80.0][k % 4] * rng.uniform(0.5, 1.0)  # 40-80 N saturates 16 bits
-        contact = SimpleNamespace(contact=n > 0.0, normal_force=n, tangential_force=rng.uniform(-1.0, 1.0) * n,
-                                  penetration=rng.uniform(0.0, 5e-4), relative_tilt=rng.uniform(-0.3, 0.3))
+        contact = SimpleNamespace(
+            contact=n > 0.0,
+            normal_force=n,
+            tangential_force=rng.uniform(-1.0, 1.0) * n,
+            penetration=rng.uniform(0.0, 5e-4),
+            relative_tilt=rng.uniform(-0.3, 0.3),
+        )
         forces = model.forces(n, contact.tangential_force, contact.penetration, contact.relative_tilt)
         raw = offsets + cfg.counts_per_newton * forces
         expected = np.clip(np.rint(raw + ref.normal(0.0, cfg.noise_sigma, (16, 3))), 0, 65535)

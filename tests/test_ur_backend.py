@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import socket
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -41,8 +41,12 @@ HOST = "127.0.0.1"
 Policy = Callable[[Observation], np.ndarray]
 
 
-def p_controller(target: np.ndarray, gain: float = 3.0, qd_max: float = 0.5,
-                 at_cycle: dict[int, Callable[[], None]] | None = None) -> Policy:
+def p_controller(
+    target: np.ndarray,
+    gain: float = 3.0,
+    qd_max: float = 0.5,
+    at_cycle: dict[int, Callable[[], None]] | None = None,
+) -> Policy:
     """Joint-space P controller; ``at_cycle`` runs a side effect (fault injection) at cycle k."""
     count = [0]
 
@@ -71,8 +75,9 @@ def _index(messages: list[str], prefix: str) -> int:
 
 # -- closed loop ----------------------------------------------------------------------------
 @pytest.mark.parametrize("version, period", [(CB3, 0.008), (E_SERIES, 0.002)])
-def test_p_controller_tracks_a_joint_target(fake: Callable[..., FakeUR], version: tuple,
-                                            period: float) -> None:
+def test_p_controller_tracks_a_joint_target(
+    fake: Callable[..., FakeUR], version: tuple, period: float
+) -> None:
     controller = fake(version=version)
     target = Q0 + STEP
     with URBackend(URConfig(host=HOST)) as backend:
@@ -89,13 +94,18 @@ def test_p_controller_tracks_a_joint_target(fake: Callable[..., FakeUR], version
     assert lag < 0.05
     assert controller.state()["q"] == pytest.approx(list(rec["q"][-1]), abs=1e-3)
     kinds = controller.event_kinds()
-    assert kinds.index("set_watchdog") < kinds.index("speedj_started") < kinds.index(
-        "speed_stop") < kinds.index("stop_script")
+    assert (
+        kinds.index("set_watchdog")
+        < kinds.index("speedj_started")
+        < kinds.index("speed_stop")
+        < kinds.index("stop_script")
+    )
 
 
 @pytest.mark.parametrize("version, period", [(CB3, 0.008), (E_SERIES, 0.002)])
-def test_each_cycle_reads_a_new_data_package(fake: Callable[..., FakeUR], version: tuple,
-                                             period: float) -> None:
+def test_each_cycle_reads_a_new_data_package(
+    fake: Callable[..., FakeUR], version: tuple, period: float
+) -> None:
     """1 s of cycles: no package is read twice (a PC-timed loop repeated 5-15 % of them)."""
     fake(version=version)
     with URBackend(URConfig(host=HOST)) as backend:
@@ -128,24 +138,32 @@ def test_servoj_mode_clamps_targets_to_the_joint_box(fake: Callable[..., FakeUR]
 
 
 # -- faults -----------------------------------------------------------------------------------
-def _run_until_fault(controller: FakeUR, inject: Callable[[], None], config: URConfig | None = None,
-                     target: np.ndarray = Q0 + STEP):
+def _run_until_fault(
+    controller: FakeUR,
+    inject: Callable[[], None],
+    config: URConfig | None = None,
+    target: np.ndarray = Q0 + STEP,
+):
     with URBackend(config or URConfig(host=HOST)) as backend:
         result = run_loop(backend, p_controller(target, at_cycle={40: inject}), duration=3.0)
     assert result.fault is not None and result.cycles < round(3.0 / backend.period)
     return result
 
 
-def test_injected_protective_stop_stops_cleanly(fake: Callable[..., FakeUR],
-                                                caplog: pytest.LogCaptureFixture) -> None:
+def test_injected_protective_stop_stops_cleanly(
+    fake: Callable[..., FakeUR], caplog: pytest.LogCaptureFixture
+) -> None:
     caplog.set_level(logging.INFO)
     controller = fake(version=CB3)
     result = _run_until_fault(controller, lambda: controller.protective_stop("test"))
     assert isinstance(result.fault, ProtectiveStopError)
     assert "protective stop" in result.fault.reason
     messages = _messages(caplog)
-    assert _index(messages, "fault: protective stop") < _index(messages, "speedStop(") < _index(
-        messages, "stopScript() done")
+    assert (
+        _index(messages, "fault: protective stop")
+        < _index(messages, "speedStop(")
+        < _index(messages, "stopScript() done")
+    )
     assert controller.state()["qd"] == [0.0] * 6
 
 
@@ -157,11 +175,13 @@ def test_joint_limit_violation_is_a_protective_stop(fake: Callable[..., FakeUR])
     assert "joint 0 position limit" in controller.wait_for_event("protective_stop")["detail"]
 
 
-def test_dropped_connection_is_left_to_the_watchdog(fake: Callable[..., FakeUR],
-                                                   caplog: pytest.LogCaptureFixture) -> None:
+def test_dropped_connection_is_left_to_the_watchdog(
+    fake: Callable[..., FakeUR], caplog: pytest.LogCaptureFixture
+) -> None:
     caplog.set_level(logging.INFO)
     controller = fake(version=CB3)
     with URBackend(URConfig(host=HOST)) as backend:
+
         def drop() -> None:
             # The drop lands between read() and command(). ur_rtde sees it on its receive thread
             # within a few ms; a command written before it has can crash ur-rtde 1.6.5 (SIGSEGV,
@@ -207,9 +227,8 @@ def test_ctrl_c_stops_then_propagates(fake: Callable[..., FakeUR]) -> None:
     def interrupt() -> None:
         raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
-        with URBackend(URConfig(host=HOST)) as backend:
-            run_loop(backend, p_controller(Q0 + STEP, at_cycle={40: interrupt}), duration=3.0)
+    with pytest.raises(KeyboardInterrupt), URBackend(URConfig(host=HOST)) as backend:
+        run_loop(backend, p_controller(Q0 + STEP, at_cycle={40: interrupt}), duration=3.0)
     kinds = controller.event_kinds()
     assert kinds.index("speedj_started") < kinds.index("speed_stop") < kinds.index("stop_script")
     assert controller.state()["runtime_state"] == "STOPPED"
@@ -236,8 +255,9 @@ def test_unsafe_command_is_refused_and_stops(fake: Callable[..., FakeUR]) -> Non
 
 
 # -- dry run and injected sensors -------------------------------------------------------------
-def test_dry_run_reads_and_sends_nothing(fake: Callable[..., FakeUR],
-                                         caplog: pytest.LogCaptureFixture) -> None:
+def test_dry_run_reads_and_sends_nothing(
+    fake: Callable[..., FakeUR], caplog: pytest.LogCaptureFixture
+) -> None:
     caplog.set_level(logging.INFO)
     controller = fake(version=E_SERIES)
     frame = TactileFrame(t=1.0, raw=np.zeros((16, 3)))
@@ -283,9 +303,8 @@ def test_unreachable_host_times_out() -> None:
 
 
 def test_silent_server_is_not_a_controller() -> None:
-    with _listener(1):
-        with pytest.raises(URConnectionError, match="did not answer within 0.3 s"):
-            URBackend(URConfig(host=HOST, connect_timeout=0.3))
+    with _listener(1), pytest.raises(URConnectionError, match="did not answer within 0.3 s"):
+        URBackend(URConfig(host=HOST, connect_timeout=0.3))
 
 
 @pytest.mark.parametrize("version", [(3, 2, 0, 0), (10, 7, 0, 0)])
@@ -305,8 +324,15 @@ def test_local_control_is_refused(fake: Callable[..., FakeUR]) -> None:
 
 # -- pure parts -------------------------------------------------------------------------------
 def _status(**kw: int) -> URStatus:
-    base = dict(t=0.0, robot_mode=7, safety_mode=1, runtime_state=2, safety_status_bits=1,
-                speed_scaling=1.0, target_speed_fraction=1.0)
+    base = dict(
+        t=0.0,
+        robot_mode=7,
+        safety_mode=1,
+        runtime_state=2,
+        safety_status_bits=1,
+        speed_scaling=1.0,
+        target_speed_fraction=1.0,
+    )
     return URStatus(**{**base, **kw})  # type: ignore[arg-type]
 
 

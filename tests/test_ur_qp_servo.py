@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import collections
 import importlib.util
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -34,8 +34,10 @@ from qpflip.testing import FakeUR, FakeURConfig
 CB3, E_SERIES = (3, 15, 7, 106331), (5, 11, 1, 108318)
 VERSIONS = [pytest.param(CB3, 0.008, id="CB3-125Hz"), pytest.param(E_SERIES, 0.002, id="e-Series-500Hz")]
 HOST = "127.0.0.1"
-needs_ur_rtde = pytest.mark.skipif(importlib.util.find_spec("rtde_control") is None,
-                                   reason="ur_rtde is not installed (pip install qpflip[hardware])")
+needs_ur_rtde = pytest.mark.skipif(
+    importlib.util.find_spec("rtde_control") is None,
+    reason="ur_rtde is not installed (pip install qpflip[hardware])",
+)
 DURATION = 3.0  # s of controller time per run (4 runs, about 4 s each with connect and close)
 
 # Tracking schedule (realistic rubbing magnitudes), two constant phases so the sign flips too.
@@ -62,9 +64,14 @@ def fake(fake_ur) -> Callable[..., FakeUR]:
 def fake_config_for(robot: RobotConfig, version: tuple[int, ...]) -> FakeURConfig:
     """The fake at the nominal posture, enforcing the robot file's hard joint limits and top speed."""
     lim = robot.limits
-    return FakeURConfig(version=version, q0=tuple(robot.q_nominal.tolist()),  # type: ignore[arg-type]
-                        q_min=tuple(lim.q_min.tolist()), q_max=tuple(lim.q_max.tolist()),
-                        qd_max=float(lim.velocity_max.max()), max_lifetime=30.0)
+    return FakeURConfig(
+        version=version,
+        q0=tuple(robot.q_nominal.tolist()),  # type: ignore[arg-type]
+        q_min=tuple(lim.q_min.tolist()),
+        q_max=tuple(lim.q_max.tolist()),
+        qd_max=float(lim.velocity_max.max()),
+        max_lifetime=30.0,
+    )
 
 
 @dataclass
@@ -87,14 +94,16 @@ class ServoRun:
         return self.result.arrays()["q"]
 
 
-def run_servo(robot_config: RobotConfig, robot: FingerRobot,
-              schedule: Callable[[float], TaskReferences]) -> ServoRun:
+def run_servo(
+    robot_config: RobotConfig, robot: FingerRobot, schedule: Callable[[float], TaskReferences]
+) -> ServoRun:
     """Connect, servo for DURATION s through ``run_loop``, check every command, stop, close."""
     with URBackend(ur_config_from_robot(robot_config, HOST)) as backend:
         config = robot_config.with_period(backend.period)
         servo = QPServo(config, robot=robot)
-        run = ServoRun(config, LoopResult(), dict.fromkeys(("velocity", "acceleration", "position",
-                                                            "recovery"), 0))
+        run = ServoRun(
+            config, LoopResult(), dict.fromkeys(("velocity", "acceleration", "position", "recovery"), 0)
+        )
         qd_prev = np.zeros(6)  # the fake starts at rest
         t0: float | None = None
 
@@ -133,8 +142,7 @@ def assert_safe_run(run: ServoRun, controller: FakeUR, period: float) -> None:
     assert kinds.index("speedj_started") < kinds.index("speed_stop") < kinds.index("stop_script")
 
 
-def realised_twist(robot: FingerRobot, t: np.ndarray, q: np.ndarray, start: float,
-                   end: float) -> np.ndarray:
+def realised_twist(robot: FingerRobot, t: np.ndarray, q: np.ndarray, start: float, end: float) -> np.ndarray:
     """Mean body twist of F (in F, [v; w]) between the streamed samples nearest start and end."""
     a, b = np.searchsorted(t, [start, end])
     b = min(b, len(t) - 1)
@@ -149,8 +157,7 @@ def tracking_schedule(t: float) -> TaskReferences:
 # -- closed loop on the real client ----------------------------------------------------------
 @needs_ur_rtde
 @pytest.mark.parametrize("version, period", VERSIONS)
-def test_qp_servo_tracks_a_finger_twist_on_the_fake_ur(fake, ur5_config, ur5_robot, version,
-                                                       period) -> None:
+def test_qp_servo_tracks_a_finger_twist_on_the_fake_ur(fake, ur5_config, ur5_robot, version, period) -> None:
     controller = fake(fake_config_for(ur5_config, version))
     run = run_servo(ur5_config, ur5_robot, tracking_schedule)
     assert_safe_run(run, controller, period)
@@ -173,8 +180,9 @@ def test_qp_servo_tracks_a_finger_twist_on_the_fake_ur(fake, ur5_config, ur5_rob
 
 @needs_ur_rtde
 @pytest.mark.parametrize("version, period", VERSIONS)
-def test_qp_servo_holds_a_joint_at_its_limit_on_the_fake_ur(fake, ur5_config, ur5_robot, version,
-                                                            period) -> None:
+def test_qp_servo_holds_a_joint_at_its_limit_on_the_fake_ur(
+    fake, ur5_config, ur5_robot, version, period
+) -> None:
     controller = fake(fake_config_for(ur5_config, version))
     run = run_servo(ur5_config, ur5_robot, lambda t: LIMIT_DRIVE)
     assert_safe_run(run, controller, period)

@@ -55,6 +55,7 @@ def _pressed(k: int) -> Callable[[float], np.ndarray]:
         counts = np.full((16, 3), REST_COUNT)
         counts[k] += (150.0, -250.0, 4000.0)
         return counts
+
     return values
 
 
@@ -62,8 +63,9 @@ def _pressed(k: int) -> Callable[[float], np.ndarray]:
 def no_thread_left() -> Iterator[None]:
     before = set(threading.enumerate())
     yield
-    assert _until(lambda: not set(threading.enumerate()) - before, 2.0), \
+    assert _until(lambda: not set(threading.enumerate()) - before, 2.0), (
         f"threads left behind: {set(threading.enumerate()) - before}"
+    )
 
 
 @pytest.fixture
@@ -92,8 +94,9 @@ def _documented(entry: dict) -> str:
 
 def test_parse_a_documented_message() -> None:
     data = ",".join(f"{v:04X}" for k in range(16) for v in (0x100 + k, 0x8000 + k, 0xF000 + k))
-    reading = parse_message(_documented({"data": data, "sensor": "1", "taxels": 16,
-                                         "model": "uSPa44", "calibrated": None}), "1")
+    reading = parse_message(
+        _documented({"data": data, "sensor": "1", "taxels": 16, "model": "uSPa44", "calibrated": None}), "1"
+    )
     assert reading is not None
     assert (reading.seq, reading.server_time, reading.model) == (786, 1619157045.6195483, "uSPa44")
     assert reading.counts.shape == (16, 3)
@@ -106,20 +109,23 @@ def test_parse_a_documented_message() -> None:
 HEX48 = ",".join(["8000"] * 48)
 
 
-@pytest.mark.parametrize("payload, error", [
-    (b"\xff\xfe", BadJSONError),
-    ('{"message": 1, "1": {"data": "80', BadJSONError),
-    ("[1, 2, 3]", BadJSONError),
-    (_documented({"data": HEX48, "taxels": 16}).replace('"1":', '"2":'), MissingSensorError),
-    (_documented({"data": ",".join(["8000"] * 72), "taxels": 24}), TaxelCountError),
-    (_documented({"data": ",".join(["8000"] * 45), "taxels": 16}), TaxelCountError),
-    (_documented({"data": HEX48[:-4] + "XYZ!", "taxels": 16}), BadValueError),
-    (_documented({"data": HEX48[:-4] + "10000", "taxels": 16}), BadValueError),
-    (_documented({"data": HEX48[:-4] + "-001", "taxels": 16}), BadValueError),
-    (_documented({"data": HEX48.replace("8000", "", 1), "taxels": 16}), BadValueError),
-    (_documented({"integer": [32768.5] * 48}), BadValueError),
-    (_documented({"taxels": 16, "calibrated": [0.0] * 48}), BadValueError),
-])
+@pytest.mark.parametrize(
+    "payload, error",
+    [
+        (b"\xff\xfe", BadJSONError),
+        ('{"message": 1, "1": {"data": "80', BadJSONError),
+        ("[1, 2, 3]", BadJSONError),
+        (_documented({"data": HEX48, "taxels": 16}).replace('"1":', '"2":'), MissingSensorError),
+        (_documented({"data": ",".join(["8000"] * 72), "taxels": 24}), TaxelCountError),
+        (_documented({"data": ",".join(["8000"] * 45), "taxels": 16}), TaxelCountError),
+        (_documented({"data": HEX48[:-4] + "XYZ!", "taxels": 16}), BadValueError),
+        (_documented({"data": HEX48[:-4] + "10000", "taxels": 16}), BadValueError),
+        (_documented({"data": HEX48[:-4] + "-001", "taxels": 16}), BadValueError),
+        (_documented({"data": HEX48.replace("8000", "", 1), "taxels": 16}), BadValueError),
+        (_documented({"integer": [32768.5] * 48}), BadValueError),
+        (_documented({"taxels": 16, "calibrated": [0.0] * 48}), BadValueError),
+    ],
+)
 def test_parse_rejects_malformed_messages(payload: str | bytes, error: type) -> None:
     with pytest.raises(error) as info:
         parse_message(payload, "1")
@@ -258,8 +264,9 @@ def test_no_frame_for_the_sensor_is_reported(fake: FakeXela) -> None:
     assert "sensor" in str(info.value) and fake.connections == 1
 
 
-@pytest.mark.parametrize("url, timeout", [("http://127.0.0.1:5000", 1.0), ("ws://", 1.0),
-                                          ("ws://127.0.0.1:5000", 0.0)])
+@pytest.mark.parametrize(
+    "url, timeout", [("http://127.0.0.1:5000", 1.0), ("ws://", 1.0), ("ws://127.0.0.1:5000", 0.0)]
+)
 def test_bad_arguments_are_config_errors(url: str, timeout: float) -> None:
     with pytest.raises(ConfigError):
         XelaClient(url, timeout=timeout)

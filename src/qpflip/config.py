@@ -80,12 +80,12 @@ class RobotConfig:
     servo: ServoConfig
     source: Path | None = None
 
-    def with_period(self, period: float) -> "RobotConfig":
+    def with_period(self, period: float) -> RobotConfig:
         """A copy with another control period (e.g. 0.002 s for an e-Series controller)."""
         _check_positive("control.period", period)
         return _replace(self, period=float(period))
 
-    def with_solver(self, solver: str) -> "RobotConfig":
+    def with_solver(self, solver: str) -> RobotConfig:
         """A copy whose servo uses another QP solver."""
         return _replace(self, servo=_replace(self.servo, solver=solver))
 
@@ -190,7 +190,9 @@ def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> Robot
     s = doc.get("servo", {})
     servo = ServoConfig(
         solver=str(s.get("solver", "daqp")),
-        task_weights=_vector(s, "task_weights", "servo") if "task_weights" in s else ServoConfig().task_weights,
+        task_weights=_vector(s, "task_weights", "servo")
+        if "task_weights" in s
+        else ServoConfig().task_weights,
         damping=_number(s, "damping", "servo", 1e-4),
         posture_weight=_number(s, "posture_weight", "servo", 1e-5),
         posture_gain=_number(s, "posture_gain", "servo", 1.0),
@@ -200,8 +202,16 @@ def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> Robot
     if servo.damping + servo.posture_weight <= 0:
         raise ConfigError("[servo] damping + posture_weight must be > 0 so that the QP is strictly convex")
     return RobotConfig(
-        name=robot["name"], urdf=robot["urdf"], tool_frame=robot["tool_frame"], finger=finger,
-        pad=pad, limits=limits, period=period, q_nominal=q_nominal, servo=servo, source=source,
+        name=robot["name"],
+        urdf=robot["urdf"],
+        tool_frame=robot["tool_frame"],
+        finger=finger,
+        pad=pad,
+        limits=limits,
+        period=period,
+        q_nominal=q_nominal,
+        servo=servo,
+        source=source,
     )
 
 
@@ -215,7 +225,9 @@ def resolve_robot_file(path: str | Path | None = None) -> Path:
     if not p.exists() and (ROBOTS_DIR / f"{path}.toml").exists():
         p = ROBOTS_DIR / f"{path}.toml"
     if not p.is_file():
-        raise ConfigError(f"robot file {str(path)!r} not found (looked in the working folder and {ROBOTS_DIR})")
+        raise ConfigError(
+            f"robot file {str(path)!r} not found (looked in the working folder and {ROBOTS_DIR})"
+        )
     return p
 
 

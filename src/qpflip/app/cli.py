@@ -14,7 +14,9 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``qpflip`` argument parser with every subcommand."""
     parser = argparse.ArgumentParser(
         prog="qpflip",
-        description="Tactile/visual page flipping with a UR5: a per-cycle QP servo for the paper's three objectives.",
+        description=(
+            "Tactile/visual page flipping with a UR5: a per-cycle QP servo for the paper's three objectives."
+        ),
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     tool_commands.add_parsers(sub)

@@ -59,22 +59,27 @@ def joint_limit_violations(log: EpisodeLog, config: RobotConfig, tol: float = 1e
     return int(np.sum((q < lim.q_min - tol) | (q > lim.q_max + tol)))
 
 
-def summarize(book: Book, result: EpisodeResult, config: RobotConfig, stage_config: StageConfig) -> dict[str, Any]:
+def summarize(
+    book: Book, result: EpisodeResult, config: RobotConfig, stage_config: StageConfig
+) -> dict[str, Any]:
     """Judge an episode: 1P_des found vs Table I, stages reached, limits, force ceiling, speed."""
     log = result.log
     stages = [s for s in log.column("stage") if isinstance(s, str)]
     p_s = log.column("p_s")
     s = dict(log.summary)
     p1 = s.get("p_des_1", math.nan)
-    s.update({
-        "book": book.name, "stiffness_class": book.stiffness_class,
-        "paper_p_des_1": book.table_i if math.isfinite(book.table_i) else None,
-        "stages_reached": list(dict.fromkeys(stages)),
-        "joint_limit_violations": joint_limit_violations(log, config),
-        "max_p_s": float(np.nanmax(p_s)) if np.isfinite(p_s).any() else math.nan,
-        "p_max": stage_config.p_max,
-        "real_time_factor": result.duration / result.wall_time if result.wall_time > 0 else math.nan,
-    })
+    s.update(
+        {
+            "book": book.name,
+            "stiffness_class": book.stiffness_class,
+            "paper_p_des_1": book.table_i if math.isfinite(book.table_i) else None,
+            "stages_reached": list(dict.fromkeys(stages)),
+            "joint_limit_violations": joint_limit_violations(log, config),
+            "max_p_s": float(np.nanmax(p_s)) if np.isfinite(p_s).any() else math.nan,
+            "p_max": stage_config.p_max,
+            "real_time_factor": result.duration / result.wall_time if result.wall_time > 0 else math.nan,
+        }
+    )
     effective = [e["values"].get("p_des") for e in log.events if e["kind"] == "effective"]
     s["p_des_effective"] = effective[0] if effective else math.nan  # P_des when rubbing turned effective
     paper = s["paper_p_des_1"]
@@ -87,11 +92,18 @@ def summarize(book: Book, result: EpisodeResult, config: RobotConfig, stage_conf
     return s
 
 
-def run_sim_episode(book: int | str | Book, *, robot: RobotConfig | None = None,
-                    stage_config: StageConfig | None = None, sim_config: SimConfig | None = None,
-                    controller_config: ControllerConfig | None = None, shape_controller=None,
-                    shape_sensor=None, kinematics: FingerRobot | None = None,
-                    progress: Callable[[float, float], None] | None = None) -> SimEpisode:
+def run_sim_episode(
+    book: int | str | Book,
+    *,
+    robot: RobotConfig | None = None,
+    stage_config: StageConfig | None = None,
+    sim_config: SimConfig | None = None,
+    controller_config: ControllerConfig | None = None,
+    shape_controller=None,
+    shape_sensor=None,
+    kinematics: FingerRobot | None = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> SimEpisode:
     """Run one book in simulation and judge it."""
     book = book if isinstance(book, Book) else get_book(book)
     robot = robot or load_robot_config()
@@ -99,8 +111,13 @@ def run_sim_episode(book: int | str | Book, *, robot: RobotConfig | None = None,
     kin = kinematics or FingerRobot(robot)
     backend = SimBackend(robot, book, sim_config or SimConfig(), kinematics=kin)
     servo = QPServo(robot, robot=kin.clone())
-    controller = Controller(backend, servo, StageMachine(stage_config, shape_controller=shape_controller),
-                            config=controller_config or ControllerConfig(), shape_sensor=shape_sensor)
+    controller = Controller(
+        backend,
+        servo,
+        StageMachine(stage_config, shape_controller=shape_controller),
+        config=controller_config or ControllerConfig(),
+        shape_sensor=shape_sensor,
+    )
     result = controller.run(progress=progress)
     return SimEpisode(book, result, backend, summarize(book, result, robot, stage_config))
 
@@ -113,6 +130,7 @@ def write_episode(episode: SimEpisode, folder: str | Path, stem: str = "episode"
     title = f"{episode.book.name} ({episode.book.stiffness_class} stiffness): {episode.result.outcome}"
     paths["figure"] = plot_first_three_stages(episode.log, folder / f"{stem}.png", title=title)
     return paths
+
 
 THETA_TOLERANCE_DEG = 1.0
 """|E_Theta| within this counts as on target [deg] (issue 5)."""
@@ -136,10 +154,17 @@ TABLE2_ROWS: tuple[Table2Row, ...] = (Table2Row(1, 183.198, 780.0), Table2Row(3,
 979 px); the medium row runs on the simulator's book 3 (Table I's first medium book)."""
 
 
-def run_shape_episode(row: Table2Row, *, sim_config: SimConfig | None = None,
-                      stage_config: StageConfig | None = None, shape_duration: float = 20.0,
-                      controller_config: ControllerConfig | None = None,
-                      progress=None, record_frames: bool = False, **kwargs: Any) -> SimEpisode:
+def run_shape_episode(
+    row: Table2Row,
+    *,
+    sim_config: SimConfig | None = None,
+    stage_config: StageConfig | None = None,
+    shape_duration: float = 20.0,
+    controller_config: ControllerConfig | None = None,
+    progress=None,
+    record_frames: bool = False,
+    **kwargs: Any,
+) -> SimEpisode:
     """Run one Table II row in simulation and judge its Shape Control.
 
     The summary gains ``shape`` (see :func:`summarize_shape`); ``episode.shape_sensor`` keeps the
@@ -147,13 +172,21 @@ def run_shape_episode(row: Table2Row, *, sim_config: SimConfig | None = None,
     """
     sim_config = replace(sim_config or SimConfig(), camera=True)
     camera = SyntheticCamera(sim_config.camera_config)
-    sensor = ShapeSensor(VisionConfig(markers=MarkerConfig(spine_end=camera.spine_pixel())),
-                         record=record_frames)
+    sensor = ShapeSensor(
+        VisionConfig(markers=MarkerConfig(spine_end=camera.spine_pixel())), record=record_frames
+    )
     controller = ShapeController(ShapeControlConfig(row.theta_des, row.x_c_des))
     stage_config = replace(stage_config or StageConfig(), shape_duration=shape_duration)
-    episode = run_sim_episode(row.book, sim_config=sim_config, stage_config=stage_config,
-                              controller_config=controller_config, shape_controller=controller,
-                              shape_sensor=sensor, progress=progress, **kwargs)
+    episode = run_sim_episode(
+        row.book,
+        sim_config=sim_config,
+        stage_config=stage_config,
+        controller_config=controller_config,
+        shape_controller=controller,
+        shape_sensor=sensor,
+        progress=progress,
+        **kwargs,
+    )
     episode.summary["shape"] = summarize_shape(episode.log, row)
     return replace(episode, shape_sensor=sensor)
 
@@ -170,8 +203,12 @@ def shape_series(log: EpisodeLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t[frame] - t0, theta[frame], x_c[frame]
 
 
-def settle_index(e_theta: np.ndarray, e_x_c: np.ndarray, theta_tol: float = THETA_TOLERANCE_DEG,
-                 x_c_tol: float = X_C_TOLERANCE_PX) -> int:
+def settle_index(
+    e_theta: np.ndarray,
+    e_x_c: np.ndarray,
+    theta_tol: float = THETA_TOLERANCE_DEG,
+    x_c_tol: float = X_C_TOLERANCE_PX,
+) -> int:
     """Index of the first frame from which both errors stay within their tolerances to the last
     frame (len(e_theta) if the last frame is outside)."""
     inside = (np.abs(e_theta) <= theta_tol) & (np.abs(e_x_c) <= x_c_tol)
@@ -185,22 +222,37 @@ def summarize_shape(log: EpisodeLog, row: Table2Row) -> dict[str, Any]:
     and pass = reached within :data:`REACH_LIMIT_S` and held to the end of the stage."""
     t, theta, x_c = shape_series(log)
     e_theta, e_x = theta - row.theta_des, x_c - row.x_c_des
-    out: dict[str, Any] = {"theta_des": row.theta_des, "x_c_des": row.x_c_des, "frames": int(t.size),
-                           "shape_time_s": float(t[-1]) if t.size else 0.0}
+    out: dict[str, Any] = {
+        "theta_des": row.theta_des,
+        "x_c_des": row.x_c_des,
+        "frames": int(t.size),
+        "shape_time_s": float(t[-1]) if t.size else 0.0,
+    }
     if t.size == 0:
-        return {**out, "reached_s": math.nan, "pass": False, "final_e_theta": math.nan,
-                "final_e_x_c": math.nan, "max_e_theta_after": math.nan, "max_e_x_c_after": math.nan}
+        return {
+            **out,
+            "reached_s": math.nan,
+            "pass": False,
+            "final_e_theta": math.nan,
+            "final_e_x_c": math.nan,
+            "max_e_theta_after": math.nan,
+            "max_e_x_c_after": math.nan,
+        }
     first_good = settle_index(e_theta, e_x)
     reached = float(t[first_good]) if first_good < t.size else math.nan
     last = t >= t[-1] - 1.0
     after = slice(first_good, None)
-    out.update({
-        "reached_s": reached,
-        "final_theta": float(np.median(theta[last])), "final_x_c": float(np.median(x_c[last])),
-        "final_e_theta": float(np.median(e_theta[last])), "final_e_x_c": float(np.median(e_x[last])),
-        "max_e_theta_after": float(np.max(np.abs(e_theta[after]))) if first_good < t.size else math.nan,
-        "max_e_x_c_after": float(np.max(np.abs(e_x[after]))) if first_good < t.size else math.nan,
-    })
+    out.update(
+        {
+            "reached_s": reached,
+            "final_theta": float(np.median(theta[last])),
+            "final_x_c": float(np.median(x_c[last])),
+            "final_e_theta": float(np.median(e_theta[last])),
+            "final_e_x_c": float(np.median(e_x[last])),
+            "max_e_theta_after": float(np.max(np.abs(e_theta[after]))) if first_good < t.size else math.nan,
+            "max_e_x_c_after": float(np.max(np.abs(e_x[after]))) if first_good < t.size else math.nan,
+        }
+    )
     held_long_enough = t[-1] >= REACH_LIMIT_S
     out["pass"] = bool(math.isfinite(reached) and reached <= REACH_LIMIT_S and held_long_enough)
     return out
@@ -221,9 +273,20 @@ def write_shape_episode(episode: SimEpisode, folder: str | Path, stem: str) -> d
     t, theta, x_c = shape_series(episode.log)
     reached = s["reached_s"]
     verdict = f"reached at {reached:.1f} s" if math.isfinite(reached) else "not reached"
-    title = (f"{episode.book.name}: target ({s['theta_des']:g} deg, {s['x_c_des']:g} px), {verdict}, "
-             f"{'pass' if s['pass'] else 'FAIL'}")
+    title = (
+        f"{episode.book.name}: target ({s['theta_des']:g} deg, {s['x_c_des']:g} px), {verdict}, "
+        f"{'pass' if s['pass'] else 'FAIL'}"
+    )
     paths["shape_figure"] = plot_shape_control(
-        t, theta, x_c, s["theta_des"], s["x_c_des"], Path(folder) / f"{stem}_shape.png", frame,
-        (THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX), REACH_LIMIT_S, title)
+        t,
+        theta,
+        x_c,
+        s["theta_des"],
+        s["x_c_des"],
+        Path(folder) / f"{stem}_shape.png",
+        frame,
+        (THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX),
+        REACH_LIMIT_S,
+        title,
+    )
     return paths

@@ -15,8 +15,16 @@ import numpy as np
 
 from qpflip.control.log import EpisodeLog
 
-STAGE_COLOURS = {"press": "#dbe9f6", "rub": "#fde0c5", "return": "#fff5b8", "up": "#d9f0d3", "shape": "#eadcf2",
-                 "done": "#eeeeee", "fault": "#f8c8c8", "stopping": "#f0f0f0"}
+STAGE_COLOURS = {
+    "press": "#dbe9f6",
+    "rub": "#fde0c5",
+    "return": "#fff5b8",
+    "up": "#d9f0d3",
+    "shape": "#eadcf2",
+    "done": "#eeeeee",
+    "fault": "#f8c8c8",
+    "stopping": "#f0f0f0",
+}
 
 
 def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
@@ -25,8 +33,13 @@ def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
     start = 0
     for i in range(1, len(t) + 1):
         if i == len(t) or stages[i] != stages[start]:
-            ax.axvspan(t[start], t[min(i, len(t) - 1)], color=STAGE_COLOURS.get(str(stages[start]), "#ffffff"),
-                       lw=0, zorder=0)
+            ax.axvspan(
+                t[start],
+                t[min(i, len(t) - 1)],
+                color=STAGE_COLOURS.get(str(stages[start]), "#ffffff"),
+                lw=0,
+                zorder=0,
+            )
             start = i
 
 
@@ -81,10 +94,18 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
     return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", dpi=110)
 
 
-def plot_shape_control(t: np.ndarray, theta: np.ndarray, x_c: np.ndarray, theta_des: float,
-                       x_c_des: float, path: str | Path, frame_bgr: np.ndarray | None = None,
-                       tolerances: tuple[float, float] = (1.0, 3.0), reach_limit: float = 15.0,
-                       title: str = "") -> Path:
+def plot_shape_control(
+    t: np.ndarray,
+    theta: np.ndarray,
+    x_c: np.ndarray,
+    theta_des: float,
+    x_c_des: float,
+    path: str | Path,
+    frame_bgr: np.ndarray | None = None,
+    tolerances: tuple[float, float] = (1.0, 3.0),
+    reach_limit: float = 15.0,
+    title: str = "",
+) -> Path:
     """Write the paper's Fig. 5.1 analogue: Theta and X_c (eq. 7) of every frame against time in
     Shape Control with their targets and tolerance bands, and a camera frame (BGR, e.g. with the
     fit drawn by :func:`qpflip.vision.debug.draw_shape_debug`)."""
@@ -96,7 +117,8 @@ def plot_shape_control(t: np.ndarray, theta: np.ndarray, x_c: np.ndarray, theta_
     fig = plt.figure(figsize=(13, 6.5))
     grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.1))
     for k, (y, target, tol, label) in enumerate(
-            [(theta, theta_des, tolerances[0], "Theta [deg]"), (x_c, x_c_des, tolerances[1], "X_c [px]")]):
+        [(theta, theta_des, tolerances[0], "Theta [deg]"), (x_c, x_c_des, tolerances[1], "X_c [px]")]
+    ):
         ax = fig.add_subplot(grid[k, 0])
         ax.axhspan(target - tol, target + tol, color="tab:green", alpha=0.2, lw=0)
         ax.axhline(target, color="tab:green", lw=1.0, label=f"target {target:g}")

@@ -10,7 +10,9 @@ from typing import TextIO
 class ProgressBar:
     """Call with ``(done, total)``; redraws at most every ``interval`` seconds, then a final line."""
 
-    def __init__(self, label: str, stream: TextIO | None = None, interval: float = 0.2, width: int = 30) -> None:
+    def __init__(
+        self, label: str, stream: TextIO | None = None, interval: float = 0.2, width: int = 30
+    ) -> None:
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
         self.interval = interval
@@ -28,5 +30,7 @@ class ProgressBar:
         elapsed = now - self._t0
         eta = elapsed / frac - elapsed if frac > 0 else float("nan")
         end = "\n" if done >= total else "\r"
-        self.stream.write(f"{self.label} [{bar:<{self.width}}] {done}/{total} {elapsed:5.1f}s eta {eta:5.1f}s{end}")
+        self.stream.write(
+            f"{self.label} [{bar:<{self.width}}] {done}/{total} {elapsed:5.1f}s eta {eta:5.1f}s{end}"
+        )
         self.stream.flush()

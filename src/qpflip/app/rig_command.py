@@ -37,7 +37,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(f"dry run: {len(backend.dry_commands)} commands logged in {paths['log']}, none sent")
     plot_first_three_stages(result.log, out / "run.png", title=f"qpflip run on {args.robot}")
-    print(f"{result.outcome}: {result.reason} ({result.cycles} cycles, {result.duration:.1f} s); log in {out}")
+    print(
+        f"{result.outcome}: {result.reason} ({result.cycles} cycles, {result.duration:.1f} s); log in {out}"
+    )
     if args.dry_run:  # nothing moves, so the run ends on its duration: that is a success
         return 0 if result.outcome in ("done", "timeout") else 1
     return 0 if result.ok else 1
@@ -45,18 +47,33 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``run``."""
-    run = sub.add_parser("run", help="run on the real UR5 + XELA pad (with --dry-run: read only, send nothing)",
-                         description="The paper's method on the rig: ur_rtde to the UR5, the XELA server's "
-                                     "websocket for the pad. See docs/hardware.md first.")
+    run = sub.add_parser(
+        "run",
+        help="run on the real UR5 + XELA pad (with --dry-run: read only, send nothing)",
+        description="The paper's method on the rig: ur_rtde to the UR5, the XELA server's "
+        "websocket for the pad. See docs/hardware.md first.",
+    )
     run.add_argument("--config", default=None, help="robot file (default: robots/ur5.toml)")
     run.add_argument("--robot", required=True, metavar="HOST", help="UR controller address")
-    run.add_argument("--xela", default="ws://127.0.0.1:5000", metavar="URL",
-                     help="XELA server on this PC (default ws://127.0.0.1:5000; pass its LAN address if it "
-                          "listens only there)")
-    run.add_argument("--dry-run", action="store_true", help="read the robot and sensors, log the commands, send none")
-    run.add_argument("--mode", choices=("speedj", "servoj"), default="speedj", help="UR command (default speedj)")
+    run.add_argument(
+        "--xela",
+        default="ws://127.0.0.1:5000",
+        metavar="URL",
+        help="XELA server on this PC (default ws://127.0.0.1:5000; pass its LAN address if it "
+        "listens only there)",
+    )
+    run.add_argument(
+        "--dry-run", action="store_true", help="read the robot and sensors, log the commands, send none"
+    )
+    run.add_argument(
+        "--mode", choices=("speedj", "servoj"), default="speedj", help="UR command (default speedj)"
+    )
     run.add_argument("--duration", type=float, default=120.0, help="longest run [s] (default 120)")
-    run.add_argument("--latency-cycles", type=int, default=2,
-                     help="commands not yet visible in the measured joints (default 2; see docs/hardware.md)")
+    run.add_argument(
+        "--latency-cycles",
+        type=int,
+        default=2,
+        help="commands not yet visible in the measured joints (default 2; see docs/hardware.md)",
+    )
     run.add_argument("--out", type=Path, default=Path("runs/rig"), help="output folder (default runs/rig)")
     run.set_defaults(func=_cmd_run)

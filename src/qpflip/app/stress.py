@@ -54,7 +54,9 @@ class StressReport:
     episodes: int = 0
     cycles: int = 0
     violations: dict[str, int] = field(default_factory=lambda: dict.fromkeys(VIOLATION_KINDS, 0))
-    worst_margin: float = np.inf  # smallest distance to q_min/q_max after starts at rest inside the range [rad]
+    worst_margin: float = (
+        np.inf
+    )  # smallest distance to q_min/q_max after starts at rest inside the range [rad]
     conflict_cycles: int = 0
     nonfinite_reference_cycles: int = 0
     solver_failures: int = 0
@@ -76,7 +78,9 @@ class StressReport:
         return "\n".join(lines)
 
 
-def _start_state(rng: np.random.Generator, config: RobotConfig, outside: bool) -> tuple[np.ndarray, np.ndarray]:
+def _start_state(
+    rng: np.random.Generator, config: RobotConfig, outside: bool
+) -> tuple[np.ndarray, np.ndarray]:
     lim = config.limits
     v_max = lim.velocity_max
     if outside:
@@ -110,8 +114,9 @@ def _references(rng: np.random.Generator, cfg: StressConfig, steps: int) -> list
     return out
 
 
-def check_command(config: RobotConfig, q: np.ndarray, qd_prev: np.ndarray, qd: np.ndarray,
-                  tol: float = 1e-9) -> dict[str, np.ndarray]:
+def check_command(
+    config: RobotConfig, q: np.ndarray, qd_prev: np.ndarray, qd: np.ndarray, tol: float = 1e-9
+) -> dict[str, np.ndarray]:
     """Per-joint violation masks of one command, from the caps alone (module docstring)."""
     lim, dt = config.limits, config.period
     v_max, a_dt = lim.velocity_max, lim.acceleration_max * dt
@@ -131,8 +136,12 @@ def check_command(config: RobotConfig, q: np.ndarray, qd_prev: np.ndarray, qd: n
     }
 
 
-def run_stress(config: RobotConfig, cfg: StressConfig = StressConfig(), solver: str | None = None,
-               progress: Callable[[int, int], None] | None = None) -> StressReport:
+def run_stress(
+    config: RobotConfig,
+    cfg: StressConfig = StressConfig(),
+    solver: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> StressReport:
     """Run the stress episodes and count violations (zero is the only pass)."""
     rng = np.random.default_rng(cfg.seed)
     servo = QPServo(config, solver=solver)
@@ -152,7 +161,9 @@ def run_stress(config: RobotConfig, cfg: StressConfig = StressConfig(), solver: 
             q = q + qd * dt
             qd_prev = qd
             if started_inside:
-                report.worst_margin = min(report.worst_margin, float(np.min(np.minimum(q - lim.q_min, lim.q_max - q))))
+                report.worst_margin = min(
+                    report.worst_margin, float(np.min(np.minimum(q - lim.q_min, lim.q_max - q)))
+                )
             report.cycles += 1
         report.episodes += 1
         if progress is not None:

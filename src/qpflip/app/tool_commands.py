@@ -35,7 +35,11 @@ def _cmd_safety(args: argparse.Namespace) -> int:
     from qpflip.app.progress import ProgressBar
     from qpflip.app.stress import StressConfig, run_stress
 
-    config = load_robot_config(args.config).with_period(args.period) if args.period else load_robot_config(args.config)
+    config = (
+        load_robot_config(args.config).with_period(args.period)
+        if args.period
+        else load_robot_config(args.config)
+    )
     if args.episodes < 1 or args.steps < 1:
         raise QpflipError("--episodes and --steps must be at least 1")
     cfg = StressConfig(episodes=args.episodes, steps=args.steps, reference_scale=args.scale, seed=args.seed)
@@ -50,24 +54,34 @@ def _cmd_safety(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``bench`` and ``safety``."""
-    bench = sub.add_parser("bench", help="time the servo step per solver, against the bare solver and Pink",
-                           description="Time QPServo.step per solver on a page-flip trajectory "
-                                       "(benchmarks/servo_step.py): median, p95, p99, max, overruns.")
+    bench = sub.add_parser(
+        "bench",
+        help="time the servo step per solver, against the bare solver and Pink",
+        description="Time QPServo.step per solver on a page-flip trajectory "
+        "(benchmarks/servo_step.py): median, p95, p99, max, overruns.",
+    )
     bench.add_argument("--steps", type=int, default=10_000, help="cycles per solver (default 10000)")
     bench.add_argument("--period", type=float, default=0.008, help="control period [s] (default 0.008)")
     bench.add_argument("--solvers", default="daqp,osqp,proxqp", help="comma-separated solvers")
     bench.add_argument("--out", type=Path, help="also write the Markdown table to this file")
     bench.set_defaults(func=_cmd_bench)
 
-    safety = sub.add_parser("safety", help="joint-limit stress test: random closed-loop episodes, count violations",
-                            description="Random closed-loop episodes from random start states (inside, at and "
-                                        "beyond the limits) under random and adversarial references; exits 1 on any "
-                                        "violation.")
+    safety = sub.add_parser(
+        "safety",
+        help="joint-limit stress test: random closed-loop episodes, count violations",
+        description="Random closed-loop episodes from random start states (inside, at and "
+        "beyond the limits) under random and adversarial references; exits 1 on any "
+        "violation.",
+    )
     safety.add_argument("--config", default=None, help="robot file (default: robots/ur5.toml)")
     safety.add_argument("--episodes", type=int, default=200, help="episodes (default 200)")
     safety.add_argument("--steps", type=int, default=400, help="cycles per episode (default 400)")
-    safety.add_argument("--scale", type=float, default=1e3, help="largest reference, times nominal (default 1000)")
-    safety.add_argument("--period", type=float, default=None, help="control period [s] (default: the robot file's)")
+    safety.add_argument(
+        "--scale", type=float, default=1e3, help="largest reference, times nominal (default 1000)"
+    )
+    safety.add_argument(
+        "--period", type=float, default=None, help="control period [s] (default: the robot file's)"
+    )
     safety.add_argument("--solver", default=None, help="QP solver (default: the robot file's)")
     safety.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     safety.set_defaults(func=_cmd_safety)

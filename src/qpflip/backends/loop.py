@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -55,9 +55,12 @@ class LoopResult:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The records as arrays: t (n,), q, qd, qd_cmd (n, 6)."""
-        return {"t": np.asarray(self.t), "q": np.asarray(self.q).reshape(-1, 6),
-                "qd": np.asarray(self.qd).reshape(-1, 6),
-                "qd_cmd": np.asarray(self.qd_cmd).reshape(-1, 6)}
+        return {
+            "t": np.asarray(self.t),
+            "q": np.asarray(self.q).reshape(-1, 6),
+            "qd": np.asarray(self.qd).reshape(-1, 6),
+            "qd_cmd": np.asarray(self.qd_cmd).reshape(-1, 6),
+        }
 
 
 def run_loop(backend: Backend, policy: Policy, duration: float) -> LoopResult:
@@ -83,8 +86,7 @@ def run_loop(backend: Backend, policy: Policy, duration: float) -> LoopResult:
         result.fault = e
         log.error("run stopped after %d cycles: %s", result.cycles, e)
     except BaseException as e:
-        log.error("run interrupted after %d cycles by %s; stopping", result.cycles,
-                  type(e).__name__)
+        log.error("run interrupted after %d cycles by %s; stopping", result.cycles, type(e).__name__)
         raise
     finally:
         backend.stop()

@@ -64,7 +64,9 @@ class SimConfig:
     taxels: TaxelConfig = field(default_factory=TaxelConfig)
 
 
-def book_frame(robot: FingerRobot, q: np.ndarray, press_y: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+def book_frame(
+    robot: FingerRobot, q: np.ndarray, press_y: float, height: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Pose ``(origin, R_base_W)`` of the book frame W in the robot base frame.
 
     W is placed so that at joint angles ``q`` the finger is at ``(0, press_y, height)`` in W with
@@ -81,8 +83,13 @@ def book_frame(robot: FingerRobot, q: np.ndarray, press_y: float, height: float)
 class SimBackend:
     """The simulated UR5 + pad + camera; implements :class:`~qpflip.backends.base.Backend`."""
 
-    def __init__(self, robot: RobotConfig, book: Book, config: SimConfig = SimConfig(),
-                 kinematics: FingerRobot | None = None) -> None:
+    def __init__(
+        self,
+        robot: RobotConfig,
+        book: Book,
+        config: SimConfig = SimConfig(),
+        kinematics: FingerRobot | None = None,
+    ) -> None:
         self.robot_config = robot
         self.book = book
         self.config = config
@@ -94,8 +101,9 @@ class SimBackend:
         self.camera = SyntheticCamera(config.camera_config) if config.camera else None
         self._q_min, self._q_max = robot.limits.q_min, robot.limits.q_max
         self._q_min_l, self._q_max_l = self._q_min.tolist(), self._q_max.tolist()  # per-cycle check on floats
-        self.origin, self.R_bw = book_frame(self._kin, robot.q_nominal, config.press_y,
-                                            config.page.z_top + config.clearance)
+        self.origin, self.R_bw = book_frame(
+            self._kin, robot.q_nominal, config.press_y, config.page.z_top + config.clearance
+        )
         # Rows y_W, z_W of R_W_base (= columns 1, 2 of R_bw) and the origin, as floats for pad_pose.
         self._w_rows = tuple(tuple(row) for row in self.R_bw.T.tolist()[1:])
         self._origin_l = tuple(self.origin.tolist())
@@ -156,7 +164,7 @@ class SimBackend:
             self.stop()
             self.closed = True
 
-    def __enter__(self) -> "SimBackend":
+    def __enter__(self) -> SimBackend:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -178,8 +186,11 @@ class SimBackend:
         ox, oy, oz = self._origin_l
         dx, dy, dz = x - ox, y - oy, z - oz
         (a0, a1, a2), (b0, b1, b2) = self._w_rows
-        return PadPose(a0 * dx + a1 * dy + a2 * dz, b0 * dx + b1 * dy + b2 * dz,
-                       math.atan2(a0 * r0 + a1 * r1 + a2 * r2, -(b0 * r0 + b1 * r1 + b2 * r2)))
+        return PadPose(
+            a0 * dx + a1 * dy + a2 * dz,
+            b0 * dx + b1 * dy + b2 * dz,
+            math.atan2(a0 * r0 + a1 * r1 + a2 * r2, -(b0 * r0 + b1 * r1 + b2 * r2)),
+        )
 
     def finger_silhouette(self, width: float = 0.02) -> np.ndarray:
         """(4, 2) polygon (y, z) in W of the stick seen from the camera (occludes markers)."""
@@ -218,9 +229,14 @@ class SimBackend:
     def _sample_camera(self) -> None:
         # Frames are rendered (~20 ms each) only while the page is off the block: the controller
         # uses images in Shape Control only, and a frame of a flat page carries nothing for it.
-        if self.camera is not None and self.camera.frame_due(self.t) and (
-                self.contact.separated or not self.config.camera_only_lifted):
-            self._image = self.camera.render(self.contact.curve(), self.t, self._rng, self.finger_silhouette())
+        if (
+            self.camera is not None
+            and self.camera.frame_due(self.t)
+            and (self.contact.separated or not self.config.camera_only_lifted)
+        ):
+            self._image = self.camera.render(
+                self.contact.curve(), self.t, self._rng, self.finger_silhouette()
+            )
             self._image_t = self.t
 
     def _protective_stop(self, reason: str) -> None:

@@ -82,9 +82,16 @@ class Controller:
     for where the arm will be, not where it was (``ControllerConfig.latency_cycles``).
     """
 
-    def __init__(self, backend: Backend, servo: QPServo, stages: StageMachine,
-                 tactile_config: TactileConfig = TactileConfig(), safety: SafetyConfig = SafetyConfig(),
-                 config: ControllerConfig = ControllerConfig(), shape_sensor: ShapeSensor | None = None) -> None:
+    def __init__(
+        self,
+        backend: Backend,
+        servo: QPServo,
+        stages: StageMachine,
+        tactile_config: TactileConfig = TactileConfig(),
+        safety: SafetyConfig = SafetyConfig(),
+        config: ControllerConfig = ControllerConfig(),
+        shape_sensor: ShapeSensor | None = None,
+    ) -> None:
         self.backend = backend
         self.servo = servo
         self.stages = stages
@@ -150,12 +157,26 @@ class Controller:
             self._settle_or_stop()
             raise
         duration = (t - t_start) if not math.isnan(t_start) else 0.0
-        self.log.summary.update({"outcome": outcome, "reason": reason, "cycles": cycles,
-                                 "duration_s": duration, "wall_time_s": time.monotonic() - wall0})
+        self.log.summary.update(
+            {
+                "outcome": outcome,
+                "reason": reason,
+                "cycles": cycles,
+                "duration_s": duration,
+                "wall_time_s": time.monotonic() - wall0,
+            }
+        )
         out = self.last_output
         if out is not None:
-            self.log.summary.update({"last_stage": out.stage.value, "rub_trials": out.trial,
-                                     "p_des_0": out.p_des_0, "p_des_1": out.p_des_1, "p_des_3": out.p_des_3})
+            self.log.summary.update(
+                {
+                    "last_stage": out.stage.value,
+                    "rub_trials": out.trial,
+                    "p_des_0": out.p_des_0,
+                    "p_des_1": out.p_des_1,
+                    "p_des_3": out.p_des_3,
+                }
+            )
         return EpisodeResult(outcome, reason, self.log, cycles, duration, time.monotonic() - wall0)
 
     def _cycle(self, obs: Observation, processor: TactileProcessor) -> tuple[str, str] | None:
@@ -172,8 +193,13 @@ class Controller:
             placement = pose.homogeneous
             position, rotation = placement[:3, 3], placement[:3, :3]
         in_shape = self.stages.stage == Stage.SHAPE
-        trip = self.guard.check(obs.t, obs, features.p_s if features is not None else None, position,
-                                camera_needed=in_shape and self.shape_sensor is not None)
+        trip = self.guard.check(
+            obs.t,
+            obs,
+            features.p_s if features is not None else None,
+            position,
+            camera_needed=in_shape and self.shape_sensor is not None,
+        )
         if trip is not None:
             self._log(obs, features, position, None, *self._stop_step(obs))
             return "tripped", trip.reason
@@ -182,8 +208,16 @@ class Controller:
         out = self.stages.update(obs.t, features, finger, shape)
         self.last_output = out
         for e in out.events:
-            self.log.events.append({"t": e.t, "kind": e.kind.value, "from": e.from_stage.value,
-                                    "to": e.to_stage.value, "reason": e.reason, "values": dict(e.values)})
+            self.log.events.append(
+                {
+                    "t": e.t,
+                    "kind": e.kind.value,
+                    "from": e.from_stage.value,
+                    "to": e.to_stage.value,
+                    "reason": e.reason,
+                    "values": dict(e.values),
+                }
+            )
         refs = STOP if out.stop else out.refs
         q_servo = self._predicted_q(obs.q)
         qd, diag = self.servo.step(q_servo, self._qd, refs, jacobian=J if q_servo is obs.q else None)
@@ -238,7 +272,7 @@ class Controller:
     def _settle_or_stop(self) -> None:
         try:
             self._settle()
-        except BaseException:  # noqa: BLE001 - whatever happened, the rig must be stopped
+        except BaseException:
             self._stop_backend()
 
     def _stop_backend(self) -> None:
@@ -250,8 +284,16 @@ class Controller:
         self._pending.clear()
 
     # --- logging ----------------------------------------------------------------------------
-    def _log(self, obs: Observation, features: TactileFeatures | None, position: np.ndarray | None,
-             out: StageOutput | None, qd: np.ndarray, diag: ServoDiagnostics | None, shape: object = None) -> None:
+    def _log(
+        self,
+        obs: Observation,
+        features: TactileFeatures | None,
+        position: np.ndarray | None,
+        out: StageOutput | None,
+        qd: np.ndarray,
+        diag: ServoDiagnostics | None,
+        shape: object = None,
+    ) -> None:
         """Append this cycle's row (columns of :data:`qpflip.control.log.COLUMNS`; blanks are None).
 
         The row is built straight in column order (``_ROW_COLUMNS``), with no per-cycle dict.
@@ -266,8 +308,20 @@ class Controller:
             tactile = _NO_TACTILE
         if out is not None:
             refs = out.refs
-            stage = (out.stage.value,) + tactile + (
-                out.p_des, out.alpha, out.delta_alpha, out.slide, refs.v_t, refs.v_v, refs.omega_x, out.trial)
+            stage = (
+                (out.stage.value,)
+                + tactile
+                + (
+                    out.p_des,
+                    out.alpha,
+                    out.delta_alpha,
+                    out.slide,
+                    refs.v_t,
+                    refs.v_v,
+                    refs.omega_x,
+                    out.trial,
+                )
+            )
             events = ";".join([e.reason for e in out.events]) or None if out.events else None
         else:
             stage = ("stopping",) + tactile + _NO_STAGE
@@ -278,18 +332,45 @@ class Controller:
             servo = (diag.solve_time * 1e6, diag.step_time * 1e6, diag.status, binding)
         else:
             servo = _NO_SERVO
-        self.log.append_row(obs.t, np.asarray(obs.q, dtype=float), np.asarray(qd, dtype=float),
-                            stage + finger + (theta, x_c) + servo + (events,))
+        self.log.append_row(
+            obs.t,
+            np.asarray(obs.q, dtype=float),
+            np.asarray(qd, dtype=float),
+            stage + finger + (theta, x_c) + servo + (events,),
+        )
 
 
 # The scalar columns after "t", in the order _log builds them (checked against the log's own).
 _ROW_COLUMNS = (
-    "stage", "p_s", "p_dif", "t_s", "mu", "contact", "p_des", "alpha", "delta_alpha", "slide", "v_t", "v_v",
-    "omega_x", "trial", "finger_x", "finger_y", "finger_z", "theta", "x_c", "solve_us", "step_us",
-    "servo_status", "binding", "events",
+    "stage",
+    "p_s",
+    "p_dif",
+    "t_s",
+    "mu",
+    "contact",
+    "p_des",
+    "alpha",
+    "delta_alpha",
+    "slide",
+    "v_t",
+    "v_v",
+    "omega_x",
+    "trial",
+    "finger_x",
+    "finger_y",
+    "finger_z",
+    "theta",
+    "x_c",
+    "solve_us",
+    "step_us",
+    "servo_status",
+    "binding",
+    "events",
 )
-if _ROW_COLUMNS != SCALAR_COLUMNS[1:]:  # pragma: no cover - a programming error, caught at import
-    raise ImportError(f"controller row layout {_ROW_COLUMNS} does not match qpflip.control.log {SCALAR_COLUMNS[1:]}")
+if SCALAR_COLUMNS[1:] != _ROW_COLUMNS:  # pragma: no cover - a programming error, caught at import
+    raise ImportError(
+        f"controller row layout {_ROW_COLUMNS} does not match qpflip.control.log {SCALAR_COLUMNS[1:]}"
+    )
 _NO_TACTILE = (None,) * 5
 _NO_STAGE = (None,) * 8
 _NO_FINGER = (None,) * 3

@@ -20,9 +20,31 @@ from qpflip.errors import ConfigError, ShapeError
 
 JOINT_COLUMNS = tuple(f"q{i}" for i in range(6)) + tuple(f"qd_cmd{i}" for i in range(6))
 SCALAR_COLUMNS = (
-    "t", "stage", "p_s", "p_dif", "t_s", "mu", "contact", "p_des", "alpha", "delta_alpha", "slide",
-    "v_t", "v_v", "omega_x", "trial", "finger_x", "finger_y", "finger_z", "theta", "x_c", "solve_us", "step_us",
-    "servo_status", "binding", "events",
+    "t",
+    "stage",
+    "p_s",
+    "p_dif",
+    "t_s",
+    "mu",
+    "contact",
+    "p_des",
+    "alpha",
+    "delta_alpha",
+    "slide",
+    "v_t",
+    "v_v",
+    "omega_x",
+    "trial",
+    "finger_x",
+    "finger_y",
+    "finger_z",
+    "theta",
+    "x_c",
+    "solve_us",
+    "step_us",
+    "servo_status",
+    "binding",
+    "events",
 )
 COLUMNS = SCALAR_COLUMNS[:1] + JOINT_COLUMNS + SCALAR_COLUMNS[1:]
 _N_SCALARS = len(SCALAR_COLUMNS) - 1

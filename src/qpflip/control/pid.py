@@ -70,7 +70,7 @@ class PID:
     """One PID loop with output saturation, conditional-integration anti-windup and a filtered
     derivative on the measurement (see the module docstring)."""
 
-    __slots__ = ("gains", "_sign", "_integral", "_deriv", "_y_prev", "_output")
+    __slots__ = ("_deriv", "_integral", "_output", "_sign", "_y_prev", "gains")
 
     def __init__(self, gains: PIDGains) -> None:
         self.gains = gains

@@ -40,7 +40,9 @@ class SafetyConfig:
         if self.stale_joint_periods < 1 or not (self.stale_tactile > 0 and self.stale_camera > 0):
             raise ConfigError("stale thresholds must be positive")
         if not np.all(np.asarray(self.workspace_min) < np.asarray(self.workspace_max)):
-            raise ConfigError(f"workspace_min must be below workspace_max: {self.workspace_min} {self.workspace_max}")
+            raise ConfigError(
+                f"workspace_min must be below workspace_max: {self.workspace_min} {self.workspace_max}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,8 +73,14 @@ class SafetyGuard:
         self._last_t = -math.inf
         self._frozen = 0
 
-    def check(self, now: float, obs: Observation, p_s: float | None, finger_position: np.ndarray | None,
-              camera_needed: bool = False) -> Trip | None:
+    def check(
+        self,
+        now: float,
+        obs: Observation,
+        p_s: float | None,
+        finger_position: np.ndarray | None,
+        camera_needed: bool = False,
+    ) -> Trip | None:
         """Return the (latched) trip, or None if every input is fresh and inside its envelope.
 
         Args:
@@ -87,8 +95,14 @@ class SafetyGuard:
             self.trip = self._first_problem(now, obs, p_s, finger_position, camera_needed)
         return self.trip
 
-    def _first_problem(self, now: float, obs: Observation, p_s: float | None,
-                       finger_position: np.ndarray | None, camera_needed: bool) -> Trip | None:
+    def _first_problem(
+        self,
+        now: float,
+        obs: Observation,
+        p_s: float | None,
+        finger_position: np.ndarray | None,
+        camera_needed: bool,
+    ) -> Trip | None:
         c = self.config
         if not math.isfinite(float(obs.q.dot(obs.q)) + float(obs.qd.dot(obs.qd))):  # (.dot: the dot of @)
             return Trip(now, "joint state is not finite")
@@ -111,13 +125,20 @@ class SafetyGuard:
             if now - obs.image_t > c.stale_camera:
                 return Trip(now, "camera frame is stale", {"age": now - obs.image_t})
         if finger_position is not None:
-            p = finger_position if type(finger_position) is np.ndarray else np.asarray(finger_position, dtype=float)
+            p = (
+                finger_position
+                if type(finger_position) is np.ndarray
+                else np.asarray(finger_position, dtype=float)
+            )
             x, y, z = p.tolist()  # plain floats: the usual, inside case costs no numpy call
             lo, hi = self._lo_l, self._hi_l
             if lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]:
                 return None
             outside = (p < self._lo) | (p > self._hi)  # (a NaN coordinate is not outside)
             if outside[0] or outside[1] or outside[2]:
-                return Trip(now, "finger outside the workspace box",
-                            {f"p{'xyz'[i]}": float(p[i]) for i in np.flatnonzero(outside)})
+                return Trip(
+                    now,
+                    "finger outside the workspace box",
+                    {f"p{'xyz'[i]}": float(p[i]) for i in np.flatnonzero(outside)},
+                )
         return None

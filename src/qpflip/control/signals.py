@@ -13,7 +13,7 @@ import math
 class HoldTimer:
     """True once a condition has held without a break for ``hold`` seconds."""
 
-    __slots__ = ("hold", "_since")
+    __slots__ = ("_since", "hold")
 
     def __init__(self, hold: float) -> None:
         self.hold = hold
@@ -36,7 +36,7 @@ class HoldTimer:
 class Ema:
     """First-order low-pass ``y += dt/(tau + dt) (x - y)``; the first sample initialises it."""
 
-    __slots__ = ("tau", "value", "_t")
+    __slots__ = ("_t", "tau", "value")
 
     def __init__(self, tau: float) -> None:
         self.tau = tau
@@ -58,7 +58,7 @@ class LocalMinimum:
     """Confirms a local minimum: a fall of ``margin`` from the running maximum, then a rise of
     ``margin`` above the running minimum held for ``window`` seconds."""
 
-    __slots__ = ("margin", "peak", "trough", "_descended", "_rise")
+    __slots__ = ("_descended", "_rise", "margin", "peak", "trough")
 
     def __init__(self, margin: float, window: float) -> None:
         self.margin = margin

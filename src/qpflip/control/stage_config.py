@@ -223,11 +223,22 @@ class StageOutput:
     def row(self) -> dict[str, float | int | str | bool | None]:
         """A flat per-cycle log row (the events go to the event log instead)."""
         return {
-            "t": self.t, "stage": self.stage.value, "v_t": self.refs.v_t, "v_v": self.refs.v_v,
-            "omega_x": self.refs.omega_x, "p_des": self.p_des, "alpha": self.alpha,
-            "delta_alpha": self.delta_alpha, "slide": self.slide, "trial": self.trial,
-            "p_des_0": self.p_des_0, "p_des_1": self.p_des_1, "p_des_3": self.p_des_3,
-            "mu_filtered": self.mu_filtered, "fault": self.fault, "stop": self.stop,
+            "t": self.t,
+            "stage": self.stage.value,
+            "v_t": self.refs.v_t,
+            "v_v": self.refs.v_v,
+            "omega_x": self.refs.omega_x,
+            "p_des": self.p_des,
+            "alpha": self.alpha,
+            "delta_alpha": self.delta_alpha,
+            "slide": self.slide,
+            "trial": self.trial,
+            "p_des_0": self.p_des_0,
+            "p_des_1": self.p_des_1,
+            "p_des_3": self.p_des_3,
+            "mu_filtered": self.mu_filtered,
+            "fault": self.fault,
+            "stop": self.stop,
         }
 
 

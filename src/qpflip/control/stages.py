@@ -50,8 +50,14 @@ from qpflip.errors import NonFiniteInputError, SensorError
 from qpflip.servo.tasks import STOP, TaskReferences
 
 __all__ = [
-    "EventKind", "FingerPose", "ShapeController", "Stage", "StageConfig", "StageEvent",
-    "StageMachine", "StageOutput",
+    "EventKind",
+    "FingerPose",
+    "ShapeController",
+    "Stage",
+    "StageConfig",
+    "StageEvent",
+    "StageMachine",
+    "StageOutput",
 ]
 
 
@@ -67,10 +73,19 @@ class StageMachine:
         self._press_pid = PID(self.config.press_gains)
         self._tilt_pid = PID(self.config.tilt_gains)
         cfg = self.config
-        self._timeouts = {Stage.PRESS: cfg.press_timeout, Stage.RUB: cfg.rub_timeout,
-                          Stage.UP: cfg.up_timeout, Stage.RETURN: cfg.return_timeout}
-        self._handlers = {Stage.PRESS: self._press, Stage.RUB: self._rub, Stage.UP: self._up,
-                          Stage.SHAPE: self._shape, Stage.RETURN: self._return}
+        self._timeouts = {
+            Stage.PRESS: cfg.press_timeout,
+            Stage.RUB: cfg.rub_timeout,
+            Stage.UP: cfg.up_timeout,
+            Stage.RETURN: cfg.return_timeout,
+        }
+        self._handlers = {
+            Stage.PRESS: self._press,
+            Stage.RUB: self._rub,
+            Stage.UP: self._up,
+            Stage.SHAPE: self._shape,
+            Stage.RETURN: self._return,
+        }
         self.reset()
 
     def reset(self) -> None:
@@ -102,8 +117,9 @@ class StageMachine:
         self._alpha = self._d_alpha = self._slide = 0.0
         self._shape_in: Any | None = None
 
-    def update(self, t: float, features: TactileFeatures, finger: FingerPose,
-               shape: Any | None = None) -> StageOutput:
+    def update(
+        self, t: float, features: TactileFeatures, finger: FingerPose, shape: Any | None = None
+    ) -> StageOutput:
         """Advance one servo cycle at time t [s] and return the references and the log row.
 
         Raises:
@@ -117,9 +133,7 @@ class StageMachine:
                 "drop the frame upstream"
             )
         if self._t_prev is not None and t < self._t_prev:
-            raise SensorError(
-                f"time went backwards ({self._t_prev} -> {t}); feed monotonic timestamps"
-            )
+            raise SensorError(f"time went backwards ({self._t_prev} -> {t}); feed monotonic timestamps")
         dt = 0.0 if self._t_prev is None else t - self._t_prev
         self._t_prev = t
         self._emitted = []
@@ -151,9 +165,21 @@ class StageMachine:
         a = self.adaptive
         mu_f = self._mu_ema.value if self.stage is Stage.UP else math.nan
         return StageOutput(
-            t, self.stage, refs, self._p_des, refs.v_t, self._alpha, self._d_alpha, self._slide,
+            t,
+            self.stage,
+            refs,
+            self._p_des,
+            refs.v_t,
+            self._alpha,
+            self._d_alpha,
+            self._slide,
             a.trials,
-            a.p_des_0, a.p_des_1, a.p_des_3, mu_f, tuple(self._emitted), self.fault,
+            a.p_des_0,
+            a.p_des_1,
+            a.p_des_3,
+            mu_f,
+            tuple(self._emitted),
+            self.fault,
             self.stage in HALTED,
         )
 
@@ -176,14 +202,17 @@ class StageMachine:
     def _press(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
         err = f.p_s - self._p_des
         if self._settled.update(t, f.contact and abs(err) <= self.config.press_tolerance):
-            self._enter(Stage.RUB, t, finger, "press force settled",
-                        {"p_s": f.p_s, "p_des": self._p_des})
+            self._enter(Stage.RUB, t, finger, "press force settled", {"p_s": f.p_s, "p_des": self._p_des})
 
     def _rub(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
         a, cfg = self.adaptive, self.config
         step = a.rub_step(t, self._d_alpha, self._slide)
-        vals = {"delta_alpha": self._d_alpha, "slide": self._slide, "p_des": a.p_des,
-                "trial": float(a.trials)}
+        vals = {
+            "delta_alpha": self._d_alpha,
+            "slide": self._slide,
+            "p_des": a.p_des,
+            "trial": float(a.trials),
+        }
         if step.became_effective:
             self._emit(t, EventKind.EFFECTIVE, Stage.RUB, "rubbing effective", vals)
         for _ in range(step.raised):
@@ -215,8 +244,13 @@ class StageMachine:
         v_t = min(max(cfg.return_gain * along, -cfg.v_return), cfg.v_return)
         self._return_refs = TaskReferences(v_t, 0.0, -cfg.return_gain * angle)
         if abs(along) <= cfg.return_tolerance and abs(angle) <= 10 * cfg.return_tolerance:
-            self._enter(Stage.PRESS, t, finger, "back at the rub start",
-                        {"along": along, "angle": angle, "p_des": self._p_des})
+            self._enter(
+                Stage.PRESS,
+                t,
+                finger,
+                "back at the rub start",
+                {"along": along, "angle": angle, "p_des": self._p_des},
+            )
 
     def _up(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
         if not f.contact:
@@ -225,8 +259,11 @@ class StageMachine:
         cfg = self.config
         y = self._mu_ema.update(t, f.mu)  # signed: "mu reaches its local minimum" (sec. III-C)
         self._p_s_up = self._p_s_ema.update(t, f.p_s)
-        self._zero_armed = (self._zero_armed or abs(y) > cfg.mu_zero_eps + cfg.up_min_margin
-                            or t - self._t0 >= cfg.up_zero_arm_time)
+        self._zero_armed = (
+            self._zero_armed
+            or abs(y) > cfg.mu_zero_eps + cfg.up_min_margin
+            or t - self._t0 >= cfg.up_zero_arm_time
+        )
         vals = {"mu": f.mu, "mu_filtered": y, "p_des": self._p_des}
         if self._mu_min.update(t, y):
             vals["mu_min"] = self._mu_min.trough
@@ -239,9 +276,7 @@ class StageMachine:
         if self.shape_controller is not None:
             dp, v_t = self.shape_controller.update(t, self._shape_in)
             if not (math.isfinite(dp) and math.isfinite(v_t)):
-                raise NonFiniteInputError(
-                    f"shape controller returned dP_des={dp}, V_t={v_t}; fix the hook"
-                )
+                raise NonFiniteInputError(f"shape controller returned dP_des={dp}, V_t={v_t}; fix the hook")
             # P_des leads the measured force by at most shape_p_lead: a page at its buckling
             # plateau cannot carry more, and a reference far beyond it only winds the loops up.
             p_des = min(max(self._p_des + dp, f.p_s - cfg.shape_p_lead), f.p_s + cfg.shape_p_lead)
@@ -268,8 +303,14 @@ class StageMachine:
         self.fault = reason
         self._enter(Stage.FAULT, t, None, reason, values)
 
-    def _enter(self, stage: Stage, t: float, finger: FingerPose | None, reason: str = "",
-               values: Mapping[str, float] | None = None) -> None:
+    def _enter(
+        self,
+        stage: Stage,
+        t: float,
+        finger: FingerPose | None,
+        reason: str = "",
+        values: Mapping[str, float] | None = None,
+    ) -> None:
         if reason:
             self._emit(t, EventKind.TRANSITION, stage, reason, values or {}, from_stage=self.stage)
         self.stage, self._t0 = stage, t
@@ -313,8 +354,15 @@ class StageMachine:
             self._press_pid.reset()
             self._tilt_pid.reset()
 
-    def _emit(self, t: float, kind: EventKind, to_stage: Stage, reason: str,
-              values: Mapping[str, float], from_stage: Stage | None = None) -> None:
+    def _emit(
+        self,
+        t: float,
+        kind: EventKind,
+        to_stage: Stage,
+        reason: str,
+        values: Mapping[str, float],
+        from_stage: Stage | None = None,
+    ) -> None:
         event = StageEvent(t, kind, from_stage or self.stage, to_stage, reason, dict(values))
         self._emitted.append(event)
         self.events.append(event)

@@ -1,4 +1,5 @@
-"""The QP servo: kinematics, task rows, joint-limit boxes, solvers and the per-cycle QP (docs/design.md sec. 4).
+"""The QP servo: kinematics, task rows, joint-limit boxes, solvers and the per-cycle QP
+(docs/design.md sec. 4).
 
 Usable on its own: it imports nothing from the control logic, the backends or the simulator.
 """

@@ -59,7 +59,8 @@ class Bound(IntEnum):
 
 
 _CONFLICT, _POSITION, _VELOCITY, _ACCELERATION = (
-    b.name.lower() for b in (Bound.CONFLICT, Bound.POSITION, Bound.VELOCITY, Bound.ACCELERATION))
+    b.name.lower() for b in (Bound.CONFLICT, Bound.POSITION, Bound.VELOCITY, Bound.ACCELERATION)
+)
 
 
 def braking_velocity(d: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
@@ -112,15 +113,17 @@ class JointVelocityBox:
         eye, zero = np.eye(NQ), np.zeros((NQ, NQ))
         v_reach = self.v_max + self.a_dt
         rows_bounds = np.block([[zero, eye, -self.a_dt[:, None]], [zero, eye, self.a_dt[:, None]]])
-        rows_slack = np.column_stack([
-            np.block([[eye, zero], [-eye, zero], [zero, eye], [zero, -eye]]),
-            np.concatenate([-(self.q_lo + self.d_far), self.q_hi - self.d_far, v_reach, v_reach]),
-        ])
+        rows_slack = np.column_stack(
+            [
+                np.block([[eye, zero], [-eye, zero], [zero, eye], [zero, -eye]]),
+                np.concatenate([-(self.q_lo + self.d_far), self.q_hi - self.d_far, v_reach, v_reach]),
+            ]
+        )
         self._affine = np.vstack([rows_bounds, rows_slack])
         self._out = np.zeros(len(self._affine))
         self._bounds = self._out[: 2 * NQ].reshape(2, NQ)  # a contiguous view: [lb; ub]
         self.lb, self.ub = self._bounds[0], self._bounds[1]
-        self._slack = self._out[2 * NQ:]
+        self._slack = self._out[2 * NQ :]
         self._state = np.zeros(2 * NQ + 1)  # [q; qd_prev; 1]; zeros: no denormal garbage
         self._state[-1] = 1.0
 
@@ -186,8 +189,16 @@ class JointVelocityBox:
         self.any_conflict = bool(conflict.any())
         return lb, ub
 
-    def explain(self, q: np.ndarray, qd_prev: np.ndarray, qd: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-                conflict: np.ndarray, tol: float = 1e-9) -> list[str]:
+    def explain(
+        self,
+        q: np.ndarray,
+        qd_prev: np.ndarray,
+        qd: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+        conflict: np.ndarray,
+        tol: float = 1e-9,
+    ) -> list[str]:
         """Name the binding bound of each joint for a command ``qd`` in the box ``[lb, ub]``.
 
         Off the hot path (diagnostics, logs); free joints cost nothing.

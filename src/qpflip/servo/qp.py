@@ -107,7 +107,9 @@ class QPServo:
         solver: Solver name overriding ``config.servo.solver``.
     """
 
-    def __init__(self, config: RobotConfig, robot: FingerRobot | None = None, solver: str | None = None) -> None:
+    def __init__(
+        self, config: RobotConfig, robot: FingerRobot | None = None, solver: str | None = None
+    ) -> None:
         self.config = config
         self.robot = robot if robot is not None else FingerRobot(config)
         self.dt = config.period
@@ -152,8 +154,9 @@ class QPServo:
         M.T.dot(M, out=self._G)  # the Gram product of np.matmul (same values), less call overhead
         return self._H, self._f
 
-    def step(self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences,
-             jacobian: np.ndarray | None = None) -> tuple[np.ndarray, ServoDiagnostics]:
+    def step(
+        self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences, jacobian: np.ndarray | None = None
+    ) -> tuple[np.ndarray, ServoDiagnostics]:
         """One cycle: kinematics, limit box, QP build and solve.
 
         Args:
@@ -191,10 +194,19 @@ class QPServo:
         step_time = (time.perf_counter_ns() - t0) * 1e-9
         lb_copy, ub_copy = self.box.copy_bounds()
         diag = ServoDiagnostics(
-            status=status, solver=self.solver.name, solve_time=result.solve_time,
-            step_time=step_time, iterations=result.iterations,
+            status=status,
+            solver=self.solver.name,
+            solve_time=result.solve_time,
+            step_time=step_time,
+            iterations=result.iterations,
             conflict=self.box.conflict.copy() if self.box.any_conflict else self._no_conflict,
-            _J=J, _refs=refs, _qd=qd, _q=q, _qd_prev=qd_prev, _lb=lb_copy, _ub=ub_copy,
+            _J=J,
+            _refs=refs,
+            _qd=qd,
+            _q=q,
+            _qd_prev=qd_prev,
+            _lb=lb_copy,
+            _ub=ub_copy,
             _box=self.box,
         )
         return qd, diag

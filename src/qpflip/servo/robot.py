@@ -21,7 +21,7 @@ ERD_PREFIX = "example-robot-data:"
 def _load_model(config: RobotConfig) -> pin.Model:
     """Build the Pinocchio model named by ``config.urdf``."""
     if config.urdf.startswith(ERD_PREFIX):
-        name = config.urdf[len(ERD_PREFIX):]
+        name = config.urdf[len(ERD_PREFIX) :]
         try:
             import example_robot_data
         except ImportError as exc:  # pragma: no cover - a dependency of the package
@@ -80,14 +80,17 @@ class FingerRobot:
             )
         tool = self.model.frames[self.tool_id]
         frame = pin.Frame(
-            config.finger.frame, tool.parentJoint, self.tool_id,
-            tool.placement * finger_placement(config), pin.FrameType.OP_FRAME,
+            config.finger.frame,
+            tool.parentJoint,
+            self.tool_id,
+            tool.placement * finger_placement(config),
+            pin.FrameType.OP_FRAME,
         )
         self.finger_id = self.model.addFrame(frame)
         self.data = self.model.createData()
         self._q = np.zeros(NQ)
 
-    def clone(self) -> "FingerRobot":
+    def clone(self) -> FingerRobot:
         """Another FingerRobot on the same (read-only) model with its own workspace (no URDF re-parse)."""
         other = object.__new__(FingerRobot)
         other.config, other.model = self.config, self.model
@@ -147,7 +150,7 @@ class FingerRobot:
         Columns run along y_F (left columns at -y_F), rows along x_F; the pad plane is z_F = 0.
         """
         pad = self.config.pad
-        rows, cols = np.mgrid[0:pad.rows, 0:pad.cols]
+        rows, cols = np.mgrid[0 : pad.rows, 0 : pad.cols]
         y = (cols.ravel() - (pad.cols - 1) / 2) * pad.pitch
         x = ((pad.rows - 1) / 2 - rows.ravel()) * pad.pitch
         return np.column_stack([x, y, np.zeros_like(x)])

@@ -105,8 +105,19 @@ class OsqpSolver(BoxQPSolver):
         else:
             P = self._sparse.csc_matrix((H[self._px_index], self._px_index), shape=H.shape)
             A = self._sparse.identity(self.n, format="csc")
-            self._osqp.setup(P=P, q=f, A=A, l=lb, u=ub, verbose=False, warm_starting=True,
-                             eps_abs=1e-7, eps_rel=1e-7, polishing=False, max_iter=4000)
+            self._osqp.setup(
+                P=P,
+                q=f,
+                A=A,
+                l=lb,
+                u=ub,
+                verbose=False,
+                warm_starting=True,
+                eps_abs=1e-7,
+                eps_rel=1e-7,
+                polishing=False,
+                max_iter=4000,
+            )
             self._ready = True
         res = self._osqp.solve(raise_error=False)  # the status is checked below
         dt = (time.perf_counter_ns() - t0) * 1e-9

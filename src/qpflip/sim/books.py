@@ -65,8 +65,9 @@ class Book:
                 f"outside the physical range of paper [{lo:g}, {hi:g}]"
             )
         if not (0.05 <= self.length <= 0.5 and 0.05 <= self.width <= 0.5):
-            raise ConfigError(f"{self.name}: page length/width must be 0.05..0.5 m, got "
-                              f"{self.length}, {self.width}")
+            raise ConfigError(
+                f"{self.name}: page length/width must be 0.05..0.5 m, got {self.length}, {self.width}"
+            )
         if not 20.0 <= self.grammage <= 400.0:
             raise ConfigError(f"{self.name}: grammage must be 20..400 g/m^2, got {self.grammage}")
         if not 0.0 < self.mu_finger_kinetic <= self.mu_finger_static:
@@ -94,11 +95,19 @@ class Book:
         return self.grammage * 1e-3 * G * self.width
 
 
-def _book(n: int, cls: str, length: float, width: float, d: float, gsm: float,
-          mu_f: tuple[float, float], mu_p: tuple[float, float], support: float,
-          table: float) -> Book:
-    return Book(f"book{n}", cls, length, width, d, gsm, mu_f[0], mu_f[1], mu_p[0], mu_p[1],
-                support, table)
+def _book(
+    n: int,
+    cls: str,
+    length: float,
+    width: float,
+    d: float,
+    gsm: float,
+    mu_f: tuple[float, float],
+    mu_p: tuple[float, float],
+    support: float,
+    table: float,
+) -> Book:
+    return Book(f"book{n}", cls, length, width, d, gsm, mu_f[0], mu_f[1], mu_p[0], mu_p[1], support, table)
 
 
 # Rubber on uncoated paper ~1.0 static / 0.97 kinetic; paper on paper 0.42 / 0.32
@@ -171,8 +180,7 @@ def _uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
     return float(rng.uniform(bounds[0], bounds[1]))
 
 
-def random_book(rng: np.random.Generator, name: str = "random",
-                ranges: BookRanges | None = None) -> Book:
+def random_book(rng: np.random.Generator, name: str = "random", ranges: BookRanges | None = None) -> Book:
     """One book drawn from the physical ranges (values rounded to 4 significant digits).
 
     The draws are made in a fixed order (length, width, D, grammage, the four friction
@@ -206,8 +214,19 @@ def random_book(rng: np.random.Generator, name: str = "random",
     def sig(x: float) -> float:
         return float(f"{x:.4g}")
 
-    return Book(name, cls, sig(length), sig(width), sig(d), sig(gsm), sig(mu_fs), sig(mu_fk),
-                sig(mu_ps), sig(mu_pk), sig(support))
+    return Book(
+        name,
+        cls,
+        sig(length),
+        sig(width),
+        sig(d),
+        sig(gsm),
+        sig(mu_fs),
+        sig(mu_fk),
+        sig(mu_ps),
+        sig(mu_pk),
+        sig(support),
+    )
 
 
 def random_books(n: int, seed: int, ranges: BookRanges | None = None) -> list[Book]:

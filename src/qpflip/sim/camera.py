@@ -77,8 +77,9 @@ def _fixed(px: np.ndarray) -> np.ndarray:
     return np.round(px * _SCALE).astype(np.int32).reshape(-1, 1, 2)
 
 
-def marker_points(edge_yz: np.ndarray, n_markers: int,
-                  arc_m: tuple[float, float] | None = None) -> np.ndarray:
+def marker_points(
+    edge_yz: np.ndarray, n_markers: int, arc_m: tuple[float, float] | None = None
+) -> np.ndarray:
     """(n_markers, 2) points at equal arc-length steps along the edge: from its start to its end,
     or from arc length ``arc_m[0]`` to ``arc_m[1]`` [m] from the spine (markers stuck on the part
     of the edge that the finger shapes; clipped to the edge's length)."""
@@ -120,8 +121,7 @@ class SyntheticCamera:
         if np.any(cam[:, 2] <= 1e-6):
             raise ShapeError("a point lies behind the camera; check CameraConfig.position_m")
         c = self.config
-        px = np.column_stack([c.fx * cam[:, 0] / cam[:, 2] + c.cx,
-                              c.fy * cam[:, 1] / cam[:, 2] + c.cy])
+        px = np.column_stack([c.fx * cam[:, 0] / cam[:, 2] + c.cx, c.fy * cam[:, 1] / cam[:, 2] + c.cy])
         return px, cam[:, 2]
 
     def project_yz(self, yz: np.ndarray) -> np.ndarray:
@@ -140,8 +140,7 @@ class SyntheticCamera:
     def _markers(self, edge_yz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Marker centres (n, 2) [px] and radii (n,) [px]: discs drawn as circles of radius
         f r / depth (exact when the camera looks along x_W, as by default)."""
-        px, depth = self._project_yz(marker_points(edge_yz, self.config.n_markers,
-                                                   self.config.marker_arc_m))
+        px, depth = self._project_yz(marker_points(edge_yz, self.config.n_markers, self.config.marker_arc_m))
         f = math.sqrt(self.config.fx * self.config.fy)
         return px, self.config.marker_radius_m * f / depth
 
@@ -181,8 +180,9 @@ class SyntheticCamera:
         c, im = self.config, imaging or self.imaging
         edge = _as_yz(edge_yz, "edge_yz", 2)
         img = self._background.copy()
-        cv2.polylines(img, [_fixed(self.project_yz(edge))], False, c.edge_bgr,
-                      c.edge_thickness_px, cv2.LINE_AA, _SHIFT)
+        cv2.polylines(
+            img, [_fixed(self.project_yz(edge))], False, c.edge_bgr, c.edge_thickness_px, cv2.LINE_AA, _SHIFT
+        )
         colour = np.asarray(c.marker_bgr, np.float32)
         for centre, r in zip(*self._markers(edge)):
             ys, xs, cov, _ = _disc_coverage(centre, r, img.shape[:2])
@@ -214,11 +214,10 @@ class SyntheticCamera:
         shade = np.linspace(0.8, 1.1, c.height, dtype=np.float32)[:, None, None]
         img[:] = np.clip(np.asarray(c.wall_bgr, np.float32) * shade, 0, 255).astype(np.uint8)
         horizon = float(self.project_yz([[0.0, c.table_z_m]])[0, 1])
-        img[max(int(math.ceil(horizon)), 0):] = c.table_bgr
+        img[max(math.ceil(horizon), 0) :] = c.table_bgr
         w = c.book_half_width_m
         block = [[-w, c.table_z_m], [w, c.table_z_m], [w, c.book_top_z_m], [-w, c.book_top_z_m]]
-        cv2.fillPoly(img, [_fixed(self.project_yz(np.array(block)))], c.book_bgr, cv2.LINE_AA,
-                     _SHIFT)
+        cv2.fillPoly(img, [_fixed(self.project_yz(np.array(block)))], c.book_bgr, cv2.LINE_AA, _SHIFT)
         return img
 
 

@@ -64,8 +64,12 @@ def shape_camera_config() -> CameraConfig:
     (Theta ~ 190 deg, X_c ~ 880 px): pixel values are a property of a camera, and the paper's
     camera is not known (docs/vision.md, "The Table II camera").
     """
-    return CameraConfig(position_m=(0.0683, 0.0208, 0.0522), target_m=(0.0, 0.0208, 0.0522),
-                        marker_radius_m=0.0012, marker_arc_m=(0.020, 0.058))
+    return CameraConfig(
+        position_m=(0.0683, 0.0208, 0.0522),
+        target_m=(0.0, 0.0208, 0.0522),
+        marker_radius_m=0.0012,
+        marker_arc_m=(0.020, 0.058),
+    )
 
 
 @dataclass(frozen=True, slots=True)

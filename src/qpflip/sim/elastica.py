@@ -103,8 +103,7 @@ class HumpTable:
         self._root_d = root_d
         # Plain lists: scalar look-ups in pure Python are several times faster than numpy's.
         self._rd = root_d.tolist()
-        self._cols = list(zip(k.tolist(), self._force.tolist(), (k / kk).tolist(),
-                              (8.0 * k * kk).tolist()))
+        self._cols = list(zip(k.tolist(), self._force.tolist(), (k / kk).tolist(), (8.0 * k * kk).tolist()))
         self.max_shortening = float(root_d[-1] ** 2)  # d / l at HUMP_K_MAX
         self._last: tuple[tuple[float, float, float], HumpState] | None = None
 
@@ -125,9 +124,13 @@ class HumpTable:
         w = (x - rd[i - 1]) / (rd[i] - rd[i - 1])
         (k0, p0, h0, m0), (k1, p1, h1, m1) = self._cols[i - 1], self._cols[i]
         k = k0 + w * (k1 - k0)
-        out = HumpState(k=k, force=(p0 + w * (p1 - p0)) * b / (l * l),
-                        height=(h0 + w * (h1 - h0)) * l, moment=(m0 + w * (m1 - m0)) * b / l,
-                        max_slope=2.0 * math.asin(min(k, 1.0)))
+        out = HumpState(
+            k=k,
+            force=(p0 + w * (p1 - p0)) * b / (l * l),
+            height=(h0 + w * (h1 - h0)) * l,
+            moment=(m0 + w * (m1 - m0)) * b / l,
+            max_slope=2.0 * math.asin(min(k, 1.0)),
+        )
         self._last = (key, out)
         return out
 
@@ -156,7 +159,7 @@ def hump_curve(k: float, l: float, n: int = 65) -> np.ndarray:
     f_inc = np.concatenate([[0.0], np.cumsum(0.5 * (1.0 / root[1:] + 1.0 / root[:-1])) * dphi])
     lam = 4.0 * float(ellipke(k * k)[0]) / l
     yz = np.column_stack([(2.0 * e_inc - f_inc) / lam, (2.0 * k / lam) * (1.0 - np.cos(phi))])
-    return yz[:: 8]
+    return yz[::8]
 
 
 @dataclass(slots=True)
@@ -220,12 +223,16 @@ class CantileverTable:
         wy = y11 - y10 - y01 + y00
         wz = z11 - z10 - z01 + z00
         wt = t11 - t10 - t01 + t00
-        return (y00 + u * (y10 - y00) + v * (y01 - y00) + uv * wy,
-                z00 + u * (z10 - z00) + v * (z01 - z00) + uv * wz,
-                t00 + u * (t10 - t00) + v * (t01 - t00) + uv * wt,
-                ((((y10 - y00) + v * wy) / da, ((y01 - y00) + u * wy) / dp),
-                 (((z10 - z00) + v * wz) / da, ((z01 - z00) + u * wz) / dp),
-                 (((t10 - t00) + v * wt) / da, ((t01 - t00) + u * wt) / dp)))
+        return (
+            y00 + u * (y10 - y00) + v * (y01 - y00) + uv * wy,
+            z00 + u * (z10 - z00) + v * (z01 - z00) + uv * wz,
+            t00 + u * (t10 - t00) + v * (t01 - t00) + uv * wt,
+            (
+                (((y10 - y00) + v * wy) / da, ((y01 - y00) + u * wy) / dp),
+                (((z10 - z00) + v * wz) / da, ((z01 - z00) + u * wz) / dp),
+                (((t10 - t00) + v * wt) / da, ((t01 - t00) + u * wt) / dp),
+            ),
+        )
 
     def lookup_pair(self, a1: float, a2: float, phi_t: float):
         """:meth:`lookup` at (a1, phi_t) and (a2, phi_t), mirrored for phi_t in [-pi, 0) by
@@ -263,10 +270,27 @@ class CantileverTable:
         z2a, z2p = (za + v * wz) / da, (zp + u * wz) / dp
         t2a, t2p = (ta + v * wt) / da, (tp + u * wt) / dp
         if mirror:
-            return (y1, -z1, -t1, y1a, -y1p, -z1a, z1p, -t1a, t1p,
-                    y2, -z2, -t2, y2a, -y2p, -z2a, z2p, -t2a, t2p)
-        return (y1, z1, t1, y1a, y1p, z1a, z1p, t1a, t1p,
-                y2, z2, t2, y2a, y2p, z2a, z2p, t2a, t2p)
+            return (
+                y1,
+                -z1,
+                -t1,
+                y1a,
+                -y1p,
+                -z1a,
+                z1p,
+                -t1a,
+                t1p,
+                y2,
+                -z2,
+                -t2,
+                y2a,
+                -y2p,
+                -z2a,
+                z2p,
+                -t2a,
+                t2p,
+            )
+        return (y1, z1, t1, y1a, y1p, z1a, z1p, t1a, t1p, y2, z2, t2, y2a, y2p, z2a, z2p, t2a, t2p)
 
     def root_curvature_pair(self, a1: float, a2: float, phi_t: float) -> tuple[float, float]:
         """:meth:`root_curvature_at` at (a1, phi_t) and (a2, phi_t), mirrored (negated) for
@@ -314,8 +338,9 @@ class CantileverTable:
         i, j = np.unravel_index(int(np.argmin(err)), err.shape)
         return float(self.alpha[i]), float(self.phi[j])
 
-    def solve(self, target: tuple[float, float], guess: tuple[float, float],
-              tol: float = 1e-5, iters: int = 12) -> CantileverFit:
+    def solve(
+        self, target: tuple[float, float], guess: tuple[float, float], tol: float = 1e-5, iters: int = 12
+    ) -> CantileverFit:
         """Newton for the (alpha, phi_t) whose tip / s is ``target``, from ``guess``."""
         a, p = guess
         ok = False

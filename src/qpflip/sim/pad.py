@@ -46,8 +46,13 @@ class PadGeometry:
     shear_stiffness: float = 670.0
 
     def __post_init__(self) -> None:
-        if not (self.pitch > 0 and self.stiffness > 0 and self.thickness > 0 and self.n >= 2
-                and self.shear_stiffness > 0):
+        if not (
+            self.pitch > 0
+            and self.stiffness > 0
+            and self.thickness > 0
+            and self.n >= 2
+            and self.shear_stiffness > 0
+        ):
             raise ConfigError(f"pad geometry needs pitch, stiffness, thickness > 0, n >= 2: {self}")
 
     @property

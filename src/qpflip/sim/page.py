@@ -103,8 +103,9 @@ class ContactState:
         return self.shape.curve(n)
 
 
-def critical_press_force(book: Book, press_y: float = NOMINAL_PRESS_Y,
-                         pad: PadGeometry | None = None, sliding: bool = False) -> float:
+def critical_press_force(
+    book: Book, press_y: float = NOMINAL_PRESS_Y, pad: PadGeometry | None = None, sliding: bool = False
+) -> float:
     """Smallest pad force [N] at which rubbing at ``press_y`` drags the page (closed form).
 
     A level pad on the flat page moves it toward the spine when its friction beats the block's
@@ -130,8 +131,7 @@ class PageModel:
     def __init__(self, book: Book, config: PageConfig | None = None) -> None:
         self.book = book
         self.config = config or PageConfig()
-        self._ph = PagePhysics(book, self.config.pad, self.config.z_top, hump_table(),
-                               cantilever_table())
+        self._ph = PagePhysics(book, self.config.pad, self.config.z_top, hump_table(), cantilever_table())
         self.reset()
 
     def reset(self) -> None:
@@ -154,7 +154,14 @@ class PageModel:
         st = self._st
         if st.mode is Mode.FREE and self._touches(pose):  # first touch: the page at rest, flat
             st.mode, st.stuck, st.s_c, st.d, st.phi, st.t, st.xi = (
-                Mode.SUPPORTED, True, pose.y, 0.0, 0.0, 0.0, 0.0)
+                Mode.SUPPORTED,
+                True,
+                pose.y,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            )
         self._y = pose.y
         rec = self._free() if st.mode is Mode.FREE else None
         if st.mode is Mode.SUPPORTED:
@@ -172,8 +179,7 @@ class PageModel:
 
     def _free(self) -> ContactState:
         st = self._st
-        st.mode, st.stuck, st.d, st.phi, st.n, st.t, st.rel = (
-            Mode.FREE, True, 0.0, 0.0, 0.0, 0.0, 0.0)
+        st.mode, st.stuck, st.d, st.phi, st.n, st.t, st.rel = (Mode.FREE, True, 0.0, 0.0, 0.0, 0.0, 0.0)
         return self._record(0.0, 0.0, 0.0, (math.nan, self.config.z_top), 0.0, 0.0, 0.0)
 
     def _supported(self, pose: PadPose) -> ContactState:
@@ -207,17 +213,36 @@ class PageModel:
         st, ph = self._st, self._ph
         if st.mode is Mode.LIFTED:
             # positional (y_pad, k, d, phi at their defaults 0.0), alpha, phi_t, s1, psi
-            return PageShape("lifted", ph.z_top, self.book.length, ph.a, st.s_c, 0.0, 0.0, 0.0,
-                             0.0, st.alpha * (st.s_c / max(st.s1, 1e-9)) ** 2, st.phi_t, st.s1,
-                             st.theta_t)
+            return PageShape(
+                "lifted",
+                ph.z_top,
+                self.book.length,
+                ph.a,
+                st.s_c,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                st.alpha * (st.s_c / max(st.s1, 1e-9)) ** 2,
+                st.phi_t,
+                st.s1,
+                st.theta_t,
+            )
         if st.mode is Mode.SUPPORTED:
             k = ph.hump.state(st.d, st.s_c - 0.5 * ph.a, ph.b).k if st.d > 0.0 else 0.0
-            return PageShape("supported", ph.z_top, self.book.length, ph.a, st.s_c,
-                             self._y, k, st.d, st.phi)
+            return PageShape("supported", ph.z_top, self.book.length, ph.a, st.s_c, self._y, k, st.d, st.phi)
         return PageShape("free", ph.z_top, self.book.length)
 
-    def _record(self, n: float, t: float, v: float, point: tuple[float, float], height: float,
-                hump_force: float, psi: float) -> ContactState:
+    def _record(
+        self,
+        n: float,
+        t: float,
+        v: float,
+        point: tuple[float, float],
+        height: float,
+        hump_force: float,
+        psi: float,
+    ) -> ContactState:
         st = self._st
         mode = st.mode
         contact = mode is not Mode.FREE and n > 0.0
@@ -231,8 +256,26 @@ class PageModel:
         # Positional, in field order (t, contact, mode, stuck, separated, normal_force,
         # tangential_force, mu, penetration, relative_tilt, page_angle, contact_point,
         # contact_s, dragged_length, buckle_height, hump_force, support_reaction, shape).
-        return ContactState(self._t, contact, _MODE_VALUE[mode], st.stuck, mode is Mode.LIFTED, n, t,
-                            mu, pen, rel, psi, point, s_c, st.d, height, hump_force, v, self._shape())
+        return ContactState(
+            self._t,
+            contact,
+            _MODE_VALUE[mode],
+            st.stuck,
+            mode is Mode.LIFTED,
+            n,
+            t,
+            mu,
+            pen,
+            rel,
+            psi,
+            point,
+            s_c,
+            st.d,
+            height,
+            hump_force,
+            v,
+            self._shape(),
+        )
 
 
 _MODE_VALUE = {m: m.value for m in Mode}  # ContactState.mode strings, without the enum's property

@@ -103,13 +103,21 @@ def _hold_restart(ph: PagePhysics, st: PageState, cy: float, cz: float, psi: flo
     return held(ph, st.s_c, cy, cz, psi, (a, p, st.s_c), iters=24)
 
 
-def _keep(st: PageState, cl: "Clamped", psi: float) -> None:
+def _keep(st: PageState, cl: Clamped, psi: float) -> None:
     st.alpha, st.phi_t, st.s1, st.m_pad, st.theta_t = cl.a1, cl.p, cl.s1, cl.pad_moment, psi
 
 
-def held(ph: PagePhysics, s_c: float, cy: float, cz: float, psi: float,
-         guess: tuple[float, float, float], cone: float | None = None,
-         tail: tuple[float, float, float] | None = None, iters: int = 14):
+def held(
+    ph: PagePhysics,
+    s_c: float,
+    cy: float,
+    cz: float,
+    psi: float,
+    guess: tuple[float, float, float],
+    cone: float | None = None,
+    tail: tuple[float, float, float] | None = None,
+    iters: int = 14,
+):
     """The page held by the pad: the elastica from the spine to the contact (cy, cz) at arc
     s_c, clamped there at the angle psi by the rubber (``pad_moment`` = the page's end moment,
     which the rubber carries). Returns (Clamped, s_c) or None."""
@@ -119,7 +127,7 @@ def held(ph: PagePhysics, s_c: float, cy: float, cz: float, psi: float,
     return sol
 
 
-def _pad_forces(cl: "Clamped", pose: PadPose, tail: tuple[float, float, float]) -> tuple[float, float]:
+def _pad_forces(cl: Clamped, pose: PadPose, tail: tuple[float, float, float]) -> tuple[float, float]:
     """Pad force on the page in the pad frame (N along +z_F, T along +y_F): the page's end
     force minus the tail's."""
     fy = cl.force * math.cos(cl.beta) - tail[0]
@@ -128,8 +136,9 @@ def _pad_forces(cl: "Clamped", pose: PadPose, tail: tuple[float, float, float]) 
     return fy * zy + fz * zz, fy * yy + fz * yz
 
 
-def tail_force(ph: PagePhysics, st: PageState, s_c: float, cy: float,
-               cz: float) -> tuple[float, float, float]:
+def tail_force(
+    ph: PagePhysics, st: PageState, s_c: float, cy: float, cz: float
+) -> tuple[float, float, float]:
     """World force (y, z) [N] the tail exerts on the page at the contact, and the block's
     friction on the tail (along +y_W) to carry to the next step.
 
@@ -168,8 +177,7 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
         # Piece 1 = spine to the hump's first inflection point (arc l/4): alpha = K^2, the
         # thrust along -y_W, phi = (slope there) - pi.
         kk = math.sqrt(max(hump.force, 1e-12) * span * span / (16.0 * ph.b))
-        sol = held(ph, st.s_c, cy, cz, psi, (kk * kk, hump.max_slope - math.pi, 0.25 * span),
-                   iters=30)
+        sol = held(ph, st.s_c, cy, cz, psi, (kk * kk, hump.max_slope - math.pi, 0.25 * span), iters=30)
     if sol is None:
         st.alpha, st.phi_t, st.s1 = 0.0, 0.5 * math.pi, st.s_c
         st.alpha, st.phi_t = ph.cantilever.nearest(_target(ph, st.s_c, cy, cz), rising=True)
@@ -240,9 +248,17 @@ def _wrap(x: float) -> float:
     return x - 2.0 * math.pi * round(x / (2.0 * math.pi))
 
 
-def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
-            guess: tuple[float, float, float], cone: float | None = None,
-            tail: tuple[float, float, float] | None = None, iters: int = 14):
+def clamped(
+    ph: PagePhysics,
+    s: float,
+    cy: float,
+    cz: float,
+    psi: float,
+    guess: tuple[float, float, float],
+    cone: float | None = None,
+    tail: tuple[float, float, float] | None = None,
+    iters: int = 14,
+):
     """Newton for the page from the spine (clamped, tangent +y_W) to the contact (cy, cz) at arc
     ``s`` with the tangent ``psi`` there (the pad holds the page's end at its own angle).
 
@@ -258,8 +274,7 @@ def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
     c, sn = math.cos(psi), math.sin(psi)
     a1, p, s1 = guess
     b = ph.b
-    cross = 0.0 if tail is None or cone is None else \
-        tail[0] * math.sin(cone) - tail[1] * math.cos(cone)
+    cross = 0.0 if tail is None or cone is None else tail[0] * math.sin(cone) - tail[1] * math.cos(cone)
     for _ in range(iters):
         e = s1 - s
         q = e / s1
@@ -282,9 +297,11 @@ def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
         ryp, rzp = c * y2p - sn * z2p, sn * y2p + c * z2p
         d_a = q * q  # d a2 / d a1
         d_s1 = 2.0 * a1 * e * s / s1**3  # d a2 / d s1
-        rows = [[s1 * y1a - e * rya * d_a, s1 * y1p - e * ryp, y1 - ry - e * rya * d_s1],
-                [s1 * z1a - e * rza * d_a, s1 * z1p - e * rzp, z1 - rz - e * rza * d_s1],
-                [t1a - t2a * d_a, t1p - t2p, -t2a * d_s1]]
+        rows = [
+            [s1 * y1a - e * rya * d_a, s1 * y1p - e * ryp, y1 - ry - e * rya * d_s1],
+            [s1 * z1a - e * rza * d_a, s1 * z1p - e * rzp, z1 - rz - e * rza * d_s1],
+            [t1a - t2a * d_a, t1p - t2p, -t2a * d_s1],
+        ]
         if cone is not None:
             d_s = -2.0 * a1 * e / (s1 * s1)  # d a2 / d s
             rows[0].append(ry - e * rya * d_s)
@@ -296,8 +313,13 @@ def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
             return None
         da, dp, ds1 = step[0], step[1], step[2]
         ds = step[3] if cone is not None else 0.0
-        k = min(1.0, 8.0 / max(abs(da), 1e-12), 0.3 / max(abs(dp), 1e-12),
-                0.1 * s / max(abs(ds1), 1e-12), 0.1 * s / max(abs(ds), 1e-12))
+        k = min(
+            1.0,
+            8.0 / max(abs(da), 1e-12),
+            0.3 / max(abs(dp), 1e-12),
+            0.1 * s / max(abs(ds1), 1e-12),
+            0.1 * s / max(abs(ds), 1e-12),
+        )
         a1 = min(max(a1 - k * da, 0.0), amax)
         p = min(max(p - k * dp, -math.pi), math.pi)
         s1 = max(s1 - k * ds1, 0.02 * s)
@@ -310,8 +332,9 @@ def clamped(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
 _TWO_PI = 2.0 * math.pi
 
 
-def _clamped_fixed(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
-                   guess: tuple[float, float, float], iters: int):
+def _clamped_fixed(
+    ph: PagePhysics, s: float, cy: float, cz: float, psi: float, guess: tuple[float, float, float], iters: int
+):
     """:func:`clamped` without ``cone`` (the contact's arc s fixed; every step of a held page):
     the same operations in the same order, written out on locals -- both pieces from one
     :meth:`~qpflip.sim.elastica.CantileverTable.lookup_pair`, the residual, Jacobian and
@@ -333,8 +356,7 @@ def _clamped_fixed(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
         e = s1 - s
         q = e / s1
         a2 = a1 * q * q
-        (y1, z1, t1, y1a, y1p, z1a, z1p, t1a, t1p,
-         y2, z2, t2, y2a, y2p, z2a, z2p, t2a, t2p) = pair(a1, a2, p)
+        (y1, z1, t1, y1a, y1p, z1a, z1p, t1a, t1p, y2, z2, t2, y2a, y2p, z2a, z2p, t2a, t2p) = pair(a1, a2, p)
         ry, rz = c * y2 - sn * z2, sn * y2 + c * z2
         r0 = s1 * y1 - cy - e * ry
         r1 = s1 * z1 - hz - e * rz
@@ -373,21 +395,21 @@ def _clamped_fixed(ph: PagePhysics, s: float, cy: float, cz: float, psi: float,
         # k = min(1.0, 8 / max(|da|, 1e-12), 0.3 / max(|dp|, 1e-12), 0.1 s / max(|ds1|, 1e-12), k_s)
         k = 1.0
         x = abs(da)
-        x = 8.0 / (1e-12 if 1e-12 > x else x)
+        x = 8.0 / (1e-12 if x < 1e-12 else x)
         if x < k:
             k = x
         x = abs(dp)
-        x = 0.3 / (1e-12 if 1e-12 > x else x)
+        x = 0.3 / (1e-12 if x < 1e-12 else x)
         if x < k:
             k = x
         x = abs(ds1)
-        x = 0.1 * s / (1e-12 if 1e-12 > x else x)
+        x = 0.1 * s / (1e-12 if x < 1e-12 else x)
         if x < k:
             k = x
         if k_s < k:
             k = k_s
         x = a1 - k * da  # a1 = min(max(x, 0.0), amax)
-        x = 0.0 if 0.0 > x else x
+        x = 0.0 if x < 0.0 else x
         a1 = amax if amax < x else x
         x = p - k * dp  # p = min(max(x, -pi), pi)
         x = -pi if -pi > x else x
@@ -434,8 +456,9 @@ def _rubber_tilt(ph: PagePhysics, st: PageState, theta: float) -> float:
     :func:`winkler.moment3` call)."""
     rel0 = theta - st.theta_t
     h = 1e-4
-    m0, mp, mm = winkler.moment3(st.n, math.sin(rel0), math.sin(rel0 + h), math.sin(rel0 - h),
-                                 ph.a, ph.kb_pad)
+    m0, mp, mm = winkler.moment3(
+        st.n, math.sin(rel0), math.sin(rel0 + h), math.sin(rel0 - h), ph.a, ph.kb_pad
+    )
     k_r = (mp - mm) / (2.0 * h)
     k_p = 8.0 * ph.b / max(st.s_c, 1e-3)
     rel = rel0 + (st.m_pad - m0) / (max(k_r, 0.0) + k_p)

@@ -63,8 +63,7 @@ class PageShape:
         toe = np.array([self.y_pad + 0.5 * a * c, -0.5 * a * s])
         chord = max(hump[-1, 0], 1e-9)
         # Stretch the hump so that it meets the tilted segment's heel (the block is compliant).
-        hump = np.column_stack([hump[:, 0] * heel[0] / chord,
-                                hump[:, 1] + hump[:, 0] / chord * heel[1]])
+        hump = np.column_stack([hump[:, 0] * heel[0] / chord, hump[:, 1] + hump[:, 0] / chord * heel[1]])
         tail = max(self.length - self.s_c - 0.5 * a, 0.0)
         end = np.array([toe[0] + tail, 0.0])
         return np.vstack([hump, toe, end])
@@ -84,8 +83,7 @@ class PageShape:
             land = tip + reach * d
             flat = np.sign(d[0]) if abs(d[0]) > 1e-9 else 1.0
             over = steps > reach
-            rest[over] = land + np.column_stack([flat * (steps[over] - reach),
-                                                 np.zeros(over.sum())])
+            rest[over] = land + np.column_stack([flat * (steps[over] - reach), np.zeros(over.sum())])
         return np.vstack([body, rest])
 
     def _held(self, n: int) -> np.ndarray:

@@ -49,11 +49,26 @@ class PagePhysics:
     Plain attributes (not properties) because the regimes read them many times per step.
     """
 
-    __slots__ = ("book", "pad", "z_top", "hump", "cantilever", "a", "b", "kb_pad", "k_pad",
-                 "kt", "k_block", "kb_block", "q", "length")
+    __slots__ = (
+        "a",
+        "b",
+        "book",
+        "cantilever",
+        "hump",
+        "k_block",
+        "k_pad",
+        "kb_block",
+        "kb_pad",
+        "kt",
+        "length",
+        "pad",
+        "q",
+        "z_top",
+    )
 
-    def __init__(self, book: Book, pad: PadGeometry, z_top: float, hump: HumpTable,
-                 cantilever: CantileverTable) -> None:
+    def __init__(
+        self, book: Book, pad: PadGeometry, z_top: float, hump: HumpTable, cantilever: CantileverTable
+    ) -> None:
         self.book, self.pad, self.z_top = book, pad, z_top
         self.hump, self.cantilever = hump, cantilever
         self.a = pad.side  # pad side = length of the page segment under the pad [m]
@@ -72,8 +87,9 @@ class PagePhysics:
         """Friction of the page beyond the pad's toe dragged over the block [N]."""
         return mu * self.q * max(self.length - s_c - 0.5 * self.a, 0.0)
 
-    def normal_force(self, depth: float, s_pad: float, s_block: float, cos_pad: float,
-                     ratio: float, guess: float = 0.0) -> tuple[float, float, float]:
+    def normal_force(
+        self, depth: float, s_pad: float, s_block: float, cos_pad: float, ratio: float, guess: float = 0.0
+    ) -> tuple[float, float, float]:
         """Pad force N and the rubber and block compressions at the pad centre.
 
         The rubber (along the pad normal, slope ``s_pad``) and the page block (vertical, slope
@@ -88,8 +104,7 @@ class PagePhysics:
         if depth + reach <= 0.0:
             return 0.0, 0.0, 0.0
         ratio = max(ratio, 1e-3)
-        n = guess if guess > 0.0 else \
-            max(depth, 1e-6) / (cos_pad / self.k_pad + ratio / self.k_block)
+        n = guess if guess > 0.0 else max(depth, 1e-6) / (cos_pad / self.k_pad + ratio / self.k_block)
         tol = 1e-9 * max(abs(depth), 1e-6)
         # winkler.compression and _dcomp inlined for both layers (the same operations): the
         # Newton loop runs a few times per call, several calls per step.

@@ -75,6 +75,7 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
         def normal_at(x: float) -> tuple[float, float]:
             nx = _normal(ph, x, pose, c_p, n)[0]
             return nx, nx * c_p - t * s_p
+
     phi = _tilt(ph, st, pose, n, n * c_p - t * s_p, m_h, p_h, normal_at)
     if phi is not None:
         n2, u_b = _normal(ph, phi, pose, c_p, n)
@@ -86,14 +87,16 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
     return SupportResult(n, t, v, hump, st.phi if phi is None else phi, separated, ph.z_top - u_b)
 
 
-def _normal(ph: PagePhysics, phi: float, pose: PadPose, cos_p: float,
-            guess: float = 0.0) -> tuple[float, float]:
+def _normal(
+    ph: PagePhysics, phi: float, pose: PadPose, cos_p: float, guess: float = 0.0
+) -> tuple[float, float]:
     """Pad force and block compression under the pad for a segment tilt ``phi``.
 
     The block carries V ~ N cos(phi_p) (the friction's share of the vertical load is left out
     of the geometry to keep the step explicit); ``cos_p`` = cos(phi_p)."""
-    n, _, u_b = ph.normal_force(ph.z_top - pose.z, math.sin(pose.theta + phi), math.sin(phi),
-                                math.cos(phi), cos_p, guess)
+    n, _, u_b = ph.normal_force(
+        ph.z_top - pose.z, math.sin(pose.theta + phi), math.sin(phi), math.cos(phi), cos_p, guess
+    )
     return n, u_b
 
 
@@ -101,8 +104,9 @@ def _hump(ph: PagePhysics, st: PageState) -> HumpState:
     return ph.hump.state(st.d, st.s_c - 0.5 * ph.a, ph.b)
 
 
-def _tangential(ph: PagePhysics, st: PageState, pose: PadPose, n: float,
-                c: float, s: float) -> tuple[float, float]:
+def _tangential(
+    ph: PagePhysics, st: PageState, pose: PadPose, n: float, c: float, s: float
+) -> tuple[float, float]:
     """Elasto-plastic Coulomb contact along the pad tangent y_F; updates st.xi, st.d, st.s_c.
     ``c, s`` = cos, sin of the pad's heel-up tilt phi_p.
 
@@ -152,8 +156,16 @@ def _tangential(ph: PagePhysics, st: PageState, pose: PadPose, n: float,
     return t, slope
 
 
-def _tilt(ph: PagePhysics, st: PageState, pose: PadPose, n: float, v: float,
-          m_hump: float, p_hump: float, normal_at=None) -> float | None:
+def _tilt(
+    ph: PagePhysics,
+    st: PageState,
+    pose: PadPose,
+    n: float,
+    v: float,
+    m_hump: float,
+    p_hump: float,
+    normal_at=None,
+) -> float | None:
     """Heel-up tilt phi of the page segment from its moment balance about the pad centre:
 
         M_hump + P (a/2) sin(phi) + M_block(phi) - M_rubber(phi) = 0,
@@ -170,8 +182,12 @@ def _tilt(ph: PagePhysics, st: PageState, pose: PadPose, n: float, v: float,
 
     def g(phi: float) -> float:
         nn, vv = (n, v) if normal_at is None else normal_at(phi)
-        return (m_hump + lever * math.sin(phi) + winkler.moment(vv, -phi, a, kb_s)
-                - winkler.moment(nn, math.sin(pose.theta + phi), a, kb_r))
+        return (
+            m_hump
+            + lever * math.sin(phi)
+            + winkler.moment(vv, -phi, a, kb_s)
+            - winkler.moment(nn, math.sin(pose.theta + phi), a, kb_r)
+        )
 
     lo, hi = -1.3, 1.3
     tol = 1e-9 * max(m_hump, v * a, n * a, 1e-12)

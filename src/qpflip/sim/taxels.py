@@ -52,8 +52,13 @@ class TaxelConfig:
     rate_hz: float = 100.0
 
     def __post_init__(self) -> None:
-        ok = (self.counts_per_newton > 0 and self.rate_hz > 0 and self.noise_sigma >= 0
-              and self.offset_sigma >= 0 and 0 < self.rest < 65535)
+        ok = (
+            self.counts_per_newton > 0
+            and self.rate_hz > 0
+            and self.noise_sigma >= 0
+            and self.offset_sigma >= 0
+            and 0 < self.rest < 65535
+        )
         if not ok:
             raise ConfigError(f"bad taxel config: {self}")
 
@@ -70,8 +75,9 @@ class TaxelModel:
             sample (the same stream), but moves the generator's state ahead of the samples used.
     """
 
-    def __init__(self, pad: PadGeometry, config: TaxelConfig | None = None,
-                 rng: np.random.Generator | None = None) -> None:
+    def __init__(
+        self, pad: PadGeometry, config: TaxelConfig | None = None, rng: np.random.Generator | None = None
+    ) -> None:
         if pad.n != 4:
             raise ConfigError(f"the XELA frame layout needs a 4x4 pad, got n={pad.n}")
         self.pad = pad
@@ -98,8 +104,9 @@ class TaxelModel:
         self._held_finite = bool(np.isfinite(self._held).all())
         self.sample_time = math.nan
 
-    def forces(self, normal: float, tangential: float, penetration: float,
-               relative_tilt: float) -> np.ndarray:
+    def forces(
+        self, normal: float, tangential: float, penetration: float, relative_tilt: float
+    ) -> np.ndarray:
         """Noise-free (16, 3) per-taxel forces (x, y, z) [N] in F, in server order."""
         out = np.zeros((16, 3))
         if normal > 0.0:
@@ -143,10 +150,20 @@ class TaxelModel:
             # share (NaN penetration or tilt) would make a NaN frame, rejected by TactileFrame.
             finite = math.isfinite(s0 + s1 + s2 + s3)
             gain = cfg.counts_per_newton
-            row = [0.0, gain * (t * (s0 * 0.25)), gain * (n * (s0 * 0.25)),
-                   0.0, gain * (t * (s1 * 0.25)), gain * (n * (s1 * 0.25)),
-                   0.0, gain * (t * (s2 * 0.25)), gain * (n * (s2 * 0.25)),
-                   0.0, gain * (t * (s3 * 0.25)), gain * (n * (s3 * 0.25))]
+            row = [
+                0.0,
+                gain * (t * (s0 * 0.25)),
+                gain * (n * (s0 * 0.25)),
+                0.0,
+                gain * (t * (s1 * 0.25)),
+                gain * (n * (s1 * 0.25)),
+                0.0,
+                gain * (t * (s2 * 0.25)),
+                gain * (n * (s2 * 0.25)),
+                0.0,
+                gain * (t * (s3 * 0.25)),
+                gain * (n * (s3 * 0.25)),
+            ]
             peak = max(max(row), -min(row))
             self._count_rows[:] = row  # every row of taxels alike
             np.add(self.offsets, self._counts, out=raw)

@@ -65,8 +65,7 @@ def moment(force: float, s: float, a: float, kb: float) -> float:
     return math.copysign(f * (half - c / 3.0), s)
 
 
-def moment3(force: float, s0: float, s1: float, s2: float, a: float,
-            kb: float) -> tuple[float, float, float]:
+def moment3(force: float, s0: float, s1: float, s2: float, a: float, kb: float) -> tuple[float, float, float]:
     """:func:`moment` at three slopes for one force (the lifted page's rubber tilt and its
     central difference): the same operations per slope, one call."""
     half = 0.5 * a

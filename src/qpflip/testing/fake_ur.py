@@ -29,7 +29,7 @@ from qpflip.errors import QpflipError
 from qpflip.testing.fake_ur_config import DASHBOARD_PORT, LOOPBACK, RTDE_PORT, SCRIPT_PORT, FakeURConfig
 from qpflip.testing.fake_ur_server import EXIT_PORTS_IN_USE
 
-__all__ = ["FakeUR", "FakeURConfig", "FakeURError", "PortsInUseError", "LOOPBACK"]
+__all__ = ["LOOPBACK", "FakeUR", "FakeURConfig", "FakeURError", "PortsInUseError"]
 
 
 class FakeURError(QpflipError):
@@ -45,23 +45,25 @@ class FakeUR:
 
     ports = (DASHBOARD_PORT, SCRIPT_PORT, RTDE_PORT)
 
-    def __init__(self, config: FakeURConfig | None = None, *,
-                 answer_timeout: float = 5.0) -> None:
+    def __init__(self, config: FakeURConfig | None = None, *, answer_timeout: float = 5.0) -> None:
         self.config = config or FakeURConfig()
         self.answer_timeout = answer_timeout
         self._proc: subprocess.Popen[bytes] | None = None
         self._buf = bytearray()
-        self._log = tempfile.TemporaryFile()
+        self._log = tempfile.TemporaryFile()  # noqa: SIM115 (lives as long as the fake; read by its error messages)
 
     # -- life cycle ----------------------------------------------------------------------
-    def start(self) -> "FakeUR":
+    def start(self) -> FakeUR:
         """Start the process and wait until it listens; PortsInUseError if a port is taken."""
         if self._proc is not None:
             raise FakeURError("FakeUR already started")
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "qpflip.testing.fake_ur_server",
-             json.dumps(self.config.to_dict())],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, bufsize=0)
+            [sys.executable, "-m", "qpflip.testing.fake_ur_server", json.dumps(self.config.to_dict())],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+            bufsize=0,
+        )
         try:
             hello = self._read_line(self.answer_timeout + 10.0)
         except FakeURError:
@@ -73,7 +75,8 @@ class FakeUR:
                 raise PortsInUseError(
                     f"fake UR controller cannot bind {hello.get('message')}: ur_rtde 1.6.5 "
                     f"connects to the fixed ports {self.ports} on {LOOPBACK}; stop whatever "
-                    "holds the port (another test run, a URSim) and retry")
+                    "holds the port (another test run, a URSim) and retry"
+                )
             raise FakeURError(f"fake UR controller failed to start: {hello}")
         return self
 
@@ -99,7 +102,7 @@ class FakeUR:
         if proc.stdout is not None:
             proc.stdout.close()
 
-    def __enter__(self) -> "FakeUR":
+    def __enter__(self) -> FakeUR:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
@@ -203,8 +206,9 @@ class FakeUR:
             while b"\n" not in self._buf:
                 left = deadline - time.monotonic()
                 if left <= 0 or not sel.select(left):
-                    raise FakeURError(f"fake UR controller did not answer within {timeout:g} s; "
-                                      f"log:\n{self.log()[-2000:]}")
+                    raise FakeURError(
+                        f"fake UR controller did not answer within {timeout:g} s; log:\n{self.log()[-2000:]}"
+                    )
                 chunk = os.read(fd, 65536)
                 if not chunk:
                     self._proc.wait(1.0)

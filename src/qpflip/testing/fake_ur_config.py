@@ -60,7 +60,7 @@ class FakeURConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, object]) -> "FakeURConfig":
+    def from_dict(cls, d: dict[str, object]) -> FakeURConfig:
         """Inverse of :meth:`to_dict`."""
         fields = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         return cls(**fields)  # type: ignore[arg-type]

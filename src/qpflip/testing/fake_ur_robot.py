@@ -40,8 +40,12 @@ CMD_SET_WATCHDOG = 35
 CMD_STOP_SCRIPT = 255
 #: Commands the 1.6.5 script treats as real-time (processed every tick, answered *ready*).
 REALTIME_CMDS = frozenset({6, 9, 10, 11, 24, 25, 26, 27, 38, 58, 66, 67, 68, 69, 70, 71})
-_DECELERATING = {CMD_SPEED_STOP: "speed_stop", CMD_SERVO_STOP: "servo_stop",
-                 CMD_STOPL: "stopl", CMD_STOPJ: "stopj"}
+_DECELERATING = {
+    CMD_SPEED_STOP: "speed_stop",
+    CMD_SERVO_STOP: "servo_stop",
+    CMD_STOPL: "stopl",
+    CMD_STOPJ: "stopj",
+}
 READY, DONE = 1, 2
 _SERVO_ACCELERATION = 40.0  # rad/s^2, servoJ tracking is limited only by the drives
 _MAX_EVENTS = 5000
@@ -157,8 +161,10 @@ class FakeRobot:
         """Advance one controller tick: watchdog, script, motion, limits."""
         if self.runtime_state == RuntimeState.PLAYING:
             if self.watchdog_hz and self.t - self._last_kick > 1.0 / self.watchdog_hz:
-                self.event("watchdog_fired", f"no input for {self.t - self._last_kick:.3f} s "
-                                             f"(min {self.watchdog_hz:g} Hz)")
+                self.event(
+                    "watchdog_fired",
+                    f"no input for {self.t - self._last_kick:.3f} s (min {self.watchdog_hz:g} Hz)",
+                )
                 self.stop_program("watchdog")
             elif not self._pending_done:
                 self._script_tick()
@@ -187,8 +193,7 @@ class FakeRobot:
             target = [self._in_double(i) for i in range(6)]
             if self._motion.kind != "servo":
                 self.event("servoj_started", f"t={self._in_double(8):g}")
-            self._motion = _Motion("servo", target, _SERVO_ACCELERATION,
-                                   max(self._in_double(8), self.dt))
+            self._motion = _Motion("servo", target, _SERVO_ACCELERATION, max(self._in_double(8), self.dt))
         elif cmd in _DECELERATING:
             self.event(_DECELERATING[cmd], f"a={self._in_double(0):g}")
             self._motion = _Motion("stop", acceleration=max(self._in_double(0), 1e-3))
@@ -245,12 +250,14 @@ class FakeRobot:
     # -- outputs -----------------------------------------------------------------------------
     def safety_status_bits(self) -> int:
         """RTDE ``safety_status_bits`` for the current safety mode."""
-        bit = {SafetyMode.NORMAL: SafetyStatusBit.NORMAL_MODE,
-               SafetyMode.REDUCED: SafetyStatusBit.REDUCED_MODE,
-               SafetyMode.PROTECTIVE_STOP: SafetyStatusBit.PROTECTIVE_STOPPED,
-               SafetyMode.SAFEGUARD_STOP: SafetyStatusBit.SAFEGUARD_STOPPED,
-               SafetyMode.FAULT: SafetyStatusBit.FAULT,
-               SafetyMode.VIOLATION: SafetyStatusBit.VIOLATION}.get(self.safety_mode)
+        bit = {
+            SafetyMode.NORMAL: SafetyStatusBit.NORMAL_MODE,
+            SafetyMode.REDUCED: SafetyStatusBit.REDUCED_MODE,
+            SafetyMode.PROTECTIVE_STOP: SafetyStatusBit.PROTECTIVE_STOPPED,
+            SafetyMode.SAFEGUARD_STOP: SafetyStatusBit.SAFEGUARD_STOPPED,
+            SafetyMode.FAULT: SafetyStatusBit.FAULT,
+            SafetyMode.VIOLATION: SafetyStatusBit.VIOLATION,
+        }.get(self.safety_mode)
         return 0 if bit is None else 1 << int(bit)
 
     def value(self, name: str, default: object) -> object:
@@ -276,8 +283,15 @@ class FakeRobot:
 
     def snapshot(self) -> dict[str, object]:
         """State summary for the test's control channel."""
-        return {"t": self.t, "q": list(self.q), "qd": list(self.qd),
-                "robot_mode": self.robot_mode.name, "safety_mode": self.safety_mode.name,
-                "runtime_state": self.runtime_state.name, "motion": self._motion.kind,
-                "speed_scaling": self.speed_scaling, "watchdog_hz": self.watchdog_hz,
-                "register_offset": self.offset}
+        return {
+            "t": self.t,
+            "q": list(self.q),
+            "qd": list(self.qd),
+            "robot_mode": self.robot_mode.name,
+            "safety_mode": self.safety_mode.name,
+            "runtime_state": self.runtime_state.name,
+            "motion": self._motion.kind,
+            "speed_scaling": self.speed_scaling,
+            "watchdog_hz": self.watchdog_hz,
+            "register_offset": self.offset,
+        }

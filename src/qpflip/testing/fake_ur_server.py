@@ -126,8 +126,9 @@ class FakeURServer:
             self._drop(conn, "closed by client")
         elif conn.rtde is not None:
             for msg_type, payload in conn.rtde.reader.feed(data):
-                reply = conn.rtde.handle(msg_type, payload, self.robot, self.cfg,
-                                         self.input_owner, not self.stall_inputs)
+                reply = conn.rtde.handle(
+                    msg_type, payload, self.robot, self.cfg, self.input_owner, not self.stall_inputs
+                )
                 if reply is not None:
                     self._send(conn, reply)
         elif conn.kind == "dashboard":
@@ -252,11 +253,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server.listen()
     except OSError as e:
-        os.write(sys.stdout.fileno(), json.dumps(
-            {"ready": False, "error": "ports_in_use", "message": str(e)}).encode() + b"\n")
+        os.write(
+            sys.stdout.fileno(),
+            json.dumps({"ready": False, "error": "ports_in_use", "message": str(e)}).encode() + b"\n",
+        )
         return EXIT_PORTS_IN_USE
-    os.write(sys.stdout.fileno(), json.dumps(
-        {"ready": True, "pid": os.getpid(), "frequency": config.frequency}).encode() + b"\n")
+    os.write(
+        sys.stdout.fileno(),
+        json.dumps({"ready": True, "pid": os.getpid(), "frequency": config.frequency}).encode() + b"\n",
+    )
     server.run()
     return 0
 

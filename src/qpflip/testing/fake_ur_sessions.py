@@ -31,8 +31,15 @@ class RTDESession:
         self.frozen: bytes | None = None
         self.inputs: dict[int, rtde.Recipe] = {}
 
-    def handle(self, msg_type: int, payload: bytes, robot: FakeRobot, cfg: FakeURConfig,
-               owners: dict[str, object], accept_inputs: bool) -> bytes | None:
+    def handle(
+        self,
+        msg_type: int,
+        payload: bytes,
+        robot: FakeRobot,
+        cfg: FakeURConfig,
+        owners: dict[str, object],
+        accept_inputs: bool,
+    ) -> bytes | None:
         """Process one client message; return the reply message, if any.
 
         ``owners`` maps input variable names to the session that set them up (shared by all
@@ -70,14 +77,13 @@ class RTDESession:
         if ok:
             self.output = rtde.Recipe(1, tuple(names), tuple(types))
             self.period = 1.0 / min(max(freq, 1.0), cfg.frequency)
-        robot.event("rtde_outputs", f"{len(names)} variables at {freq:g} Hz"
-                    + ("" if ok else ": " + ",".join(types)))
+        robot.event(
+            "rtde_outputs", f"{len(names)} variables at {freq:g} Hz" + ("" if ok else ": " + ",".join(types))
+        )
         return bytes([1 if ok else 0]) + ",".join(types).encode()
 
-    def _setup_inputs(self, names: list[str], robot: FakeRobot,
-                      owners: dict[str, object]) -> bytes:
-        types = [("IN_USE" if owners.get(n, self) is not self else rtde.input_type(n))
-                 for n in names]
+    def _setup_inputs(self, names: list[str], robot: FakeRobot, owners: dict[str, object]) -> bytes:
+        types = [("IN_USE" if owners.get(n, self) is not self else rtde.input_type(n)) for n in names]
         if not names or {"IN_USE", "NOT_FOUND"} & set(types):
             robot.event("rtde_inputs_refused", ",".join(types))
             return b"\x00" + ",".join(types).encode()
@@ -98,8 +104,7 @@ class RTDESession:
             payload = self.frozen
         else:
             r = self.output
-            payload = r.pack([robot.value(n, rtde.default_value(t))
-                              for n, t in zip(r.names, r.types)])
+            payload = r.pack([robot.value(n, rtde.default_value(t)) for n, t in zip(r.names, r.types)])
             self.frozen = payload if freeze else None
         return rtde.frame(rtde.DATA_PACKAGE, payload)
 
@@ -113,11 +118,13 @@ def dashboard_answer(cmd: str, robot: FakeRobot, cfg: FakeURConfig) -> str:
         "safetymode": f"Safetymode: {robot.safety_mode.name}",
         "safetystatus": f"Safetystatus: {robot.safety_mode.name}",
         "programState": f"{robot.runtime_state.name} <unnamed>",
-        "running": "Program running: "
-                   + str(robot.runtime_state == RuntimeState.PLAYING).lower(),
-        "get robot model": "UR5", "close popup": "closing popup",
-        "close safety popup": "closing safety popup", "power on": "Powering on",
-        "brake release": "Brake releasing", "quit": "Disconnected",
+        "running": "Program running: " + str(robot.runtime_state == RuntimeState.PLAYING).lower(),
+        "get robot model": "UR5",
+        "close popup": "closing popup",
+        "close safety popup": "closing safety popup",
+        "power on": "Powering on",
+        "brake release": "Brake releasing",
+        "quit": "Disconnected",
     }
     if major == 5 and minor >= 6:  # commands added in PolyScope 5.6
         fixed["get serial number"] = "20235500001"
@@ -130,13 +137,19 @@ def dashboard_answer(cmd: str, robot: FakeRobot, cfg: FakeURConfig) -> str:
     if cmd == "pause" and robot.runtime_state == RuntimeState.PLAYING:
         robot.runtime_state = RuntimeState.PAUSED
         return "Pausing program"
-    if (cmd == "play" and robot.runtime_state == RuntimeState.PAUSED
-            and robot.safety_mode == SafetyMode.NORMAL):
+    if (
+        cmd == "play"
+        and robot.runtime_state == RuntimeState.PAUSED
+        and robot.safety_mode == SafetyMode.NORMAL
+    ):
         robot.runtime_state = RuntimeState.PLAYING
         return "Starting program"
     if cmd == "unlock protective stop":
-        return ("Protective stop releasing" if robot.unlock_protective_stop()
-                else "Robot is not in protective stop")
+        return (
+            "Protective stop releasing"
+            if robot.unlock_protective_stop()
+            else "Robot is not in protective stop"
+        )
     if cmd in ("play", "pause"):
         return f"Failed to execute: {cmd}"
     return f"could not understand: '{cmd}'"
@@ -153,5 +166,5 @@ def take_program(text: str) -> tuple[str | None, str]:
         if line.startswith("def "):
             start = i
         elif line.rstrip() == "end" and start is not None:
-            return "".join(lines[start:i + 1]), "".join(lines[i + 1:])
+            return "".join(lines[start : i + 1]), "".join(lines[i + 1 :])
     return None, text

@@ -17,6 +17,7 @@ Not modelled: several sensors, the ``calibrated`` forces, the welcome message's 
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import select
 import socket
@@ -284,8 +285,6 @@ class FakeXela:
 
 def _shut(sock: socket.socket) -> None:
     """Close a socket now, whatever its state."""
-    try:
+    with contextlib.suppress(OSError):
         sock.shutdown(socket.SHUT_RDWR)
-    except OSError:
-        pass
     sock.close()

@@ -38,8 +38,12 @@ def handshake(sock: socket.socket) -> bytes:
     if not key:
         sock.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
         raise HandshakeError("no Sec-WebSocket-Key: not a websocket client")
-    sock.sendall(("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\n"
-                  f"Connection: Upgrade\r\nSec-WebSocket-Accept: {accept_key(key)}\r\n\r\n").encode())
+    sock.sendall(
+        (
+            "HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\n"
+            f"Connection: Upgrade\r\nSec-WebSocket-Accept: {accept_key(key)}\r\n\r\n"
+        ).encode()
+    )
     return rest
 
 
@@ -79,16 +83,16 @@ class FrameReader:
             size = 2 if n == 126 else 8
             if len(buf) < pos + size:
                 return None
-            n = int.from_bytes(buf[pos:pos + size], "big")
+            n = int.from_bytes(buf[pos : pos + size], "big")
             pos += size
         mask = b""
         if masked:
-            mask = bytes(buf[pos:pos + 4])
+            mask = bytes(buf[pos : pos + 4])
             pos += 4
         if len(buf) < pos + n:
             return None
-        payload = bytes(buf[pos:pos + n])
+        payload = bytes(buf[pos : pos + n])
         if masked:
             payload = bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
-        del buf[:pos + n]
+        del buf[: pos + n]
         return opcode, payload

@@ -96,9 +96,14 @@ class Episode:
 class PlanarLoop:
     """Kinematic pad + taxel model + page model, stepped at ``LoopConfig.dt``."""
 
-    def __init__(self, book: Book, config: LoopConfig | None = None,
-                 page_config: PageConfig | None = None, taxel_config: TaxelConfig | None = None,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        book: Book,
+        config: LoopConfig | None = None,
+        page_config: PageConfig | None = None,
+        taxel_config: TaxelConfig | None = None,
+        seed: int = 0,
+    ) -> None:
         self.config = config or LoopConfig()
         self.page = PageModel(book, page_config)
         self.taxels = TaxelModel(self.page.config.pad, taxel_config, np.random.default_rng(seed))
@@ -112,8 +117,10 @@ class PlanarLoop:
 
     def _press_gain(self) -> float:
         """V_v per count giving ``press_gain`` per cycle on this pad and page block."""
-        k_r, k_s = self.page.config.pad.stiffness, self.page.book.support_modulus * \
-            self.page.config.pad.side ** 2
+        k_r, k_s = (
+            self.page.config.pad.stiffness,
+            self.page.book.support_modulus * self.page.config.pad.side**2,
+        )
         counts_per_m = self.taxels.config.counts_per_newton * k_r * k_s / (k_r + k_s)
         return self.config.press_gain / (counts_per_m * self.config.dt)
 
@@ -140,15 +147,16 @@ class PlanarLoop:
         else:
             v_v, omega = c.v_approach, 0.0
         (yy, yz), (zy, zz) = self.pose.y_axis, self.pose.z_axis
-        self.pose = PadPose(self.pose.y + c.dt * (v_t * yy + v_v * zy),
-                            self.pose.z + c.dt * (v_t * yz + v_v * zz),
-                            self.pose.theta + c.dt * omega)
+        self.pose = PadPose(
+            self.pose.y + c.dt * (v_t * yy + v_v * zy),
+            self.pose.z + c.dt * (v_t * yz + v_v * zz),
+            self.pose.theta + c.dt * omega,
+        )
         self.t += c.dt
         self.contact = self.page.step(self.pose, c.dt)
         return Sample(self.t, stage, self.pose, p_des, p_s, p_dif, t_s, mu, self.contact)
 
-    def hold(self, p_des: float, duration: float, v_t: float = 0.0,
-             stage: str = "hold") -> list[Sample]:
+    def hold(self, p_des: float, duration: float, v_t: float = 0.0, stage: str = "hold") -> list[Sample]:
         """Regulate P_s to ``p_des`` (and move at ``v_t``) for ``duration`` seconds."""
         return [self.cycle(stage, p_des, v_t) for _ in range(round(duration / self.config.dt))]
 
@@ -159,8 +167,9 @@ class PlanarLoop:
         self.pose = self._start_pose()
         self.contact = self.page.step(self.pose, self.config.dt)
 
-    def press_and_rub(self, p_des: float, travel: float,
-                      stop_when_effective: bool = False) -> tuple[list[Sample], bool]:
+    def press_and_rub(
+        self, p_des: float, travel: float, stop_when_effective: bool = False
+    ) -> tuple[list[Sample], bool]:
         """Lift, return to the start point, press at ``p_des`` and rub at that fixed force.
 
         Rubs until the pad has travelled ``travel`` [m] (or, with ``stop_when_effective``,
@@ -184,8 +193,9 @@ class PlanarLoop:
         """One trial of the adaptive search: effective before ``slide_threshold`` of travel?"""
         return self.press_and_rub(p_des, self.config.slide_threshold, True)[1]
 
-    def find_critical_force(self, p_des_0: float | None = None, dp: float | None = None,
-                            max_trials: int = 80) -> float:
+    def find_critical_force(
+        self, p_des_0: float | None = None, dp: float | None = None, max_trials: int = 80
+    ) -> float:
         """Smallest P_des = p_des_0 + k dp [counts] at which a rub trial is effective.
 
         The adaptive logic of the paper with the raise applied between trials, each trial

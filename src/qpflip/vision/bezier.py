@@ -104,8 +104,7 @@ class BezierFitter:
         if cfg.reparam_iterations < 0:
             raise ConfigError("BezierFitConfig.reparam_iterations must be >= 0")
         if cfg.reparam not in _REPARAM:
-            raise ConfigError(f"BezierFitConfig.reparam must be one of {_REPARAM}, "
-                              f"got {cfg.reparam!r}")
+            raise ConfigError(f"BezierFitConfig.reparam must be one of {_REPARAM}, got {cfg.reparam!r}")
         n = cfg.degree
         self._n = n
         self._coef = [_binomials(m) for m in range(n + 1)]
@@ -153,7 +152,7 @@ class BezierFitter:
             return self._record(q, t, a, ctrl, 0)
         step = self._gauss_newton_step if cfg.reparam == "gauss_newton" else self._hoschek_step
         cost, lam, done = _cost(a @ ctrl - q), 1e-6, 0
-        for done in range(1, cfg.reparam_iterations + 1):
+        for done in range(1, cfg.reparam_iterations + 1):  # noqa: B007 (read after the loop)
             t_new = step(q, t, ctrl, lam)
             a_new = self.basis(t_new)
             ctrl_new = self._solve(q, a_new)
@@ -184,8 +183,7 @@ class BezierFitter:
 
     def _powers(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """t^j and (1 - t)^j, j = 0..n, by repeated products (no float pow)."""
-        return np.vander(t, self._n + 1, increasing=True), np.vander(1.0 - t, self._n + 1,
-                                                                    increasing=True)
+        return np.vander(t, self._n + 1, increasing=True), np.vander(1.0 - t, self._n + 1, increasing=True)
 
     def _bernstein(self, tp: np.ndarray, sp: np.ndarray, m: int) -> np.ndarray:
         if not 0 <= m <= self._n:
@@ -214,9 +212,7 @@ class BezierFitter:
             return sol
         return np.vstack([q[0], sol, q[-1]])
 
-    def _hoschek_step(
-        self, q: np.ndarray, t: np.ndarray, ctrl: np.ndarray, lam: float
-    ) -> np.ndarray:
+    def _hoschek_step(self, q: np.ndarray, t: np.ndarray, ctrl: np.ndarray, lam: float) -> np.ndarray:
         """Hoschek: a Newton step of each inner t_k on (B(t) - Q_k) . B'(t) = 0, shrunk by
         1 / (1 + lam) when a previous step was rejected."""
         ti = t[1:-1]
@@ -231,9 +227,7 @@ class BezierFitter:
         out[1:-1] = np.clip(ti - step, 0.0, 1.0)
         return out
 
-    def _gauss_newton_step(
-        self, q: np.ndarray, t: np.ndarray, ctrl: np.ndarray, lam: float
-    ) -> np.ndarray:
+    def _gauss_newton_step(self, q: np.ndarray, t: np.ndarray, ctrl: np.ndarray, lam: float) -> np.ndarray:
         """Joint Gauss-Newton step on the free control points and the inner parameters.
 
         Same stationary point as Hoschek's correction (each residual orthogonal to the curve)
@@ -261,8 +255,7 @@ class BezierFitter:
         out[1:-1] = np.clip(t[1:-1] + delta[2 * k :], 0.0, 1.0)
         return out
 
-    def _record(self, q: np.ndarray, t: np.ndarray, a: np.ndarray, ctrl: np.ndarray,
-                iters: int) -> BezierFit:
+    def _record(self, q: np.ndarray, t: np.ndarray, a: np.ndarray, ctrl: np.ndarray, iters: int) -> BezierFit:
         rms = float(np.sqrt(_cost(a @ ctrl - q) / len(q)))
         return BezierFit(ctrl, t, rms, iters)
 

@@ -148,13 +148,10 @@ class MarkerDetector:
         if not cfg.hsv_ranges:
             raise ConfigError("MarkerConfig.hsv_ranges is empty; give at least one HSV box")
         if cfg.downscale < 1 or cfg.min_count < 1 or cfg.expected_count < cfg.min_count:
-            raise ConfigError(
-                "MarkerConfig needs downscale >= 1 and 1 <= min_count <= expected_count")
+            raise ConfigError("MarkerConfig needs downscale >= 1 and 1 <= min_count <= expected_count")
         if isinstance(cfg.spine_end, str) and cfg.spine_end not in _SIDES:
             raise ConfigError(f"MarkerConfig.spine_end must be one of {_SIDES} or an (x, y) point")
-        self._bounds = [
-            (np.array(r.lower, np.uint8), np.array(r.upper, np.uint8)) for r in cfg.hsv_ranges
-        ]
+        self._bounds = [(np.array(r.lower, np.uint8), np.array(r.upper, np.uint8)) for r in cfg.hsv_ranges]
         k = cfg.open_kernel_px
         if k < 0 or (k > 0 and k % 2 == 0):
             raise ConfigError(f"MarkerConfig.open_kernel_px must be 0 or odd (centred), got {k}")
@@ -168,10 +165,8 @@ class MarkerDetector:
         if d == 1:
             return self._select_and_order(self._measure(self._mask(img, True)), img.shape[:2])
         h, w = img.shape[:2]
-        small = cv2.resize(img, (max(w // d, 1), max(h // d, 1)),
-                           interpolation=cfg.coarse_interpolation)
-        contours, _ = cv2.findContours(self._mask(small, True), cv2.RETR_EXTERNAL,
-                                       cv2.CHAIN_APPROX_SIMPLE)
+        small = cv2.resize(img, (max(w // d, 1), max(h // d, 1)), interpolation=cfg.coarse_interpolation)
+        contours, _ = cv2.findContours(self._mask(small, True), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         blobs = []
         m = cfg.roi_margin_px + d  # sampling every d px may miss up to d - 1 px of a blob
         for c in contours:
@@ -195,7 +190,9 @@ class MarkerDetector:
 
     @staticmethod
     def _measure(
-        mask: np.ndarray, x0: int = 0, y0: int = 0,
+        mask: np.ndarray,
+        x0: int = 0,
+        y0: int = 0,
         cut: tuple[bool, bool, bool, bool] = (False, False, False, False),
     ) -> list[Blob]:
         """(x, y, area, circularity) of each external contour, in frame coordinates;
@@ -206,8 +203,12 @@ class MarkerDetector:
         out = []
         for c in contours:
             bx, by, bw, bh = cv2.boundingRect(c)
-            if ((cut[0] and bx == 0) or (cut[1] and by == 0) or (cut[2] and bx + bw == w)
-                    or (cut[3] and by + bh == h)):
+            if (
+                (cut[0] and bx == 0)
+                or (cut[1] and by == 0)
+                or (cut[2] and bx + bw == w)
+                or (cut[3] and by + bh == h)
+            ):
                 continue
             mom = cv2.moments(c)
             area = mom["m00"]
@@ -220,8 +221,9 @@ class MarkerDetector:
 
     def _select_and_order(self, blobs: list[Blob], shape: tuple[int, int]) -> MarkerDetection:
         cfg = self.config
-        good = [b for b in blobs if cfg.min_area_px <= b[2] <= cfg.max_area_px
-                and b[3] >= cfg.min_circularity]
+        good = [
+            b for b in blobs if cfg.min_area_px <= b[2] <= cfg.max_area_px and b[3] >= cfg.min_circularity
+        ]
         if good:
             floor = cfg.min_relative_area * statistics.median(b[2] for b in good)
             good = _dedupe([b for b in good if b[2] >= floor])
@@ -232,11 +234,21 @@ class MarkerDetector:
         if n < cfg.min_count:
             ok, reason = False, f"too few markers: found {n}, need at least {cfg.min_count}"
         elif n > cfg.expected_count:
-            ok, reason = False, (f"too many markers: found {n} > expected {cfg.expected_count}; "
-                                 "tighten hsv_ranges or the area limits")
+            ok, reason = (
+                False,
+                (
+                    f"too many markers: found {n} > expected {cfg.expected_count}; "
+                    "tighten hsv_ranges or the area limits"
+                ),
+            )
         elif ratio > cfg.max_spacing_ratio:
-            ok, reason = False, (f"irregular marker spacing: longest step {ratio:.1f}x the median "
-                                 f"(> {cfg.max_spacing_ratio}); the ordering is not trustworthy")
+            ok, reason = (
+                False,
+                (
+                    f"irregular marker spacing: longest step {ratio:.1f}x the median "
+                    f"(> {cfg.max_spacing_ratio}); the ordering is not trustworthy"
+                ),
+            )
         else:
             ok, reason = True, "ok"
         arr = np.array(good, float).reshape(-1, 4)
@@ -248,9 +260,12 @@ class MarkerDetector:
         if not isinstance(s, str):
             return float(s[0]), float(s[1])
         big = 1e6  # a point far beyond the side: "nearest" becomes "most extreme along it"
-        return {"left": (-big, h / 2), "right": (w + big, h / 2),
-                "top": (w / 2, -big), "bottom": (w / 2, h + big)}[s]
-
+        return {
+            "left": (-big, h / 2),
+            "right": (w + big, h / 2),
+            "top": (w / 2, -big),
+            "bottom": (w / 2, h + big),
+        }[s]
 
 
 def _dedupe(blobs: list[Blob], min_dist_px: float = 2.0) -> list[Blob]:

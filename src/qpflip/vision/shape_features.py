@@ -72,8 +72,7 @@ def interior_angles_deg(control_points: np.ndarray) -> np.ndarray:
     for (ax, ay), (bx, by), (cx, cy) in zip(pts, pts[1:], pts[2:]):
         ux, uy, vx, vy = ax - bx, ay - by, cx - bx, cy - by
         if math.hypot(ux, uy) <= 1e-9 or math.hypot(vx, vy) <= 1e-9:
-            raise ShapeError("two neighbouring control points coincide; the interior angle "
-                             "is undefined")
+            raise ShapeError("two neighbouring control points coincide; the interior angle is undefined")
         angles.append(abs(math.degrees(math.atan2(ux * vy - uy * vx, ux * vx + uy * vy))))
     return np.array(angles)
 
@@ -101,17 +100,25 @@ class ShapeEstimator:
         if not detection.ok:
             return _no_shape(f"markers: {detection.reason}")
         if detection.count < self.fitter.min_points:
-            return _no_shape(f"markers: {detection.count} is too few for a degree-"
-                             f"{self.config.fit.degree} fit (need {self.fitter.min_points})")
+            return _no_shape(
+                f"markers: {detection.count} is too few for a degree-"
+                f"{self.config.fit.degree} fit (need {self.fitter.min_points})"
+            )
         fit = self.fitter.fit(detection.centroids)
         try:
             theta, x_c = polygon_features(fit.control_points)
         except ShapeError as exc:
             return _no_shape(f"degenerate control polygon: {exc}")
         ok = fit.residual_rms_px <= self.config.max_residual_px
-        reason = "ok" if ok else (f"fit residual {fit.residual_rms_px:.2f} px > "
-                                  f"{self.config.max_residual_px} px: markers are not one "
-                                  "smooth edge")
+        reason = (
+            "ok"
+            if ok
+            else (
+                f"fit residual {fit.residual_rms_px:.2f} px > "
+                f"{self.config.max_residual_px} px: markers are not one "
+                "smooth edge"
+            )
+        )
         return ShapeFeatures(theta, x_c, fit.control_points, fit.residual_rms_px, ok, reason)
 
     def measure(self, image: np.ndarray) -> tuple[MarkerDetection, ShapeFeatures]:

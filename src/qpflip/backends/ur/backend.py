@@ -13,8 +13,9 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
+from collections.abc import Callable
 from datetime import timedelta
-from typing import Any, Callable, NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -46,8 +47,9 @@ class URBackend:
     Use it from one thread (ur_rtde's interfaces are not thread-safe), as a context manager.
     """
 
-    def __init__(self, config: URConfig, *, tactile: TactileSource | None = None,
-                 camera: CameraSource | None = None) -> None:
+    def __init__(
+        self, config: URConfig, *, tactile: TactileSource | None = None, camera: CameraSource | None = None
+    ) -> None:
         """Probe the controller, connect, upload the control script, arm the watchdog.
 
         Raises:
@@ -69,14 +71,20 @@ class URBackend:
         self._speed_scaling_logged = -1.0
         self.dry_commands: deque[tuple[float, np.ndarray]] = deque(maxlen=10_000)
         self.version: ControllerVersion = probe_controller(
-            config.host, config.connect_timeout, control=not config.dry_run)
+            config.host, config.connect_timeout, control=not config.dry_run
+        )
         try:
             self._connect()
         except BaseException:
             self.close()
             raise
-        log.info("connected to %s (controller %s, %.0f Hz%s)", config.host, self.version,
-                 1.0 / self.period, ", DRY RUN: nothing will be sent" if config.dry_run else "")
+        log.info(
+            "connected to %s (controller %s, %.0f Hz%s)",
+            config.host,
+            self.version,
+            1.0 / self.period,
+            ", DRY RUN: nothing will be sent" if config.dry_run else "",
+        )
 
     def _connect(self) -> None:
         import rtde_control
@@ -89,8 +97,7 @@ class URBackend:
                 self._rtde_c = rtde_control.RTDEControlInterface(host)
         except RuntimeError as e:
             raise URConnectionError(f"ur_rtde could not connect to {host}: {e}") from e
-        if self._rtde_c is not None and not self._rtde_c.setWatchdog(
-                self.config.watchdog_min_frequency):
+        if self._rtde_c is not None and not self._rtde_c.setWatchdog(self.config.watchdog_min_frequency):
             raise URConnectionError(f"{host} did not accept the RTDE watchdog")
         self._check_stream_period()
         _, fault = self._diagnose()
@@ -104,8 +111,7 @@ class URBackend:
         right after the RTDE start the first packages can take longer than the window, above
         all on a loaded host, and that is a slow start, not a stream without data."""
         first, start = self._rtde_r.getTimestamp(), time.monotonic()
-        while (self._rtde_r.getTimestamp() == first
-               and time.monotonic() - start < self.config.connect_timeout):
+        while self._rtde_r.getTimestamp() == first and time.monotonic() - start < self.config.connect_timeout:
             time.sleep(0.0005)
         stamps: list[float] = []
         self._last_change = time.monotonic()
@@ -122,7 +128,8 @@ class URBackend:
         if abs(measured - self.period) > 0.3 * self.period:
             raise URConnectionError(
                 f"ur_rtde streams every {measured * 1e3:.1f} ms, but controller {self.version} "
-                f"implies {self.period * 1e3:.0f} ms; refusing to servo at an unknown rate")
+                f"implies {self.period * 1e3:.0f} ms; refusing to servo at an unknown rate"
+            )
 
     # -- Backend protocol ----------------------------------------------------------------
     @property
@@ -166,29 +173,41 @@ class URBackend:
         if fault is None and not fresh:
             fault = StaleDataError(
                 f"no new data package within {self.config.stale_timeout:g} s (controller "
-                f"timestamp stuck at {self._obs_t:.3f} s: data frozen)", status)
+                f"timestamp stuck at {self._obs_t:.3f} s: data frozen)",
+                status,
+            )
         if fault is not None or status is None or state is None:
             self._fail(fault or ConnectionLostError("no status"))
         t, q, qd = state
         self._obs_t = t
         self._q = np.asarray(q, dtype=float)
         image = self._camera() if self._camera is not None else None
-        return Observation(t=t, q=np.array(q, dtype=float), qd=np.asarray(qd, dtype=float),
-                           tactile=self._tactile() if self._tactile is not None else None,
-                           image=None if image is None else image[0],
-                           image_t=None if image is None else image[1])
+        return Observation(
+            t=t,
+            q=np.array(q, dtype=float),
+            qd=np.asarray(qd, dtype=float),
+            tactile=self._tactile() if self._tactile is not None else None,
+            image=None if image is None else image[0],
+            image_t=None if image is None else image[1],
+        )
 
     def command(self, qd: np.ndarray) -> None:
         """Send a (6,) joint velocity [rad/s] for this cycle; a bad command is a fault."""
         self._check_usable()
         qd = np.asarray(qd, dtype=float)
         if qd.shape != (6,) or not np.all(np.isfinite(qd)):
-            self._fail(CommandRejectedError(f"joint velocity command must be 6 finite values, "
-                                            f"got {np.array2string(qd, precision=3)}"))
+            self._fail(
+                CommandRejectedError(
+                    f"joint velocity command must be 6 finite values, got {np.array2string(qd, precision=3)}"
+                )
+            )
         if np.any(np.abs(qd) > self.config.qd_limits):
-            self._fail(CommandRejectedError(
-                f"joint velocity {np.array2string(qd, precision=3)} exceeds qd_limit "
-                f"{self.config.qd_limit} rad/s"))
+            self._fail(
+                CommandRejectedError(
+                    f"joint velocity {np.array2string(qd, precision=3)} exceeds qd_limit "
+                    f"{self.config.qd_limit} rad/s"
+                )
+            )
         if self.config.mode == "servoj" and self._q is None:
             self._fail(CommandRejectedError("servoJ needs the joint state: read() first"))
         if self._rtde_c is None:
@@ -207,21 +226,30 @@ class URBackend:
                 sent = self._rtde_c.speedJ(qd.tolist(), self.config.acceleration, self.period)
             else:
                 target = np.clip(self._q + qd * self.period, self.config.q_min, self.config.q_max)
-                sent = self._rtde_c.servoJ(target.tolist(), 0.0, 0.0, self.period,
-                                           self.config.servo_lookahead, self.config.servo_gain)
+                sent = self._rtde_c.servoJ(
+                    target.tolist(),
+                    0.0,
+                    0.0,
+                    self.period,
+                    self.config.servo_lookahead,
+                    self.config.servo_gain,
+                )
         except RuntimeError as e:
             self._fail(ConnectionLostError(f"sending the command failed: {e}"))
         if not sent:
             status, fault = self._diagnose()
-            self._fail(fault or CommandRejectedError(
-                f"ur_rtde refused {self.config.mode}: {status and status.describe()}", status))
+            self._fail(
+                fault
+                or CommandRejectedError(
+                    f"ur_rtde refused {self.config.mode}: {status and status.describe()}", status
+                )
+            )
 
     def stop(self) -> None:
         """Decelerate to rest (speedStop / servoStop); never raises for link problems."""
         if self._closed or self._rtde_c is None:
             if self.config.dry_run and not self._closed:
-                log.info("dry run: would send %s(%g)", self._stop_name(),
-                         self.config.stop_deceleration)
+                log.info("dry run: would send %s(%g)", self._stop_name(), self.config.stop_deceleration)
             return
         with sigint_deferred():
             self._safe_stop()
@@ -245,7 +273,7 @@ class URBackend:
             if self.config.dry_run:
                 log.info("dry run ended: %d commands logged, none sent", len(self.dry_commands))
 
-    def __enter__(self) -> "URBackend":
+    def __enter__(self) -> URBackend:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -300,11 +328,13 @@ class URBackend:
         if status.t != self._last_t:
             self._last_t, self._last_change = status.t, now
         elif now - self._last_change > self.config.stale_timeout:
-            raise StaleDataError(f"controller timestamp stuck at {status.t:.3f} s for "
-                                 f"{now - self._last_change:.3f} s (data frozen)", status)
+            raise StaleDataError(
+                f"controller timestamp stuck at {status.t:.3f} s for "
+                f"{now - self._last_change:.3f} s (data frozen)",
+                status,
+            )
         if abs(status.speed_scaling - self._speed_scaling_logged) > 0.01:
-            log.info("speed scaling %.2f (slider %.2f)", status.speed_scaling,
-                     status.target_speed_fraction)
+            log.info("speed scaling %.2f (slider %.2f)", status.speed_scaling, status.target_speed_fraction)
             self._speed_scaling_logged = status.speed_scaling
         self._status = status
         return status
@@ -361,12 +391,17 @@ class URBackend:
             done = self._bounded(lambda: stop(self.config.stop_deceleration), self._stop_name())
             log.info("%s(%g) -> %s", self._stop_name(), self.config.stop_deceleration, done)
             return
-        log.warning("link to the controller is down or frozen: %s/stopScript would block, not "
-                    "called; the controller's RTDE watchdog (%g Hz) stops the robot",
-                    self._stop_name(), self.config.watchdog_min_frequency)
+        log.warning(
+            "link to the controller is down or frozen: %s/stopScript would block, not "
+            "called; the controller's RTDE watchdog (%g Hz) stops the robot",
+            self._stop_name(),
+            self.config.watchdog_min_frequency,
+        )
         if self.config.mode == "speedj" and self._rtde_c.isConnected():
-            self._bounded(lambda: self._rtde_c.speedJ([0.0] * 6, self.config.stop_deceleration,
-                                                      self.period), "speedJ(0)")
+            self._bounded(
+                lambda: self._rtde_c.speedJ([0.0] * 6, self.config.stop_deceleration, self.period),
+                "speedJ(0)",
+            )
 
     def _bounded(self, call: Callable[[], Any], what: str) -> Any:
         """Run a blocking ur_rtde call with the stop time bound (see :func:`call_bounded`)."""

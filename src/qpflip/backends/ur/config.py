@@ -73,8 +73,10 @@ class URConfig:
         need(0.0 < self.acceleration <= 40.0, "acceleration must be in (0, 40] rad/s^2")
         need(0.0 < self.stop_deceleration <= 40.0, "stop_deceleration must be in (0, 40] rad/s^2")
         limits = self.qd_limits
-        need(len(limits) == 6 and all(0.0 < v <= 3.14 for v in limits),
-             "qd_limit must be one value or six, each in (0, 3.14] rad/s")
+        need(
+            len(limits) == 6 and all(0.0 < v <= 3.14 for v in limits),
+            "qd_limit must be one value or six, each in (0, 3.14] rad/s",
+        )
         need(len(self.q_min) == len(self.q_max) == 6, "q_min and q_max need 6 values")
         need(all(lo < hi for lo, hi in zip(self.q_min, self.q_max)), "q_min must be below q_max")
         need(0.03 <= self.servo_lookahead <= 0.2, "servo_lookahead must be in [0.03, 0.2] s")

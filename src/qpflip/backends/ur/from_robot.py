@@ -63,8 +63,9 @@ def ur_config_from_robot(robot: RobotConfig, host: str, **options: Any) -> URCon
     known = {f.name for f in fields(URConfig)} - {"host"}
     unknown = sorted(set(options) - known)
     if unknown:
-        raise ConfigError(f"ur_config_from_robot: unknown URConfig option(s) {unknown}; "
-                          f"known: {sorted(known)}")
+        raise ConfigError(
+            f"ur_config_from_robot: unknown URConfig option(s) {unknown}; known: {sorted(known)}"
+        )
     lim = robot.limits
     derived: dict[str, Any] = {
         "q_min": tuple(float(v) for v in lim.q_min + lim.position_margin),
@@ -80,6 +81,8 @@ def ur_config_from_robot(robot: RobotConfig, host: str, **options: Any) -> URCon
         value = np.max(derived[key])
         cap = 3.14 if key == "qd_limit" else 40.0
         if value > cap:
-            raise ConfigError(f"{source}: [limits] {robot_key} reaches {value:g}, above what the UR "
-                              f"backend accepts ({cap:g}); lower it in the robot file")
+            raise ConfigError(
+                f"{source}: [limits] {robot_key} reaches {value:g}, above what the UR "
+                f"backend accepts ({cap:g}); lower it in the robot file"
+            )
     return URConfig(host=host, **{**derived, **options})

@@ -31,23 +31,23 @@ def sigint_deferred() -> Iterator[None]:
 
 
 def call_bounded(call: Callable[[], Any], what: str, timeout: float) -> Any:
-        """Run a blocking ur_rtde call in a worker thread, waiting at most ``timeout`` [s] (ur_rtde
+    """Run a blocking ur_rtde call in a worker thread, waiting at most ``timeout`` [s] (ur_rtde
     releases the GIL). Returns its value, or None when it failed or did not return in time (logged;
     never raised: this is for stop paths)."""
-        result: dict[str, Any] = {}
+    result: dict[str, Any] = {}
 
-        def run() -> None:
-            try:
-                result["value"] = call()
-            except Exception as e:  # reported below, never raised from a stop path
-                result["error"] = e
+    def run() -> None:
+        try:
+            result["value"] = call()
+        except Exception as e:  # reported below, never raised from a stop path
+            result["error"] = e
 
-        worker = threading.Thread(target=run, name=f"ur-{what}", daemon=True)
-        worker.start()
-        worker.join(timeout)
-        if worker.is_alive():
-            log.error("%s did not return within %g s; abandoned", what, timeout)
-            return None
-        if "error" in result:
-            log.warning("%s failed: %s", what, result["error"])
-        return result.get("value")
+    worker = threading.Thread(target=run, name=f"ur-{what}", daemon=True)
+    worker.start()
+    worker.join(timeout)
+    if worker.is_alive():
+        log.error("%s did not return within %g s; abandoned", what, timeout)
+        return None
+    if "error" in result:
+        log.warning("%s failed: %s", what, result["error"])
+    return result.get("value")

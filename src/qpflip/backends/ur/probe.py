@@ -47,7 +47,8 @@ def check_supported(version: ControllerVersion) -> None:
         return
     raise ControllerVersionError(
         f"controller software {version} is not supported: qpflip drives CB3 (3.4 or later, "
-        "125 Hz) and e-Series (5.x, 500 Hz) controllers through ur_rtde 1.6.5")
+        "125 Hz) and e-Series (5.x, 500 Hz) controllers through ur_rtde 1.6.5"
+    )
 
 
 def probe_controller(host: str, timeout: float = 2.0, control: bool = True) -> ControllerVersion:
@@ -67,7 +68,8 @@ def probe_controller(host: str, timeout: float = 2.0, control: bool = True) -> C
             if "true" not in _readline(dash, host, DASHBOARD_PORT).lower():
                 raise URConnectionError(
                     f"{host} is in local control: switch the teach pendant to Remote Control "
-                    "(see docs/hardware.md); nothing was sent")
+                    "(see docs/hardware.md); nothing was sent"
+                )
     if control:
         _connect(host, SCRIPT_PORT, timeout).close()
     return version
@@ -80,8 +82,9 @@ def _connect(host: str, port: int, timeout: float) -> socket.socket:
     except ConnectionRefusedError:
         raise URConnectionError(
             f"{where} refused the connection: no UR controller serves there (wrong IP, robot "
-            "still booting, or another device); nothing was sent") from None
-    except (TimeoutError, socket.timeout):
+            "still booting, or another device); nothing was sent"
+        ) from None
+    except TimeoutError:
         raise URConnectionError(
             f"no answer from {where} within {timeout:g} s: host unreachable (check the cable, "
             "the robot's IP and this PC's subnet, see docs/hardware.md); nothing was sent"
@@ -100,10 +103,11 @@ def _recv_exact(sock: socket.socket, n: int, host: str, port: int) -> bytes:
             if not chunk:
                 raise URConnectionError(f"{host}:{port} closed the connection during the check")
             data += chunk
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         raise URConnectionError(
             f"{host}:{port} accepted the connection but did not answer within "
-            f"{sock.gettimeout():g} s: not a UR controller, or it is hung") from None
+            f"{sock.gettimeout():g} s: not a UR controller, or it is hung"
+        ) from None
     return bytes(data)
 
 
@@ -129,8 +133,7 @@ def _rtde_version(host: str, timeout: float) -> ControllerVersion:
     with _connect(host, RTDE_PORT, timeout) as sock:
         accepted = _rtde_request(sock, host, ord("V"), struct.pack(">H", _RTDE_PROTOCOL_VERSION))
         if accepted[:1] != b"\x01":
-            raise URConnectionError(f"{host} refused RTDE protocol version 2 (controller older "
-                                    "than 3.4?)")
+            raise URConnectionError(f"{host} refused RTDE protocol version 2 (controller older than 3.4?)")
         body = _rtde_request(sock, host, ord("v"), b"")
         if len(body) < 16:
             raise URConnectionError(f"{host}:{RTDE_PORT} sent a malformed version ({body!r})")

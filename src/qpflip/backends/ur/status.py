@@ -115,10 +115,12 @@ class URStatus:
 
     def describe(self) -> str:
         """One line for logs: modes by name."""
-        return (f"robot_mode={_name(RobotMode, self.robot_mode)} "
-                f"safety_mode={_name(SafetyMode, self.safety_mode)} "
-                f"runtime_state={_name(RuntimeState, self.runtime_state)} "
-                f"speed_scaling={self.speed_scaling:.2f}")
+        return (
+            f"robot_mode={_name(RobotMode, self.robot_mode)} "
+            f"safety_mode={_name(SafetyMode, self.safety_mode)} "
+            f"runtime_state={_name(RuntimeState, self.runtime_state)} "
+            f"speed_scaling={self.speed_scaling:.2f}"
+        )
 
 
 def classify(status: URStatus, program_expected: bool) -> RobotFault | None:
@@ -132,13 +134,16 @@ def classify(status: URStatus, program_expected: bool) -> RobotFault | None:
         return ProtectiveStopError("protective stop: " + status.describe(), status)
     if status.safety_mode not in (SafetyMode.NORMAL, SafetyMode.REDUCED):
         return SafetyStopError(
-            f"safety stop ({_name(SafetyMode, status.safety_mode)}): " + status.describe(), status)
+            f"safety stop ({_name(SafetyMode, status.safety_mode)}): " + status.describe(), status
+        )
     if status.robot_mode != RobotMode.RUNNING:
         return RobotModeError(
-            f"robot not running ({_name(RobotMode, status.robot_mode)}): " + status.describe(),
-            status)
+            f"robot not running ({_name(RobotMode, status.robot_mode)}): " + status.describe(), status
+        )
     if program_expected and status.runtime_state != RuntimeState.PLAYING:
         return ProgramStoppedError(
             "control script not running (stopped by the RTDE watchdog, the pendant or a script "
-            "error): " + status.describe(), status)
+            "error): " + status.describe(),
+            status,
+        )
     return None

@@ -11,9 +11,18 @@ from qpflip.backends.ur.status import URStatus
 log = logging.getLogger("qpflip.backends.ur.backend")
 
 #: RTDE variables the receive interface subscribes to (all are known to 3.4+ and 5.x).
-RECEIVE_VARIABLES = ["timestamp", "actual_q", "actual_qd", "robot_mode", "safety_mode",
-                     "runtime_state", "safety_status_bits", "robot_status_bits", "speed_scaling",
-                     "target_speed_fraction"]
+RECEIVE_VARIABLES = [
+    "timestamp",
+    "actual_q",
+    "actual_qd",
+    "robot_mode",
+    "safety_mode",
+    "runtime_state",
+    "safety_status_bits",
+    "robot_status_bits",
+    "speed_scaling",
+    "target_speed_fraction",
+]
 
 #: read() wakes this long [s] before the next data package is due, then polls. It covers the
 #: packages' arrival jitter (a package that comes earlier is only seen at the wake-up). Kept
@@ -48,8 +57,12 @@ def read_joint_state(r: Any) -> tuple[float, Any, Any, int]:
 
 def read_status(r: Any) -> URStatus:
     """One status sample (modes, safety bits, speed scaling) from the receive interface ``r``."""
-    return URStatus(t=r.getTimestamp(), robot_mode=r.getRobotMode(),
-                    safety_mode=r.getSafetyMode(), runtime_state=r.getRuntimeState(),
-                    safety_status_bits=r.getSafetyStatusBits(),
-                    speed_scaling=r.getSpeedScaling(),
-                    target_speed_fraction=r.getTargetSpeedFraction())
+    return URStatus(
+        t=r.getTimestamp(),
+        robot_mode=r.getRobotMode(),
+        safety_mode=r.getSafetyMode(),
+        runtime_state=r.getRuntimeState(),
+        safety_status_bits=r.getSafetyStatusBits(),
+        speed_scaling=r.getSpeedScaling(),
+        target_speed_fraction=r.getTargetSpeedFraction(),
+    )

@@ -39,8 +39,15 @@ except ImportError:  # the [hardware] extra is not installed
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_URL", "OffsetClock", "XelaClient", "XelaConfig", "XelaConnectionError",
-           "XelaNoDataError", "XelaStats"]
+__all__ = [
+    "DEFAULT_URL",
+    "OffsetClock",
+    "XelaClient",
+    "XelaConfig",
+    "XelaConnectionError",
+    "XelaNoDataError",
+    "XelaStats",
+]
 
 
 class XelaClient:
@@ -49,8 +56,15 @@ class XelaClient:
     Use it as a context manager, or call :meth:`close`.
     """
 
-    def __init__(self, url: str = DEFAULT_URL, sensor: str | int = "1", timeout: float = 2.0, *,
-                 clock: Clock = time.monotonic, config: XelaConfig = XelaConfig()) -> None:
+    def __init__(
+        self,
+        url: str = DEFAULT_URL,
+        sensor: str | int = "1",
+        timeout: float = 2.0,
+        *,
+        clock: Clock = time.monotonic,
+        config: XelaConfig = XelaConfig(),
+    ) -> None:
         """Connect, start the receiver thread and (by default) wait for a first frame.
 
         Args:
@@ -86,8 +100,9 @@ class XelaClient:
         self._model: str | None = None
         self._ws: Any = None
         ws = self._ws = self._connect()
-        self._thread = threading.Thread(target=self._run, args=(ws,), daemon=True,
-                                        name=f"xela-client-{parts.hostname}:{parts.port}")
+        self._thread = threading.Thread(
+            target=self._run, args=(ws,), daemon=True, name=f"xela-client-{parts.hostname}:{parts.port}"
+        )
         self._thread.start()
         if config.first_frame_timeout is not None:
             try:
@@ -119,6 +134,7 @@ class XelaClient:
 
     def wait_frame(self, timeout: float, newer_than: float = -math.inf) -> TactileFrame:
         """Block until a frame with ``t > newer_than`` exists; XelaNoDataError after ``timeout``."""
+
         def fresh() -> bool:
             return self._latest is not None and self._latest.t > newer_than
 
@@ -129,17 +145,24 @@ class XelaClient:
         raise XelaNoDataError(
             f"no new frame for sensor {self.sensor!r} from {self.url} within {timeout:.2f} s "
             f"({s.received} messages, {s.rejected} rejected {s.rejects}; last error: "
-            f"{s.last_error}); check that the sensor is connected and numbered so in xServ.ini")
+            f"{s.last_error}); check that the sensor is connected and numbered so in xServ.ini"
+        )
 
     def stats(self) -> XelaStats:
         """A snapshot of the counters."""
         with self._cond:
             c = self._counts
-            return XelaStats(connected=self._ws is not None, received=c["received"],
-                             frames=c["frames"], rejected=sum(self._rejects.values()),
-                             dropped=c["dropped"], reconnects=c["reconnects"],
-                             last_error=self._last_error, model=self._model,
-                             rejects=dict(self._rejects))
+            return XelaStats(
+                connected=self._ws is not None,
+                received=c["received"],
+                frames=c["frames"],
+                rejected=sum(self._rejects.values()),
+                dropped=c["dropped"],
+                reconnects=c["reconnects"],
+                last_error=self._last_error,
+                model=self._model,
+                rejects=dict(self._rejects),
+            )
 
     # -- life cycle -------------------------------------------------------------------------
     def close(self) -> None:
@@ -168,12 +191,15 @@ class XelaClient:
         """One bounded connection attempt; XelaConnectionError says what to check."""
         where = f"XELA server {self.url}"
         try:
-            return websocket.create_connection(self.url, timeout=self.timeout,
-                                               skip_utf8_validation=True, http_no_proxy=["*"])
+            return websocket.create_connection(
+                self.url, timeout=self.timeout, skip_utf8_validation=True, http_no_proxy=["*"]
+            )
         except ConnectionRefusedError:
-            msg = (f"{where} refused the connection: nothing listens there. Is xela_server "
-                   "running, on this port and address? (1.7.6 is reported to listen on the PC's "
-                   "LAN address only, not on 127.0.0.1)")
+            msg = (
+                f"{where} refused the connection: nothing listens there. Is xela_server "
+                "running, on this port and address? (1.7.6 is reported to listen on the PC's "
+                "LAN address only, not on 127.0.0.1)"
+            )
         except (TimeoutError, websocket.WebSocketTimeoutException):
             msg = f"no answer from {where} within {self.timeout:.2f} s: check the address and network"
         except websocket.WebSocketBadStatusException as e:
@@ -200,7 +226,7 @@ class XelaClient:
                 self._ws, self._last_seq = ws, None
             try:
                 self._receive(ws)
-            except Exception as e:  # noqa: BLE001 - the thread must outlive any one connection
+            except Exception as e:
                 self._note(f"connection to {self.url} lost: {type(e).__name__}: {e}", logging.WARNING)
             finally:
                 with self._cond:
@@ -218,8 +244,7 @@ class XelaClient:
                 opcode, payload = ws.recv_data()
             except websocket.WebSocketTimeoutException:
                 if silence is not None and time.monotonic() - heard > silence:
-                    self._note(f"{self.url} sent nothing for {silence:.2f} s: reconnecting",
-                               logging.WARNING)
+                    self._note(f"{self.url} sent nothing for {silence:.2f} s: reconnecting", logging.WARNING)
                     return
                 continue
             t = self._clock()
@@ -294,5 +319,5 @@ class XelaClient:
     def _hang_up(self, ws: Any) -> None:
         try:
             ws.close(timeout=self.config.close_timeout)
-        except Exception:  # noqa: BLE001 - best effort on a connection being dropped
+        except Exception:
             ws.shutdown()

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from qpflip.errors import ConfigError
 
@@ -51,8 +51,15 @@ class XelaConfig:
     rate_window: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("recv_timeout", "backoff_min", "backoff_max", "close_timeout", "rate_window",
-                     "silence_reconnect", "first_frame_timeout"):
+        for name in (
+            "recv_timeout",
+            "backoff_min",
+            "backoff_max",
+            "close_timeout",
+            "rate_window",
+            "silence_reconnect",
+            "first_frame_timeout",
+        ):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"XelaConfig.{name} must be > 0 s, got {v}")

@@ -65,24 +65,36 @@ def parse_message(payload: str | bytes, sensor: str) -> XelaReading | None:
     entry = msg.get(sensor)
     if not isinstance(entry, dict):
         present = sorted(k for k in msg if k.isdigit())
-        raise MissingSensorError(f"no entry for sensor {sensor!r} (sensors present: {present}); "
-                                 "check the sensor number in xServ.ini", seq)
+        raise MissingSensorError(
+            f"no entry for sensor {sensor!r} (sensors present: {present}); "
+            "check the sensor number in xServ.ini",
+            seq,
+        )
     counts = _counts(entry, sensor, seq)
     server_time = msg.get("time")
     model = entry.get("model")
-    return XelaReading(seq=seq,
-                       server_time=float(server_time) if _is_number(server_time) else None,
-                       model=model if isinstance(model, str) else None, counts=counts)
+    return XelaReading(
+        seq=seq,
+        server_time=float(server_time) if _is_number(server_time) else None,
+        model=model if isinstance(model, str) else None,
+        counts=counts,
+    )
 
 
-def encode_message(seq: int, server_time: float, sensors: Mapping[str, np.ndarray],
-                   model: str = "uSPa44") -> str:
+def encode_message(
+    seq: int, server_time: float, sensors: Mapping[str, np.ndarray], model: str = "uSPa44"
+) -> str:
     """Write a message as the XELA server does: ``sensors`` maps "1", "2"... to (n, 3) counts."""
     body: dict[str, object] = {"message": seq, "time": server_time, "sensors": len(sensors)}
     for key, counts in sensors.items():
         c = np.clip(np.rint(np.asarray(counts, dtype=float)), 0, MAX_COUNT).astype(int).reshape(-1, AXES)
-        body[key] = {"data": ",".join(f"{v:04X}" for v in c.ravel()), "sensor": key,
-                     "taxels": len(c), "model": model, "calibrated": None}
+        body[key] = {
+            "data": ",".join(f"{v:04X}" for v in c.ravel()),
+            "sensor": key,
+            "taxels": len(c),
+            "model": model,
+            "calibrated": None,
+        }
     return json.dumps(body)
 
 
@@ -106,21 +118,24 @@ def _counts(entry: dict, sensor: str, seq: int | None) -> np.ndarray:
     """The (16, 3) counts of one sensor entry, from ``data`` (hex) or else ``integer`` (ints)."""
     taxels = entry.get("taxels", N_TAXELS)
     if taxels != N_TAXELS or isinstance(taxels, bool):
-        raise TaxelCountError(f"sensor {sensor!r} reports {taxels!r} taxels; qpflip needs a 4x4 "
-                              "pad (16 taxels): check the sensor number and model", seq)
+        raise TaxelCountError(
+            f"sensor {sensor!r} reports {taxels!r} taxels; qpflip needs a 4x4 "
+            "pad (16 taxels): check the sensor number and model",
+            seq,
+        )
     if isinstance(entry.get("data"), str):
         tokens = [tok.strip() for tok in entry["data"].split(",")]
         _check_length(len(tokens), sensor, seq)
         bad = [tok for tok in tokens if not _HEX.fullmatch(tok)]
         if bad:
-            raise BadValueError(f"sensor {sensor!r}: {len(bad)} values are not 16-bit hex, "
-                                f"e.g. {bad[0]!r}", seq)
+            raise BadValueError(
+                f"sensor {sensor!r}: {len(bad)} values are not 16-bit hex, e.g. {bad[0]!r}", seq
+            )
         values = [int(tok, 16) for tok in tokens]
     elif isinstance(entry.get("integer"), list):
         values = entry["integer"]
         _check_length(len(values), sensor, seq)
-        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_COUNT
-                   for v in values):
+        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_COUNT for v in values):
             raise BadValueError(f"sensor {sensor!r}: 'integer' values must be 0..65535", seq)
     else:
         raise BadValueError(f"sensor {sensor!r} has no 'data' string (nor 'integer' list)", seq)
@@ -129,8 +144,9 @@ def _counts(entry: dict, sensor: str, seq: int | None) -> np.ndarray:
 
 def _check_length(n: int, sensor: str, seq: int | None) -> None:
     if n != AXES * N_TAXELS:
-        raise TaxelCountError(f"sensor {sensor!r} sent {n} values; a 4x4 pad sends 48 "
-                              "(x, y, z for 16 taxels)", seq)
+        raise TaxelCountError(
+            f"sensor {sensor!r} sent {n} values; a 4x4 pad sends 48 (x, y, z for 16 taxels)", seq
+        )
 
 
 def _is_number(v: object) -> bool:
