@@ -211,12 +211,12 @@ class SimBackend:
         q_next = self.q + self.qd * dt
         self.t += dt
         # Plain floats for the usual, inside case; numpy only to name the joints (NaN is not beyond).
-        beyond = ()
+        beyond: np.ndarray | tuple[()] = ()
         for lo, x, hi in zip(self._q_min_l, q_next.tolist(), self._q_max_l):
             if not lo <= x <= hi:
                 beyond = np.flatnonzero((q_next < self._q_min) | (q_next > self._q_max))
                 break
-        if len(beyond):
+        if isinstance(beyond, np.ndarray):
             self._protective_stop(
                 f"joint(s) {beyond.tolist()} would pass their limits: q={q_next[beyond].tolist()}, "
                 f"limits [{self._q_min[beyond].tolist()}, {self._q_max[beyond].tolist()}]"

@@ -18,6 +18,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -103,7 +104,7 @@ class Controller:
         self._qd = np.zeros(6)
         self._pending: deque[np.ndarray] = deque(maxlen=max(config.latency_cycles, 1))
         self._last_image_t: float | None = None
-        self.last_output = None  # the stage machine's last StageOutput
+        self.last_output: StageOutput | None = None  # the stage machine's last StageOutput
 
     # --- set-up ---------------------------------------------------------------------------
     def tare(self) -> TactileProcessor:
@@ -203,6 +204,8 @@ class Controller:
         if trip is not None:
             self._log(obs, features, position, None, *self._stop_step(obs))
             return "tripped", trip.reason
+        # The guard trips on a missing tactile frame and on a non-finite q first.
+        assert features is not None and position is not None and rotation is not None
         finger = FingerPose.trusted(position, rotation)  # FK of a finite q
         shape = self._shape(obs) if in_shape else None
         out = self.stages.update(obs.t, features, finger, shape)
@@ -229,7 +232,12 @@ class Controller:
 
     def _shape(self, obs: Observation):
         """Run the vision hook once per new camera frame (a stale/missing frame gives None)."""
-        if self.shape_sensor is None or obs.image is None or obs.image_t == self._last_image_t:
+        if (
+            self.shape_sensor is None
+            or obs.image is None
+            or obs.image_t is None
+            or obs.image_t == self._last_image_t
+        ):
             return None
         self._last_image_t = obs.image_t
         return self.shape_sensor(obs.image, obs.image_t)
@@ -302,6 +310,9 @@ class Controller:
         measured = getattr(shape, "features", None)
         if measured is not None and getattr(measured, "ok", False):
             theta, x_c = measured.theta_deg, measured.x_c_px
+        tactile: tuple[Any, ...]
+        stage: tuple[Any, ...]
+        servo: tuple[Any, ...]
         if features is not None:
             tactile = (features.p_s, features.p_dif, features.t_s, features.mu, int(features.contact))
         else:

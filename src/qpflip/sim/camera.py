@@ -134,7 +134,7 @@ class SyntheticCamera:
 
     def spine_pixel(self) -> tuple[float, float]:
         """Pixel (x, y) of the spine on the book's top surface (for ``MarkerConfig.spine_end``)."""
-        x, y = self.project_yz([[0.0, self.config.book_top_z_m]])[0]
+        x, y = self.project_yz(np.array([[0.0, self.config.book_top_z_m]]))[0]
         return float(x), float(y)
 
     def _markers(self, edge_yz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -213,7 +213,7 @@ class SyntheticCamera:
         img = np.empty((c.height, c.width, 3), np.uint8)
         shade = np.linspace(0.8, 1.1, c.height, dtype=np.float32)[:, None, None]
         img[:] = np.clip(np.asarray(c.wall_bgr, np.float32) * shade, 0, 255).astype(np.uint8)
-        horizon = float(self.project_yz([[0.0, c.table_z_m]])[0, 1])
+        horizon = float(self.project_yz(np.array([[0.0, c.table_z_m]]))[0, 1])
         img[max(math.ceil(horizon), 0) :] = c.table_bgr
         w = c.book_half_width_m
         block = [[-w, c.table_z_m], [w, c.table_z_m], [w, c.book_top_z_m], [-w, c.book_top_z_m]]

@@ -144,10 +144,10 @@ class FakeURServer:
                     self._drop(conn, "quit")
         else:
             conn.inbuf += data
-            program, rest = take_program(conn.inbuf.decode("utf-8", "replace"))
+            program, leftover = take_program(conn.inbuf.decode("utf-8", "replace"))
             if program is not None:
                 self.robot.run_script(program)
-                conn.inbuf = bytearray(rest.encode())
+                conn.inbuf = bytearray(leftover.encode())
 
     # -- control channel (parent) --------------------------------------------------------
     def _on_control(self) -> None:

@@ -183,7 +183,7 @@ class MarkerDetector:
         hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
         mask = cv2.inRange(hsv, *self._bounds[0])
         for lo, hi in self._bounds[1:]:
-            mask |= cv2.inRange(hsv, lo, hi)
+            mask = cv2.bitwise_or(mask, cv2.inRange(hsv, lo, hi))
         if opening and self._kernel is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
         return mask

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpflip.vision.shape_features import ShapeEstimator, VisionConfig
+from qpflip.vision.markers import MarkerDetection
+from qpflip.vision.shape_features import ShapeEstimator, ShapeFeatures, VisionConfig
 
 
 @dataclass(frozen=True, slots=True)
@@ -14,7 +15,7 @@ class TimedShape:
     """Shape features of one camera frame and that frame's timestamp [s]."""
 
     t: float
-    features: object
+    features: ShapeFeatures
 
 
 class ShapeSensor:
@@ -26,8 +27,8 @@ class ShapeSensor:
 
     def __init__(self, config: VisionConfig | None = None, record: bool = False) -> None:
         self.estimator = ShapeEstimator(config)
-        self.last_detection = None
-        self.last = None
+        self.last_detection: MarkerDetection | None = None
+        self.last: ShapeFeatures | None = None
         self.last_image: np.ndarray | None = None
         self.recorded: list[np.ndarray] | None = [] if record else None
 

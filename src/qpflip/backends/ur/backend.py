@@ -225,6 +225,7 @@ class URBackend:
             if self.config.mode == "speedj":
                 sent = self._rtde_c.speedJ(qd.tolist(), self.config.acceleration, self.period)
             else:
+                assert self._q is not None  # checked on entry: servoJ needs a read first
                 target = np.clip(self._q + qd * self.period, self.config.q_min, self.config.q_max)
                 sent = self._rtde_c.servoJ(
                     target.tolist(),

@@ -35,7 +35,7 @@ from qpflip.errors import ConfigError, QpflipError, XelaConnectionError, XelaMes
 try:
     import websocket
 except ImportError:  # the [hardware] extra is not installed
-    websocket = None
+    websocket = None  # type: ignore[assignment]
 
 log = logging.getLogger(__name__)
 
