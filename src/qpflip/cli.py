@@ -326,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="commands not yet visible in the measured joints (default 2; see docs/hardware.md)")
     run.add_argument("--out", type=Path, default=Path("runs/rig"), help="output folder (default runs/rig)")
     run.set_defaults(func=_cmd_run)
+
+    from .app import sweep_cli
+    sweep_cli.add_parser(sub)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""Applications built on the library: the robustness sweep (``qpflip sweep``) and its files."""
