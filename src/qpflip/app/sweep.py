@@ -140,6 +140,7 @@ class SweepConfig:
         max_duration: Longest simulated episode per pair [s].
         jobs: Worker processes (local runs).
         scheduler: A Dask scheduler address (``tcp://host:8786``): run there instead of locally.
+        scheduler_timeout: How long to try to reach the scheduler [s].
     """
 
     books: tuple[Book, ...]
@@ -148,6 +149,7 @@ class SweepConfig:
     max_duration: float = DEFAULT_MAX_DURATION
     jobs: int = field(default_factory=lambda: os.cpu_count() or 1)
     scheduler: str | None = None
+    scheduler_timeout: float = 20.0
 
     def __post_init__(self) -> None:
         if not self.books:
@@ -401,12 +403,13 @@ def import_distributed() -> Any:
     return distributed
 
 
-def _run_dask(tasks: Sequence[SweepTask], address: str, notify: Callable[[str], None]) -> Iterator[SweepRow]:
+def _run_dask(tasks: Sequence[SweepTask], address: str, timeout: float,
+              notify: Callable[[str], None]) -> Iterator[SweepRow]:
     """Rows as they finish on the Dask cluster at ``address`` (one future per pair). The workers
     need qpflip installed (the same version). On Ctrl-C the remaining futures are cancelled."""
     distributed = import_distributed()
     try:
-        client = distributed.Client(address, timeout=20)
+        client = distributed.Client(address, timeout=timeout)
     except (OSError, TimeoutError) as exc:
         raise QpflipError(f"cannot reach the Dask scheduler at {address}: {exc}; is it running "
                           "(dask scheduler / dask worker), and is the address right?") from None
@@ -495,7 +498,9 @@ def read_rows(path: str | Path) -> list[SweepRow]:
     return rows
 
 
-def _write_rows(path: Path, rows: Iterable[SweepRow]) -> None:
+def write_rows(path: str | Path, rows: Iterable[SweepRow]) -> None:
+    """Write a sweep CSV with these rows (header first), replacing the file atomically."""
+    path = Path(path)
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -505,6 +510,54 @@ def _write_rows(path: Path, rows: Iterable[SweepRow]) -> None:
 
 
 # --- the sweep ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ResumePlan:
+    """What a sweep still has to run, given its CSV.
+
+    Attributes:
+        todo: The pairs without a row of the same key.
+        skipped: Pairs with one (not run again).
+        changed: Pairs of ``todo`` whose variant and book have a row with another config hash.
+        retried: Rows of errors / interruptions removed from the CSV (their pairs are in ``todo``).
+    """
+
+    todo: list[SweepTask]
+    skipped: int
+    changed: int
+    retried: int
+
+
+def resume_plan(path: str | Path, tasks: Sequence[SweepTask]) -> ResumePlan:
+    """Prepare the CSV at ``path`` for appending and say which pairs still have to run.
+
+    A missing CSV is created with its header; a line cut off by a killed run is dropped; rows
+    of pairs that raised or were interrupted are removed (they run again).
+
+    Args:
+        path: The sweep CSV.
+        tasks: Every pair of the sweep.
+
+    Returns:
+        The plan.
+
+    Raises:
+        ConfigError: The CSV has other columns or an unreadable row.
+    """
+    path = Path(path)
+    if path.exists():
+        _drop_partial_last_line(path)
+    existing = read_rows(path)
+    kept = [r for r in existing if r.outcome not in _RETRY_OUTCOMES]
+    retried = len(existing) - len(kept)
+    if retried or not path.exists():
+        write_rows(path, kept)  # a fresh header, or the CSV without the rows to retry
+    done_keys = {r.key for r in kept}
+    old_names = {(r.variant, r.book) for r in kept}
+    todo = [t for t in tasks if t.key not in done_keys]
+    changed = sum((t.variant, t.book.name) in old_names for t in todo)
+    return ResumePlan(todo, len(tasks) - len(todo), changed, retried)
+
+
 @dataclass(frozen=True)
 class SweepRun:
     """What one call of :func:`run_sweep` did.
@@ -555,18 +608,8 @@ def run_sweep(config: SweepConfig, progress: Callable[[int, int], None] | None =
     check_output_dir(config.out)
     path = config.csv_path
     tasks = config.tasks()
-    if path.exists():
-        _drop_partial_last_line(path)
-    existing = read_rows(path)
-    kept = [r for r in existing if r.outcome not in _RETRY_OUTCOMES]
-    retried = len(existing) - len(kept)
-    if retried or not path.exists():
-        _write_rows(path, kept)  # a fresh header, or the CSV without the rows to retry
-    done_keys = {r.key for r in kept}
-    old_names = {(r.variant, r.book) for r in kept}
-    todo = [t for t in tasks if t.key not in done_keys]
-    changed = sum((t.variant, t.book.name) in old_names for t in todo)
-    skipped = len(tasks) - len(todo)
+    plan = resume_plan(path, tasks)
+    todo, skipped, changed, retried = plan.todo, plan.skipped, plan.changed, plan.retried
     if skipped:
         say(f"{skipped} of {len(tasks)} pairs already in {path}: skipped")
     if changed:
@@ -578,7 +621,7 @@ def run_sweep(config: SweepConfig, progress: Callable[[int, int], None] | None =
         where = (f"on the Dask cluster at {config.scheduler}" if config.scheduler
                  else f"on {min(config.jobs, len(todo))} worker process(es)")
         say(f"running {len(todo)} pair(s) {where}")
-        rows = (_run_dask(todo, config.scheduler, say) if config.scheduler
+        rows = (_run_dask(todo, config.scheduler, config.scheduler_timeout, say) if config.scheduler
                 else _run_local(todo, min(config.jobs, len(todo)), say))
         with path.open("a", newline="") as fh:
             writer = csv.writer(fh)

@@ -141,7 +141,11 @@ def run(args: argparse.Namespace) -> int:
     say(f"{len(books)} book(s) x {len(variants)} variant(s) ({', '.join(n for n, _ in variants)}), "
         f"max_duration {args.max_duration:g} s, into {args.out}")
     t0 = time.perf_counter()
-    result = sweep.run_sweep(config, progress=ProgressBar("sweep"), notify=say)
+    try:
+        result = sweep.run_sweep(config, progress=ProgressBar("sweep"), notify=say)
+    except KeyboardInterrupt:
+        say(f"the rows finished so far are in {config.csv_path}: rerun the same command to resume")
+        raise
     elapsed = time.perf_counter() - t0
     rows = sweep.sweep_rows(result)
     notes = [f"Command: `qpflip sweep {source}" + (f" --stages {args.stages}" if args.stages else "")

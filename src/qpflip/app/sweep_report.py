@@ -263,19 +263,20 @@ def summary_markdown(variants: Sequence[VariantSummary], *, title: str = "Robust
 
 
 # --- figures ------------------------------------------------------------------------------------
-_STYLE_ORDER = ["done, held", "done, page not held"]
-_COLOURS = ["#2ca02c", "#bcbd22", "#d62728", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2",
-            "#17becf", "#7f7f7f"]
-_MARKERS = ["o", "s", "^", "v", "D", "P", "X", "<", ">", "*"]
+_FIXED_STYLES = {"done, held": ("#2ca02c", "o"), "done, page not held": ("#bcbd22", "s")}
+_COLOURS = ["#d62728", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f"]
+_MARKERS = ["^", "v", "D", "P", "X", "<", ">", "*"]
 
 
 def _styles(rows: Sequence[SweepRow]) -> dict[str, tuple[str, str]]:
-    """Label -> (colour, marker), the same in both figures: successes first, then by frequency."""
+    """Label -> (colour, marker), the same in every panel of both figures: the two Done classes
+    fixed (green, olive), the other outcomes by frequency."""
     counts = Counter(outcome_label(r) for r in rows)
-    labels = [lab for lab in _STYLE_ORDER if lab in counts]
-    labels += [lab for lab, _ in counts.most_common() if lab not in labels]
+    styles = {lab: style for lab, style in _FIXED_STYLES.items() if lab in counts}
+    others = [lab for lab, _ in counts.most_common() if lab not in styles]
     n = len(_COLOURS)
-    return {lab: (_COLOURS[i % n], _MARKERS[i % n]) for i, lab in enumerate(labels)}
+    styles.update({lab: (_COLOURS[i % n], _MARKERS[i % n]) for i, lab in enumerate(others)})
+    return styles
 
 
 def _new_figure(n_panels: int, width: float, height: float):
@@ -307,7 +308,8 @@ def plot_found_vs_predicted(variants: Sequence[VariantSummary], path: Path) -> P
     fig, axes = _new_figure(len(variants), 6.4, 5.4)
     xs = [r.predicted_counts for r in all_rows if math.isfinite(r.predicted_counts)]
     ys = [r.found_p_des_1 for r in all_rows if math.isfinite(r.found_p_des_1)]
-    top = max([*xs, *ys, 1000.0]) * 1.08
+    limits = [r.p_des_limit for r in all_rows if math.isfinite(r.p_des_limit)]
+    top = max([*xs, *ys, *limits, 1000.0]) * 1.06  # the limit line always in view
     for ax, v in zip(axes, variants, strict=False):
         ax.fill_between([0, top], [0, (1 - TOLERANCE) * top], [0, (1 + TOLERANCE) * top], color="0.88",
                         label=f"+-{100 * TOLERANCE:.0f} % of predicted", zorder=0)
@@ -346,7 +348,7 @@ def plot_outcome_map(variants: Sequence[VariantSummary], path: Path) -> Path:
     """
     all_rows = [r for v in variants for r in v.rows]
     styles = _styles(all_rows)
-    fig, axes = _new_figure(len(variants), 6.4, 5.0)
+    fig, axes = _new_figure(len(variants), 6.4, 5.8)
     for ax, v in zip(axes, variants, strict=False):
         for lab, (colour, marker) in styles.items():
             rows = [r for r in v.rows if outcome_label(r) == lab]
@@ -364,7 +366,8 @@ def plot_outcome_map(variants: Sequence[VariantSummary], path: Path) -> Path:
         ax.set_ylabel("page length [m]")
         ax.set_title(f"{v.variant}: outcome over (D, length)", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
+        # below the axes: the books fill the whole (D, length) box
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     fig.savefig(path, dpi=110)
     return path
 
