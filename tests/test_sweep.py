@@ -13,7 +13,15 @@ from dataclasses import replace
 import pytest
 
 from qpflip.app import sweep
-from qpflip.app.sweep import SweepConfig, SweepRow, load_books_file, read_rows, run_sweep, sweep_rows, write_rows
+from qpflip.app.sweep import (
+    SweepConfig,
+    SweepRow,
+    load_books_file,
+    read_rows,
+    run_sweep,
+    sweep_rows,
+    write_rows,
+)
 from qpflip.app.sweep_report import (
     outcome_label,
     summarize,
@@ -79,8 +87,8 @@ def test_book_file_loads_and_ignores_the_notes(tmp_path):
 
 
 @pytest.mark.parametrize("edit, message", [
-    (("bending_stiffness", "bending_stifness"), "book 'b1': unknown key 'bending_stifness'; did you mean "
-                                                "'bending_stiffness'?"),
+    (("bending_stiffness", "bending_stifness"),
+     "book 'b1': unknown key 'bending_stifness'; did you mean 'bending_stiffness'?"),
     (("observed", "observd"), "unknown key 'observd'; did you mean 'observed'?"),
     (("length = 0.2", 'length = "0.2"'), "book 'b1': length must be a number, got str '0.2'"),
     (('name = "b1"', "name = 7"), "book #1: name must be a string, got int 7"),
@@ -108,14 +116,15 @@ def test_shared_random24_file_loads():
 # --- rows, resume -------------------------------------------------------------------------------
 def synthetic_row(book: str, variant: str = "default", **values) -> SweepRow:
     b = BOOKS[1]
-    base = dict(variant=variant, book=book, length=b.length, width=b.width, bending_stiffness=b.bending_stiffness,
-                grammage=b.grammage, mu_finger_static=b.mu_finger_static, mu_finger_kinetic=b.mu_finger_kinetic,
-                mu_paper_static=b.mu_paper_static, mu_paper_kinetic=b.mu_paper_kinetic,
-                support_modulus=b.support_modulus, table_i=math.nan, stiffness_class="low",
-                predicted_counts=2000.0, p_des_limit=12000.0, feasible=True, found_p_des_1=2100.0,
-                rel_error=0.05, outcome="done", reason="stage machine reached Done", last_stage="shape",
-                trials=5, joint_limit_violations=0, max_p_s=2500.0, p_max=15000.0, held=True,
-                sim_time_s=60.0, wall_time_s=2.0, config_hash="abc")
+    base = {"variant": variant, "book": book, "length": b.length, "width": b.width,
+            "bending_stiffness": b.bending_stiffness, "grammage": b.grammage,
+            "mu_finger_static": b.mu_finger_static, "mu_finger_kinetic": b.mu_finger_kinetic,
+            "mu_paper_static": b.mu_paper_static, "mu_paper_kinetic": b.mu_paper_kinetic,
+            "support_modulus": b.support_modulus, "table_i": math.nan, "stiffness_class": "low",
+            "predicted_counts": 2000.0, "p_des_limit": 12000.0, "feasible": True, "found_p_des_1": 2100.0,
+            "rel_error": 0.05, "outcome": "done", "reason": "stage machine reached Done", "last_stage": "shape",
+            "trials": 5, "joint_limit_violations": 0, "max_p_s": 2500.0, "p_max": 15000.0, "held": True,
+            "sim_time_s": 60.0, "wall_time_s": 2.0, "config_hash": "abc"}
     base.update(values)
     return SweepRow(**base)
 
@@ -206,7 +215,7 @@ def test_report_from_a_synthetic_csv(tmp_path):
     assert v.infeasible_limit_faults == 1 and len(v.infeasible) == 2
     assert v.joint_limit_violations == 2 and v.max_p_s == 15500.0 and v.above_p_max == ("heavy2",)
     assert v.failures[("contact lost", "rub")] == ["lost1", "lost2"]
-    assert list(v.failures)[0] == ("contact lost", "rub")  # largest group first
+    assert next(iter(v.failures)) == ("contact lost", "rub")  # largest group first
     assert ("Done, but the page was not held", "shape") in v.failures
     assert v.wall_time_s == pytest.approx(28.0)
     assert (v2.n_books, v2.success.k) == (1, 1)
@@ -311,3 +320,20 @@ def test_require_success_exits_1_below_the_rate(tmp_path, capsys):
     assert main([*argv, "--require-success", "0.9"]) == 1
     assert "below --require-success 0.9: default (1/2 feasible books succeeded)" in capsys.readouterr().out
     assert main([*argv, "--require-success", "0.5"]) == 0
+
+
+def test_a_pair_that_raises_becomes_an_error_row_and_runs_again_on_resume(tmp_path, monkeypatch):
+    import qpflip.episodes
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("solver exploded\non two lines")
+
+    monkeypatch.setattr(sweep, "_worker_models", lambda: (None, None))
+    monkeypatch.setattr(qpflip.episodes, "run_sim_episode", boom)
+    config = SweepConfig(books=(BOOKS[2],), out=tmp_path, max_duration=SHORT)
+    row = sweep.run_task(config.tasks()[0])
+    assert row.outcome == "error" and row.reason == "RuntimeError: solver exploded on two lines"
+    assert row.feasible and row.trials is None and not row.success
+    write_rows(config.csv_path, [row])
+    plan = sweep.resume_plan(config.csv_path, config.tasks())
+    assert (len(plan.todo), plan.retried, plan.skipped) == (1, 1, 0)

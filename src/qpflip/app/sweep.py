@@ -377,7 +377,7 @@ def _run_local(tasks: Sequence[SweepTask], jobs: int, notify: Callable[[str], No
                 yield f.result()
     except KeyboardInterrupt:
         running = {f for f in pending if not f.cancel()}
-        notify(f"interrupted: finishing the {len(running)} running pair(s) (Ctrl-C again to abandon them)")
+        notify(f"interrupted: finishing the {len(running)} pair(s) already handed to the workers (Ctrl-C again to abandon them)")
         try:
             while running:
                 done, running = wait(running, return_when=FIRST_COMPLETED)

@@ -222,9 +222,9 @@ def summary_markdown(variants: Sequence[VariantSummary], *, title: str = "Robust
     pct = f"+-{100 * TOLERANCE:.0f} %"
     out = [f"# {title}", ""]
     out += [f"{n}  " for n in notes]
-    out += ["", "Success: the episode ended Done with the page held (in contact on every Shape Control cycle, "
-            "still lifted at the end), counted among the feasible books (predicted critical force within "
-            "p_des_limit). Intervals: 95 % Wilson.", ""]
+    out += ["", ("Success: the episode ended Done with the page held (in contact on every Shape Control cycle, "
+                 "still lifted at the end), counted among the feasible books (predicted critical force within "
+                 "p_des_limit). Intervals: 95 % Wilson."), ""]
     out.append(_md_table(
         ["variant", "books", "feasible", "success", f"1P_des within {pct} (of successes)",
          "infeasible: limit fault", "joint-limit violations", "max P_s (P_max)", "wall time [s]"],
