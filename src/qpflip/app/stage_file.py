@@ -33,9 +33,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError
-from ..stage_config import StageConfig
-from .tables import build_dataclass, read_toml
+from qpflip.app.tables import build_dataclass, read_toml
+from qpflip.errors import ConfigError
+from qpflip.stage_config import StageConfig
 
 VARIANTS_KEY = "variant"
 """The array of tables holding the variants."""

@@ -28,10 +28,10 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError, QpflipError
-from ..sim.books import BOOKS, Book, random_books
-from ..stage_config import StageConfig
-from .tables import build_dataclass, did_you_mean, read_toml
+from qpflip.app.tables import build_dataclass, did_you_mean, read_toml
+from qpflip.errors import ConfigError, QpflipError
+from qpflip.sim.books import BOOKS, Book, random_books
+from qpflip.stage_config import StageConfig
 
 CSV_NAME = "sweep.csv"
 """The rows' file inside the output folder."""
@@ -255,7 +255,7 @@ def _num(x: Any) -> float:
 
 
 def _base_row(task: SweepTask) -> dict[str, Any]:
-    from ..sim.feasibility import feasibility
+    from qpflip.sim.feasibility import feasibility
 
     book, cfg = task.book, task.stage_config
     label = feasibility(book, cfg.p_des_limit)
@@ -324,8 +324,8 @@ built once and reused by every pair that worker runs. Private; never shared betw
 def _worker_models() -> tuple[Any, Any]:
     models = getattr(_WORKER, "models", None)
     if models is None:
-        from ..config import load_robot_config
-        from ..robot import FingerRobot
+        from qpflip.config import load_robot_config
+        from qpflip.robot import FingerRobot
 
         robot = load_robot_config()
         models = _WORKER.models = (robot, FingerRobot(robot))
@@ -348,8 +348,8 @@ def run_task(task: SweepTask) -> SweepRow:
     Returns:
         Its row.
     """
-    from ..controller import ControllerConfig
-    from ..episodes import run_sim_episode
+    from qpflip.controller import ControllerConfig
+    from qpflip.episodes import run_sim_episode
 
     t0 = time.perf_counter()
     try:
@@ -601,7 +601,7 @@ def run_sweep(config: SweepConfig, progress: Callable[[int, int], None] | None =
         QpflipError: The Dask scheduler cannot be reached, or dask is not installed.
         KeyboardInterrupt: After Ctrl-C, once the rows that finished are written (rerun to resume).
     """
-    from ..log import check_output_dir
+    from qpflip.log import check_output_dir
 
     t0 = time.perf_counter()
     say = notify or (lambda _msg: None)

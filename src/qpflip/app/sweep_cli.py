@@ -42,7 +42,7 @@ def add_parser(subparsers: Any) -> None:
     Args:
         subparsers: What ``ArgumentParser.add_subparsers`` returned.
     """
-    from .sweep import DEFAULT_MAX_DURATION
+    from qpflip.app.sweep import DEFAULT_MAX_DURATION
 
     p = subparsers.add_parser("sweep", help="robustness sweep: many books x stage configs, CSV + summary + figures",
                               description=DESCRIPTION, epilog=EPILOG,
@@ -107,12 +107,12 @@ def run(args: argparse.Namespace) -> int:
         QpflipError: A book or stage file that does not load, an unwritable folder, an
             unreachable Dask scheduler (the ``qpflip`` command prints it and exits 2).
     """
-    from ..errors import ConfigError
-    from ..progress import ProgressBar
-    from ..stage_config import StageConfig
-    from . import sweep
-    from .stage_file import load_stage_variants
-    from .sweep_report import write_report
+    from qpflip.app import sweep
+    from qpflip.app.stage_file import load_stage_variants
+    from qpflip.app.sweep_report import write_report
+    from qpflip.errors import ConfigError
+    from qpflip.progress import ProgressBar
+    from qpflip.stage_config import StageConfig
 
     parser: argparse.ArgumentParser = args.sweep_parser
     problem = _validate(args)

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .sweep import SweepRow
+from qpflip.app.sweep import SweepRow
 
 TOLERANCE = 0.15
 """Found 1P_des within +-15 % of the predicted critical force (the issue's criterion)."""

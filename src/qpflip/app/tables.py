@@ -18,7 +18,7 @@ from dataclasses import MISSING, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, TypeVar
 
-from ..errors import ConfigError
+from qpflip.errors import ConfigError
 
 T = TypeVar("T")
 
