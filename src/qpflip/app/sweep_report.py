@@ -362,6 +362,7 @@ def plot_outcome_map(variants: Sequence[VariantSummary], path: Path) -> Path:
                        facecolors="none", edgecolors="black", linewidths=1.2, zorder=2,
                        label=f"infeasible: predicted > p_des_limit ({len(infeasible)})")
         ax.set_xscale("log")
+        ax.margins(0.08)  # markers at the edges of the (D, length) box stay whole
         ax.set_xlabel("bending stiffness per width D [N m] (log)")
         ax.set_ylabel("page length [m]")
         ax.set_title(f"{v.variant}: outcome over (D, length)", fontsize=10)
