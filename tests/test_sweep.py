@@ -14,23 +14,17 @@ import pytest
 
 from qpflip.app import sweep
 from qpflip.app.cli import main
-from qpflip.app.sweep import (
-    SweepConfig,
-    SweepRow,
-    load_books_file,
-    read_rows,
-    run_sweep,
-    sweep_rows,
-    write_rows,
-)
+from qpflip.app.sweep import SweepConfig, run_sweep, sweep_rows
+from qpflip.app.sweep_books import load_books_file
 from qpflip.app.sweep_report import (
     outcome_label,
     summarize,
     wilson_interval,
     write_report,
 )
+from qpflip.app.sweep_rows import SweepRow, read_rows, resume_plan, write_rows
 from qpflip.control.stage_config import StageConfig
-from qpflip.errors import ConfigError
+from qpflip.errors import ConfigError, QpflipError
 from qpflip.sim.books import BOOKS, random_books
 
 SHORT = 3.0  # simulated seconds per pair: Press and the start of Rub
@@ -187,7 +181,7 @@ def test_resume_plan_skips_done_pairs_retries_errors_and_reruns_changed_configs(
     )
     with path.open("a") as fh:
         fh.write("default,half-a-row")  # a run killed mid-write
-    plan = sweep.resume_plan(path, config.tasks())
+    plan = resume_plan(path, config.tasks())
     assert [t.book.name for t in plan.todo] == [t1.book.name, t2.book.name]
     assert (plan.skipped, plan.changed, plan.retried) == (1, 1, 1)
     assert [r.book for r in read_rows(path)] == [
@@ -358,7 +352,7 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
         scheduler=f"tcp://127.0.0.1:{port}",
         scheduler_timeout=1.0,
     )
-    with pytest.raises(sweep.QpflipError, match="cannot reach the Dask scheduler"):
+    with pytest.raises(QpflipError, match="cannot reach the Dask scheduler"):
         run_sweep(config)
 
 
@@ -435,5 +429,5 @@ def test_a_pair_that_raises_becomes_an_error_row_and_runs_again_on_resume(tmp_pa
     assert row.outcome == "error" and row.reason == "RuntimeError: solver exploded on two lines"
     assert row.feasible and row.trials is None and not row.success
     write_rows(config.csv_path, [row])
-    plan = sweep.resume_plan(config.csv_path, config.tasks())
+    plan = resume_plan(config.csv_path, config.tasks())
     assert (len(plan.todo), plan.retried, plan.skipped) == (1, 1, 0)

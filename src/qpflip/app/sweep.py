@@ -15,123 +15,37 @@ page's contact state); the controller never sees it.
 from __future__ import annotations
 
 import csv
-import hashlib
-import json
 import math
 import os
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from qpflip.app.tables import build_dataclass, did_you_mean, read_toml
+from qpflip.app.sweep_rows import (
+    SweepRow,
+    SweepTask,
+    config_hash,
+    episode_row,
+    error_row,
+    read_rows,
+    resume_plan,
+    row_to_cells,
+)
 from qpflip.control.stage_config import StageConfig
 from qpflip.errors import ConfigError, QpflipError
-from qpflip.sim.books import BOOKS, Book, random_books
+from qpflip.sim.books import Book
 
 CSV_NAME = "sweep.csv"
 """The rows' file inside the output folder."""
 
-BOOK_FILE_EXTRA_KEYS = ("predicted_counts", "observed")
-"""Keys a book file may hold besides :class:`Book` fields (notes, ignored)."""
 
 DEFAULT_MAX_DURATION = 300.0
 """Longest simulated episode per pair [s] (the issue's ``ControllerConfig(max_duration=300)``)."""
-
-# Outcomes that are not a result of the book: not kept on resume, run again.
-_RETRY_OUTCOMES = ("error", "interrupted")
-
-
-# --- book sources -------------------------------------------------------------------------------
-def preset_books() -> list[Book]:
-    """The seven books of the paper's Table I (:data:`qpflip.sim.books.BOOKS`)."""
-    return list(BOOKS.values())
-
-
-def sweep_random_books(n: int, seed: int) -> list[Book]:
-    """``n`` random books of generator ``seed`` (:func:`qpflip.sim.books.random_books`).
-
-    Raises:
-        ConfigError: ``n < 1`` or ``seed < 0``.
-    """
-    if n < 1 or seed < 0:
-        raise ConfigError(f"need at least one random book and a seed >= 0, got n={n}, seed={seed}")
-    return random_books(n, seed)
-
-
-def load_books_file(path: str | Path) -> list[Book]:
-    """The books of a TOML file: a ``[[book]]`` array of tables with :class:`Book` fields.
-
-    ``predicted_counts`` and ``observed`` (notes, as in ``random24.toml``) are allowed and ignored;
-    ``table_i`` is optional.
-
-    Args:
-        path: The book file.
-
-    Returns:
-        The books, in file order.
-
-    Raises:
-        ConfigError: The file is missing or not TOML; no ``[[book]]`` tables; an unknown key
-            (with a "did you mean"); a missing key or a value of the wrong type (naming the book
-            and the key); a book outside the physical ranges; two books with one name.
-    """
-    p = Path(path)
-    data = read_toml(p, "book file")
-    for key in data:
-        if key != "book":
-            raise ConfigError(
-                f"{p}: unknown top-level key {key!r}{did_you_mean(key, ['book'])} "
-                "(a book file holds [[book]] tables)"
-            )
-    tables = data.get("book")
-    if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
-        raise ConfigError(f"{p}: no books; write one [[book]] table per book (Book fields as keys)")
-    books: list[Book] = []
-    for i, table in enumerate(tables, 1):
-        label = f"book {table['name']!r}" if isinstance(table.get("name"), str) else f"book #{i}"
-        book = build_dataclass(Book, table, where=f"{p}: {label}", ignore=BOOK_FILE_EXTRA_KEYS)
-        if any(b.name == book.name for b in books):
-            raise ConfigError(f"{p}: book name {book.name!r} is used twice; names key the sweep's rows")
-        books.append(book)
-    return books
-
-
-# --- plan ---------------------------------------------------------------------------------------
-def config_hash(book: Book, stage_config: StageConfig, max_duration: float) -> str:
-    """12 hex digits of SHA-256 over the book's parameters, the stage config and ``max_duration``."""
-    blob = json.dumps(
-        {"book": asdict(book), "stage": asdict(stage_config), "max_duration": max_duration},
-        sort_keys=True,
-        default=repr,
-    )
-    return hashlib.sha256(blob.encode()).hexdigest()[:12]
-
-
-@dataclass(frozen=True, slots=True)
-class SweepTask:
-    """One (variant, book) pair to run.
-
-    Attributes:
-        variant: The stage config's name. stage_config: The config.
-        book: The book. max_duration: Longest simulated episode [s].
-        config_hash: :func:`config_hash` of the three.
-    """
-
-    variant: str
-    stage_config: StageConfig
-    book: Book
-    max_duration: float
-    config_hash: str
-
-    @property
-    def key(self) -> tuple[str, str, str]:
-        """(variant, book name, config hash): what a row is matched by on resume."""
-        return (self.variant, self.book.name, self.config_hash)
 
 
 @dataclass(frozen=True)
@@ -186,179 +100,7 @@ class SweepConfig:
         ]
 
 
-# --- rows ---------------------------------------------------------------------------------------
-@dataclass(frozen=True, slots=True)
-class SweepRow:
-    """One finished pair: the book, its label, what the episode did (a CSV row).
-
-    Missing values are NaN (floats) or None and are written as empty cells.
-
-    Attributes:
-        variant, book: Names. length .. table_i: the :class:`Book` parameters. stiffness_class.
-        predicted_counts: The model's critical force at the nominal press point [counts].
-        p_des_limit: The variant's force budget [counts]. feasible: predicted <= p_des_limit.
-        found_p_des_1: 1P_des at the end of Rub [counts]. rel_error: (found - predicted) / predicted.
-        outcome: done, fault, tripped, timeout, backend_fault or error. reason: why it ended.
-        last_stage: The stage the episode was in when it ended (press, rub, return, up, shape).
-        trials: Rub trials started. joint_limit_violations: Cycles x joints outside the limits.
-        max_p_s: Largest measured P_s [counts]. p_max: The variant's ceiling [counts].
-        held: Done, in contact on every Shape Control cycle and the page still lifted at the end.
-        sim_time_s, wall_time_s: Simulated and host time of the episode [s].
-        config_hash: :func:`config_hash` of the pair.
-    """
-
-    variant: str
-    book: str
-    length: float
-    width: float
-    bending_stiffness: float
-    grammage: float
-    mu_finger_static: float
-    mu_finger_kinetic: float
-    mu_paper_static: float
-    mu_paper_kinetic: float
-    support_modulus: float
-    table_i: float
-    stiffness_class: str
-    predicted_counts: float
-    p_des_limit: float
-    feasible: bool
-    found_p_des_1: float
-    rel_error: float
-    outcome: str
-    reason: str
-    last_stage: str
-    trials: int | None
-    joint_limit_violations: int | None
-    max_p_s: float
-    p_max: float
-    held: bool
-    sim_time_s: float
-    wall_time_s: float
-    config_hash: str
-
-    @property
-    def key(self) -> tuple[str, str, str]:
-        """(variant, book name, config hash)."""
-        return (self.variant, self.book, self.config_hash)
-
-    @property
-    def success(self) -> bool:
-        """Done with the page held."""
-        return self.outcome == "done" and self.held
-
-
-COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(SweepRow))
 """The CSV header."""
-
-_BOOK_PARAMS = (
-    "length",
-    "width",
-    "bending_stiffness",
-    "grammage",
-    "mu_finger_static",
-    "mu_finger_kinetic",
-    "mu_paper_static",
-    "mu_paper_kinetic",
-    "support_modulus",
-    "table_i",
-)
-
-
-def _num(x: Any) -> float:
-    try:
-        return float(x) if x is not None else math.nan
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def _base_row(task: SweepTask) -> dict[str, Any]:
-    from qpflip.sim.feasibility import feasibility
-
-    book, cfg = task.book, task.stage_config
-    label = feasibility(book, cfg.p_des_limit)
-    row: dict[str, Any] = {
-        "variant": task.variant,
-        "book": book.name,
-        "stiffness_class": book.stiffness_class,
-        "predicted_counts": label.predicted_counts,
-        "p_des_limit": cfg.p_des_limit,
-        "feasible": label.feasible,
-        "p_max": cfg.p_max,
-        "config_hash": task.config_hash,
-    }
-    row.update({k: float(getattr(book, k)) for k in _BOOK_PARAMS})
-    return row
-
-
-def _last_stage(stages: Iterable[Any]) -> str:
-    """The last stage of the log that is not a terminal or stopping row."""
-    last = ""
-    for s in stages:
-        if isinstance(s, str) and s not in ("stopping", "done", "fault"):
-            last = s
-    return last
-
-
-def episode_row(task: SweepTask, episode: Any, wall_time: float) -> SweepRow:
-    """Judge one finished :class:`~qpflip.app.episodes.SimEpisode` as a row.
-
-    Args:
-        task: The pair it ran.
-        episode: The episode (its summary, log and the backend's page state).
-        wall_time: Host time of the pair [s].
-
-    Returns:
-        The row.
-    """
-    import numpy as np
-
-    s = episode.summary
-    base = _base_row(task)
-    found = _num(s.get("p_des_1"))
-    predicted = base["predicted_counts"]
-    stage = episode.log.column("stage")
-    in_shape = np.array([x == "shape" for x in stage], dtype=bool)
-    contact = np.asarray(episode.log.column("contact"), dtype=float)[in_shape]
-    held = bool(
-        s["outcome"] == "done"
-        and in_shape.any()
-        and np.all(contact == 1.0)
-        and episode.backend.contact.separated
-    )
-    trials = s.get("rub_trials")
-    return SweepRow(
-        **base,
-        found_p_des_1=found,
-        rel_error=(found - predicted) / predicted if math.isfinite(found) and predicted > 0 else math.nan,
-        outcome=str(s["outcome"]),
-        reason=str(s["reason"]),
-        last_stage=_last_stage(stage),
-        trials=int(trials) if trials is not None else None,
-        joint_limit_violations=int(s["joint_limit_violations"]),
-        max_p_s=_num(s.get("max_p_s")),
-        held=held,
-        sim_time_s=_num(s.get("duration_s")),
-        wall_time_s=wall_time,
-    )
-
-
-def error_row(task: SweepTask, exc: BaseException, wall_time: float) -> SweepRow:
-    """The row of a pair whose episode raised (outcome ``error``; run again on resume)."""
-    return SweepRow(
-        **_base_row(task),
-        found_p_des_1=math.nan,
-        rel_error=math.nan,
-        outcome="error",
-        reason=f"{type(exc).__name__}: {exc}".replace("\n", " "),
-        last_stage="",
-        trials=None,
-        joint_limit_violations=None,
-        max_p_s=math.nan,
-        held=False,
-        sim_time_s=math.nan,
-        wall_time_s=wall_time,
-    )
 
 
 # --- workers ------------------------------------------------------------------------------------
@@ -482,142 +224,6 @@ def _run_dask(
             raise
     finally:
         client.close()
-
-
-# --- the CSV ------------------------------------------------------------------------------------
-def _cell(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "True" if value else "False"
-    if isinstance(value, float):
-        return "" if not math.isfinite(value) else f"{value:.10g}"
-    return str(value)
-
-
-def _parse(value: str, tp: Any) -> Any:
-    if tp in ("float", float):
-        return float(value) if value != "" else math.nan
-    if tp in ("int | None", int):
-        return int(value) if value != "" else None
-    if tp in ("bool", bool):
-        if value not in ("True", "False"):
-            raise ValueError(f"not a boolean: {value!r}")
-        return value == "True"
-    return value
-
-
-_TYPES = {f.name: f.type for f in fields(SweepRow)}
-
-
-def row_to_cells(row: SweepRow) -> list[str]:
-    """The CSV cells of a row (missing values: empty)."""
-    return [_cell(getattr(row, c)) for c in COLUMNS]
-
-
-def row_from_record(record: dict[str, str]) -> SweepRow:
-    """A row from a ``csv.DictReader`` record.
-
-    Raises:
-        ValueError: A cell that does not parse as its column's type.
-    """
-    return SweepRow(**{c: _parse(record[c], _TYPES[c]) for c in COLUMNS})
-
-
-def _drop_partial_last_line(path: Path) -> None:
-    """A run killed mid-write can leave a line without its newline: cut it off."""
-    data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        path.write_bytes(data[: data.rfind(b"\n") + 1])
-
-
-def read_rows(path: str | Path) -> list[SweepRow]:
-    """The rows of a sweep CSV (none if the file does not exist).
-
-    Raises:
-        ConfigError: The file has other columns (another qpflip version) or a row that does not
-            parse; the message says to sweep into another folder.
-    """
-    p = Path(path)
-    if not p.exists():
-        return []
-    with p.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        if tuple(reader.fieldnames or ()) != COLUMNS:
-            raise ConfigError(
-                f"{p} has other columns than this qpflip writes (an older version?): "
-                "sweep into another --out folder, or move the file away"
-            )
-        rows = []
-        for n, record in enumerate(reader, 2):
-            try:
-                rows.append(row_from_record(record))
-            except (ValueError, TypeError, KeyError) as exc:
-                raise ConfigError(
-                    f"{p}, line {n}: cannot read the row ({exc}); fix or remove that line, "
-                    "or sweep into another --out folder"
-                ) from None
-    return rows
-
-
-def write_rows(path: str | Path, rows: Iterable[SweepRow]) -> None:
-    """Write a sweep CSV with these rows (header first), replacing the file atomically."""
-    path = Path(path)
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(COLUMNS)
-        w.writerows(row_to_cells(r) for r in rows)
-    os.replace(tmp, path)
-
-
-# --- the sweep ----------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ResumePlan:
-    """What a sweep still has to run, given its CSV.
-
-    Attributes:
-        todo: The pairs without a row of the same key.
-        skipped: Pairs with one (not run again).
-        changed: Pairs of ``todo`` whose variant and book have a row with another config hash.
-        retried: Rows of errors / interruptions removed from the CSV (their pairs are in ``todo``).
-    """
-
-    todo: list[SweepTask]
-    skipped: int
-    changed: int
-    retried: int
-
-
-def resume_plan(path: str | Path, tasks: Sequence[SweepTask]) -> ResumePlan:
-    """Prepare the CSV at ``path`` for appending and say which pairs still have to run.
-
-    A missing CSV is created with its header; a line cut off by a killed run is dropped; rows
-    of pairs that raised or were interrupted are removed (they run again).
-
-    Args:
-        path: The sweep CSV.
-        tasks: Every pair of the sweep.
-
-    Returns:
-        The plan.
-
-    Raises:
-        ConfigError: The CSV has other columns or an unreadable row.
-    """
-    path = Path(path)
-    if path.exists():
-        _drop_partial_last_line(path)
-    existing = read_rows(path)
-    kept = [r for r in existing if r.outcome not in _RETRY_OUTCOMES]
-    retried = len(existing) - len(kept)
-    if retried or not path.exists():
-        write_rows(path, kept)  # a fresh header, or the CSV without the rows to retry
-    done_keys = {r.key for r in kept}
-    old_names = {(r.variant, r.book) for r in kept}
-    todo = [t for t in tasks if t.key not in done_keys]
-    changed = sum((t.variant, t.book.name) in old_names for t in todo)
-    return ResumePlan(todo, len(tasks) - len(todo), changed, retried)
 
 
 @dataclass(frozen=True)

@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         QpflipError: A book or stage file that does not load, an unwritable folder, an
             unreachable Dask scheduler (the ``qpflip`` command prints it and exits 2).
     """
-    from qpflip.app import sweep
+    from qpflip.app import sweep, sweep_books
     from qpflip.app.progress import ProgressBar
     from qpflip.app.stage_file import load_stage_variants
     from qpflip.app.sweep_report import write_report
@@ -153,11 +153,14 @@ def run(args: argparse.Namespace) -> int:
         sweep.import_distributed()  # missing dask: say so before anything runs
     if args.random is not None:
         seed = 0 if args.seed is None else args.seed
-        books, source = sweep.sweep_random_books(args.random, seed), f"--random {args.random} --seed {seed}"
+        books, source = (
+            sweep_books.sweep_random_books(args.random, seed),
+            f"--random {args.random} --seed {seed}",
+        )
     elif args.presets:
-        books, source = sweep.preset_books(), "--presets"
+        books, source = sweep_books.preset_books(), "--presets"
     else:
-        books, source = sweep.load_books_file(args.books), f"--books {args.books}"
+        books, source = sweep_books.load_books_file(args.books), f"--books {args.books}"
     variants = load_stage_variants(args.stages) if args.stages else [("default", StageConfig())]
     try:
         config = sweep.SweepConfig(
