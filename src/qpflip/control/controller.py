@@ -25,7 +25,7 @@ import numpy as np
 from qpflip.backends.base import Backend, Observation
 from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.control.adaptive import FingerPose
-from qpflip.control.log import SCALAR_COLUMNS, EpisodeLog
+from qpflip.control.log import EpisodeLog
 from qpflip.control.safety_guard import SafetyConfig, SafetyGuard, Trip
 from qpflip.control.stages import Stage, StageMachine, StageOutput
 from qpflip.control.tactile import TactileConfig, TactileFeatures, TactileProcessor, tare
@@ -304,7 +304,8 @@ class Controller:
     ) -> None:
         """Append this cycle's row (columns of :data:`qpflip.control.log.COLUMNS`; blanks are None).
 
-        The row is built straight in column order (``_ROW_COLUMNS``), with no per-cycle dict.
+        The row is built straight in the order of ``qpflip.control.log.SCALAR_COLUMNS`` (after
+        ``t``), with no per-cycle dict; ``tests/test_controller_log.py`` checks the order.
         """
         theta = x_c = None
         measured = getattr(shape, "features", None)
@@ -351,37 +352,6 @@ class Controller:
         )
 
 
-# The scalar columns after "t", in the order _log builds them (checked against the log's own).
-_ROW_COLUMNS = (
-    "stage",
-    "p_s",
-    "p_dif",
-    "t_s",
-    "mu",
-    "contact",
-    "p_des",
-    "alpha",
-    "delta_alpha",
-    "slide",
-    "v_t",
-    "v_v",
-    "omega_x",
-    "trial",
-    "finger_x",
-    "finger_y",
-    "finger_z",
-    "theta",
-    "x_c",
-    "solve_us",
-    "step_us",
-    "servo_status",
-    "binding",
-    "events",
-)
-if SCALAR_COLUMNS[1:] != _ROW_COLUMNS:  # pragma: no cover - a programming error, caught at import
-    raise ImportError(
-        f"controller row layout {_ROW_COLUMNS} does not match qpflip.control.log {SCALAR_COLUMNS[1:]}"
-    )
 _NO_TACTILE = (None,) * 5
 _NO_STAGE = (None,) * 8
 _NO_FINGER = (None,) * 3
