@@ -25,7 +25,7 @@ class PageShape:
         y_pad: Pad centre y (supported) [m]. k, d: Hump modulus and dragged length.
         phi: Heel-up tilt of the segment under the pad (supported) [rad].
         alpha: Lifted: the load parameter F s_c^2 / B of the page's end force.
-        phi_t, s1, psi: Lifted page (page_lifted.Clamped): angle force -> tangent at piece 1's
+        phi_t, s1, psi: Lifted page (page_clamped.Clamped): angle force -> tangent at piece 1's
             tip, piece 1's arc (spine -> zero-moment point), the page's angle at the pad.
     """
 
@@ -88,7 +88,7 @@ class PageShape:
 
     def _held(self, n: int) -> np.ndarray:
         """Spine -> pad: piece 1 (cut at s_c when it runs on beyond the pad), then piece 2 run
-        back from piece 1's tip to the pad (page_lifted.Clamped)."""
+        back from piece 1's tip to the pad (page_clamped.Clamped)."""
         s = self.s_c
         s1 = self.s1 if self.s1 > 0.0 else s
         p, a1 = self.phi_t, self.alpha * (s1 / self.s_c) ** 2
