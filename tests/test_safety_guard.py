@@ -8,12 +8,12 @@ import pytest
 
 from qpflip.backends.base import Observation
 from qpflip.backends.sim import SimBackend
-from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.control.controller import Controller, ControllerConfig
 from qpflip.control.safety_guard import SafetyConfig, SafetyGuard
 from qpflip.control.stages import StageMachine
 from qpflip.servo.qp import QPServo
 from qpflip.sim.books import get_book
+from qpflip.tactile_frame import TactileFrame
 
 REST = np.full((16, 3), 32768.0)
 

@@ -16,13 +16,8 @@ from qpflip.app import sweep
 from qpflip.app.cli import main
 from qpflip.app.sweep import SweepConfig, run_sweep, sweep_rows
 from qpflip.app.sweep_books import load_books_file
-from qpflip.app.sweep_report import (
-    outcome_label,
-    summarize,
-    wilson_interval,
-    write_report,
-)
-from qpflip.app.sweep_rows import SweepRow, read_rows, resume_plan, write_rows
+from qpflip.app.sweep_report import summarize, wilson_interval, write_report
+from qpflip.app.sweep_rows import SweepRow, outcome_label, read_rows, resume_plan, write_rows
 from qpflip.control.stage_config import StageConfig
 from qpflip.errors import ConfigError, QpflipError
 from qpflip.sim.books import BOOKS, random_books

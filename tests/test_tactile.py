@@ -9,7 +9,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qpflip.backends.tactile_frame import REST_COUNT, TactileFrame
 from qpflip.control.tactile import (
     PAPER_TO_SERVER,
     Baseline,
@@ -21,6 +20,7 @@ from qpflip.control.tactile import (
     to_paper_order,
 )
 from qpflip.errors import ConfigError, NonFiniteInputError, SensorError, ShapeError
+from qpflip.tactile_frame import REST_COUNT, TactileFrame
 
 # Written out by hand from eq. (1): server index k = 4*row + col (row-major from the top-left);
 # the paper numbers down the columns. Entry k is the paper's i in p_i for server taxel k.

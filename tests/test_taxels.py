@@ -8,12 +8,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.control.tactile import Baseline, TactileConfig, TactileProcessor
 from qpflip.errors import ConfigError, NonFiniteInputError
 from qpflip.sim import winkler
 from qpflip.sim.pad import PadGeometry
 from qpflip.sim.taxels import COUNTS_PER_NEWTON, NOISE_BLOCK, TaxelConfig, TaxelModel
+from qpflip.tactile_frame import TactileFrame
 
 PAD = PadGeometry()
 

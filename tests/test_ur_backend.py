@@ -12,7 +12,6 @@ import pytest
 
 from qpflip.backends.base import Backend, Observation
 from qpflip.backends.loop import run_loop
-from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.backends.ur.backend import URBackend, URConfig
 from qpflip.backends.ur.probe import ControllerVersion, check_supported
 from qpflip.backends.ur.status import URStatus, classify
@@ -28,6 +27,7 @@ from qpflip.errors import (
     StaleDataError,
     URConnectionError,
 )
+from qpflip.tactile_frame import TactileFrame
 from qpflip.testing import FakeUR, FakeURConfig
 
 pytest.importorskip("rtde_control")

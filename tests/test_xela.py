@@ -14,7 +14,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from qpflip.backends.tactile_frame import REST_COUNT, TactileFrame
 from qpflip.backends.ur.backend import TactileSource
 from qpflip.backends.xela.client import (
     OffsetClock,
@@ -33,6 +32,7 @@ from qpflip.errors import (
     TaxelCountError,
     XelaMessageError,
 )
+from qpflip.tactile_frame import REST_COUNT, TactileFrame
 from qpflip.testing.fake_xela import LOOPBACK, FakeXela, FakeXelaConfig, Fault
 
 #: Every count distinct: taxel k reads (1000 + k, 20000 + k, 40000 + k), so any mix-up of

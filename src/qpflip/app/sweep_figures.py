@@ -6,8 +6,12 @@ import math
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from qpflip.app.sweep_report import TOLERANCE, VariantSummary, outcome_label
+from qpflip.app.sweep_rows import TOLERANCE, outcome_label
+
+if TYPE_CHECKING:
+    from qpflip.app.sweep_report import VariantSummary
 from qpflip.app.sweep_rows import SweepRow
 
 # --- figures ------------------------------------------------------------------------------------

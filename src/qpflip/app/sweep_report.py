@@ -12,16 +12,13 @@ from the CSV, so a resumed sweep reports every pair, not only those of the last 
 from __future__ import annotations
 
 import math
-import re
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from qpflip.app.sweep_rows import SweepRow
-
-TOLERANCE = 0.15
-"""Found 1P_des within +-15 % of the predicted critical force (the issue's criterion)."""
+from qpflip.app import sweep_figures
+from qpflip.app.sweep_rows import TOLERANCE, SweepRow, limit_fault, within_tolerance
 
 SUMMARY_NAME = "summary.md"
 FOUND_VS_PREDICTED_NAME = "found_vs_predicted.png"
@@ -81,27 +78,6 @@ class Rate:
             return "0/0"
         lo, hi = self.interval
         return f"{self.k}/{self.n} = {100 * self.value:.1f} % (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
-
-
-def limit_fault(row: SweepRow) -> bool:
-    """The episode ended with the fault saying the force budget (``p_des_limit``) would be exceeded."""
-    return row.outcome == "fault" and "p_des_limit" in row.reason
-
-
-def within_tolerance(row: SweepRow, tolerance: float = TOLERANCE) -> bool:
-    """Found 1P_des within ``tolerance`` of the predicted critical force."""
-    return math.isfinite(row.rel_error) and abs(row.rel_error) <= tolerance
-
-
-def outcome_label(row: SweepRow) -> str:
-    """A short class of the outcome for grouping and figures ("done, held", "fault: contact lost")."""
-    if row.outcome == "done":
-        return "done, held" if row.held else "done, page not held"
-    if row.outcome == "fault":
-        return "fault: " + re.sub(r"\s*[=(][^ ]*[\d)]\)?", "", row.reason).strip()
-    if row.outcome == "timeout":
-        return "timeout (max_duration)"
-    return row.outcome
 
 
 @dataclass(frozen=True)
@@ -361,8 +337,6 @@ def write_report(
     Raises:
         ValueError: No rows.
     """
-    from qpflip.app import sweep_figures  # matplotlib only when figures are drawn
-
     if not rows:
         raise ValueError("no rows to report")
     out = Path(out)

@@ -8,6 +8,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -363,3 +364,30 @@ def resume_plan(path: str | Path, tasks: Sequence[SweepTask]) -> ResumePlan:
     todo = [t for t in tasks if t.key not in done_keys]
     changed = sum((t.variant, t.book.name) in old_names for t in todo)
     return ResumePlan(todo, len(tasks) - len(todo), changed, retried)
+
+
+# -- judging a row (simulator truth, after the fact) ---------------------------------------
+
+TOLERANCE = 0.15
+"""Found 1P_des within +-15 % of the predicted critical force (the issue's criterion)."""
+
+
+def limit_fault(row: SweepRow) -> bool:
+    """The episode ended with the fault saying the force budget (``p_des_limit``) would be exceeded."""
+    return row.outcome == "fault" and "p_des_limit" in row.reason
+
+
+def within_tolerance(row: SweepRow, tolerance: float = TOLERANCE) -> bool:
+    """Found 1P_des within ``tolerance`` of the predicted critical force."""
+    return math.isfinite(row.rel_error) and abs(row.rel_error) <= tolerance
+
+
+def outcome_label(row: SweepRow) -> str:
+    """A short class of the outcome for grouping and figures ("done, held", "fault: contact lost")."""
+    if row.outcome == "done":
+        return "done, held" if row.held else "done, page not held"
+    if row.outcome == "fault":
+        return "fault: " + re.sub(r"\s*[=(][^ ]*[\d)]\)?", "", row.reason).strip()
+    if row.outcome == "timeout":
+        return "timeout (max_duration)"
+    return row.outcome

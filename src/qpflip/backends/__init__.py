@@ -6,6 +6,6 @@ modules so that using one never loads the others: ``qpflip.backends.sim.SimBacke
 """
 
 from qpflip.backends.base import Backend, Observation
-from qpflip.backends.tactile_frame import N_TAXELS, REST_COUNT, TactileFrame
+from qpflip.tactile_frame import N_TAXELS, REST_COUNT, TactileFrame
 
 __all__ = ["N_TAXELS", "REST_COUNT", "Backend", "Observation", "TactileFrame"]

@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from qpflip.backends.tactile_frame import TactileFrame
+from qpflip.tactile_frame import TactileFrame
 
 
 @dataclass(frozen=True, slots=True)

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from qpflip.backends.base import Backend, Observation
-from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.control.adaptive import FingerPose
 from qpflip.control.log import EpisodeLog
 from qpflip.control.safety_guard import SafetyConfig, SafetyGuard, Trip
@@ -32,6 +31,7 @@ from qpflip.control.tactile import TactileConfig, TactileFeatures, TactileProces
 from qpflip.errors import BackendError, ConfigError, NonFiniteInputError, QpflipError, SensorError
 from qpflip.servo.qp import QPServo, ServoDiagnostics
 from qpflip.servo.tasks import STOP
+from qpflip.tactile_frame import TactileFrame
 
 log = logging.getLogger(__name__)
 

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpflip.backends.tactile_frame import GRID, N_TAXELS, REST_COUNT, TactileFrame
 from qpflip.errors import ConfigError, NonFiniteInputError, SensorError, ShapeError
+from qpflip.tactile_frame import GRID, N_TAXELS, REST_COUNT, TactileFrame
 
 #: PAPER_TO_SERVER[i] = server index of the paper's taxel p_(i+1) (eq. 1). The map is a
 #: transpose of the 4x4 grid, so it is its own inverse: it also gives SERVER_TO_PAPER.

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpflip.backends.tactile_frame import REST_COUNT, TactileFrame
 from qpflip.errors import ConfigError, NonFiniteInputError
 from qpflip.sim import winkler
 from qpflip.sim.pad import PadGeometry
+from qpflip.tactile_frame import REST_COUNT, TactileFrame
 
 COUNTS_PER_NEWTON = 10000.0
 """Raw counts per newton of force summed over the pad (0.1 mN per count); Table I's 2180 /

@@ -29,9 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpflip.backends.tactile_frame import N_TAXELS, REST_COUNT
 from qpflip.backends.xela.protocol import encode_message, welcome_message
 from qpflip.errors import ConfigError
+from qpflip.tactile_frame import N_TAXELS, REST_COUNT
 from qpflip.testing.fake_xela_ws import (
     OP_BINARY,
     OP_CLOSE,

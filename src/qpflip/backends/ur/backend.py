@@ -20,7 +20,6 @@ from typing import Any, NoReturn
 import numpy as np
 
 from qpflip.backends.base import Observation
-from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.backends.ur.config import URConfig
 from qpflip.backends.ur.guards import call_bounded, sigint_deferred
 from qpflip.backends.ur.probe import ControllerVersion, probe_controller
@@ -34,6 +33,7 @@ from qpflip.errors import (
     StaleDataError,
     URConnectionError,
 )
+from qpflip.tactile_frame import TactileFrame
 
 log = logging.getLogger(__name__)
 

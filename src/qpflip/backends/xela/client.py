@@ -27,10 +27,10 @@ from collections import Counter, deque
 from typing import Any
 from urllib.parse import urlsplit
 
-from qpflip.backends.tactile_frame import TactileFrame
 from qpflip.backends.xela.config import DEFAULT_URL, Clock, OffsetClock, XelaConfig, XelaStats
 from qpflip.backends.xela.protocol import parse_message
 from qpflip.errors import ConfigError, QpflipError, XelaConnectionError, XelaMessageError, XelaNoDataError
+from qpflip.tactile_frame import TactileFrame
 
 try:
     import websocket

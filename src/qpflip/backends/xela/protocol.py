@@ -26,8 +26,8 @@ from typing import TypeGuard
 
 import numpy as np
 
-from qpflip.backends.tactile_frame import N_TAXELS
 from qpflip.errors import BadJSONError, BadValueError, MissingSensorError, TaxelCountError
+from qpflip.tactile_frame import N_TAXELS
 
 AXES = 3
 WELCOME = "Welcome"
