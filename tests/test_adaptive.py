@@ -18,6 +18,7 @@ CFG = StageConfig(
     dp=150.0,
     ineffective_interval=0.1,
     slide_threshold=0.01,
+    effective_rubbing="paper",  # these tests are the paper's literal rule
     p_des_limit=1500.0,
     p_max=15000.0,
 )
@@ -134,3 +135,74 @@ def test_trusted_pose_holds_the_arrays_as_given() -> None:
     pose = FingerPose.trusted(p, r)
     assert pose.position is p and pose.rotation is r
     assert pose == FingerPose(p, r)
+
+
+# -- the effective-rubbing rules: "turning" (default) and the paper's literal one -----------
+
+TURN = StageConfig(
+    p_des_0=1000.0,
+    dp=150.0,
+    ineffective_interval=0.1,
+    slide_threshold=0.004,
+    p_des_limit=5000.0,
+    p_max=15000.0,
+)
+
+
+def test_default_rule_is_turning_and_the_papers_rule_stays_available() -> None:
+    assert StageConfig().effective_rubbing == "turning"
+    assert StageConfig(effective_rubbing="paper").delta_alpha_c == pytest.approx(math.radians(2))
+    with pytest.raises(ConfigError, match="effective_rubbing"):
+        StageConfig(effective_rubbing="always")
+
+
+def test_turning_rule_needs_the_angle_held_in_one_sense() -> None:
+    a = AdaptivePressForce(TURN)
+    e, hold = TURN.effective_alpha, TURN.effective_hold
+    a.begin_rub(0.0)
+    assert not a.rub_step(0.010, 0.9 * e, 0.0).became_effective  # below the angle
+    assert not a.rub_step(0.020, 1.1 * e, 0.0).became_effective  # above, hold starts
+    assert not a.rub_step(0.020 + 0.5 * hold, -1.1 * e, 0.0).became_effective  # sense flipped: restart
+    assert not a.rub_step(0.020 + 1.2 * hold, -1.2 * e, 0.0).became_effective  # 0.7 hold since flip
+    assert a.rub_step(0.020 + 1.6 * hold, -1.3 * e, 0.0).became_effective  # held 1.1 hold
+    a.begin_rub(1.0)
+    assert not a.effective
+    a.rub_step(1.00, 1.1 * e, 0.0)
+    a.rub_step(1.00 + 0.6 * hold, 0.5 * e, 0.0)  # a dip below the angle breaks the hold
+    assert not a.rub_step(1.00 + 1.2 * hold, 1.1 * e, 0.0).became_effective
+    assert a.rub_step(1.00 + 2.3 * hold, 1.1 * e, 0.0).became_effective
+
+
+def _dragged_page_trial(rule: str) -> tuple[bool, bool]:
+    """A rub on a stiff block: the finger turns steadily, 1.5 deg by the counter's 4 mm (r13)."""
+    a = AdaptivePressForce(StageConfig(**{**TURN.__dict__, "effective_rubbing": rule}))
+    a.begin_rub(0.0)
+    effective = restart = False
+    for k in range(1, 400):
+        t = k * 0.004
+        slide = 0.005 * t  # 5 mm/s
+        d_alpha = -math.radians(1.5) * min(1.0, slide / 0.004)
+        step = a.rub_step(t, d_alpha, slide)
+        effective |= step.became_effective
+        if step.restart:
+            restart = True
+            break
+    return effective, restart
+
+
+def test_turning_rule_sees_a_dragged_page_the_papers_rule_misses() -> None:
+    assert _dragged_page_trial("turning") == (True, False)
+    assert _dragged_page_trial("paper") == (False, True)  # 1.5 deg < delta_alpha_c: restart
+
+
+def test_turning_rule_ignores_a_sliding_pad() -> None:
+    a = AdaptivePressForce(TURN)
+    a.begin_rub(0.0)
+    rng = np.random.default_rng(0)
+    for k in range(1, 400):
+        t = k * 0.004
+        step = a.rub_step(t, math.radians(0.05) * rng.standard_normal(), 0.005 * t)
+        assert not step.became_effective
+        if step.restart or step.over_limit:
+            break
+    assert step.restart and not a.effective

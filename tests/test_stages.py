@@ -472,7 +472,10 @@ def test_reset_starts_a_new_episode() -> None:
 
 def test_restart_lifts_off_goes_back_and_presses_at_the_same_place() -> None:
     """A plant with height: contact only while the finger is down; rubbing never effective."""
-    cfg = replace(CFG, return_to_start=True, slide_threshold=2 * MM, p_des_0=1000.0, dp=150.0)
+    # the paper's rule: the slight turn below (~0.7 deg by the counter) must stay ineffective
+    cfg = replace(
+        CFG, return_to_start=True, slide_threshold=2 * MM, p_des_0=1000.0, dp=150.0, effective_rubbing="paper"
+    )
     m = StageMachine(cfg)
     y = z = alpha = 0.0  # tangential position, height above the page, turn about x_F
     p_des = cfg.p_des_0
@@ -510,3 +513,71 @@ def test_restart_lifts_off_goes_back_and_presses_at_the_same_place() -> None:
     backs = [e for e in m.events if e.from_stage is Stage.RETURN and e.to_stage is Stage.PRESS]
     assert backs and all(abs(e.values["along"]) <= cfg.return_tolerance for e in backs)
     assert all(abs(e.values["angle"]) <= 10 * cfg.return_tolerance for e in backs)  # turned back
+
+
+# -- robustness (issue #11): mu through zero, Up armed by the pressure drop, anti-windup -------
+
+
+def _through_zero(sense: float) -> Tamper:
+    """mu = 0.3 while rubbing, -0.3 once the page separated: it never is inside the zero band."""
+
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        mu = 0.3 if rig.y_sep is None else -0.3
+        return TactileFeatures.from_sums(t, f.p_l, f.p_r, sense * mu * f.p_s, THRESHOLD)
+
+    return tamper
+
+
+@pytest.mark.parametrize("sense", [1.0, -1.0], ids=["+y_F", "-y_F"])
+def test_rub_ends_when_mu_jumps_through_the_zero_band(sense: float) -> None:
+    m, outs = run(Rig(x_crit=1000.0, tamper=_through_zero(sense)))
+    rub_end = next(
+        e
+        for e in m.events
+        if e.from_stage is Stage.RUB and e.kind is EventKind.TRANSITION and e.to_stage is not Stage.PRESS
+    )
+    assert rub_end.to_stage is Stage.UP and rub_end.reason == "mu reached 0"
+    assert sense * rub_end.values["mu"] < -CFG.mu_zero_eps  # it never was inside the band
+
+
+def test_up_ignores_a_minimum_seen_before_the_pressure_drop() -> None:
+    """While P_s is still above 3P_des (the page has not separated yet), Up does not end, even
+    on the DIP profile's minimum; after the drop mu stays flat, so Up times out."""
+
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if (
+            rig.last is not None
+            and rig.last.stage is Stage.UP
+            and rig.y_sep is not None
+            and rig.y - rig.y_sep < 8 * MM
+        ):
+            p = 2 * rig.last.p_des  # still pressing at 1P_des: the drop has not taken effect
+            return TactileFeatures.from_sums(t, p / 2, p / 2, f.mu * p, THRESHOLD)
+        return f
+
+    cfg = replace(CFG, up_timeout=3.0)
+    m, outs = run(Rig(x_crit=1000.0, profile=DIP, tamper=tamper), StageMachine(cfg))
+    assert_stopped(m, outs, Stage.UP, "up stage timeout")
+    untampered, _ = run(Rig(x_crit=1000.0, profile=DIP))
+    assert any(e.reason == "mu local minimum" for e in untampered.events)
+
+
+def test_shape_p_des_cannot_run_away_from_the_force_the_page_carries_without_a_hook() -> None:
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if rig.last is not None and rig.last.stage is Stage.SHAPE:
+            return TactileFeatures.from_sums(t, 200.0, 200.0, 0.0, THRESHOLD)  # carries 400
+        return f
+
+    cfg = replace(CFG, shape_duration=0.5)
+    m, outs = run(Rig(x_crit=1000.0, profile=TO_ZERO, tamper=tamper), StageMachine(cfg))
+    shape = [o for o in outs if o.stage is Stage.SHAPE]
+    assert shape and outs[-1].stage is Stage.DONE
+    assert all(o.p_des <= 400.0 + cfg.shape_p_lead + 1e-9 for o in shape[1:])
+
+
+def test_infeasible_book_ends_early_with_the_limit_fault_under_the_default_rule() -> None:
+    cfg = replace(CFG, p_des_limit=2000.0, max_rub_trials=60)
+    assert cfg.effective_rubbing == "turning"
+    m, outs = run(Rig(x_crit=5000.0), StageMachine(cfg))  # needs more than the limit
+    assert_stopped(m, outs, Stage.RUB, "would exceed p_des_limit=2000.0")
+    assert outs[-1].trial < cfg.max_rub_trials and outs[-1].t < 20.0

@@ -120,6 +120,7 @@ class AdaptivePressForce:
         self.trials = 0
         self.effective = False
         self._next_raise = math.inf
+        self._turn_since, self._turn_sign = math.nan, 0.0
 
     def begin_press(self) -> float:
         """Enter Press: P_des := 0P_des. Returns it."""
@@ -131,6 +132,7 @@ class AdaptivePressForce:
         self.trials += 1
         self.effective = False
         self._next_raise = t + self.config.ineffective_interval
+        self._turn_since, self._turn_sign = math.nan, 0.0
 
     def rub_step(self, t: float, delta_alpha: float, slide: float) -> RubStep:
         """One cycle of rubbing: judge effectiveness, raise P_des, check the counter.
@@ -142,7 +144,7 @@ class AdaptivePressForce:
         """
         cfg = self.config
         became = False
-        if not self.effective and abs(delta_alpha) > cfg.delta_alpha_c:
+        if not self.effective and self._judge(t, delta_alpha):
             self.effective = became = True
         if self.effective:
             return RubStep(became_effective=became)
@@ -154,6 +156,23 @@ class AdaptivePressForce:
             self._next_raise += cfg.ineffective_interval
             raised += 1
         return RubStep(raised=raised, restart=slide >= cfg.slide_threshold)
+
+    def _judge(self, t: float, delta_alpha: float) -> bool:
+        """Is the rubbing effective now (``StageConfig.effective_rubbing``)?
+
+        "paper": |delta_alpha| > delta_alpha_c. "turning": |delta_alpha| > effective_alpha in one
+        sense, held for effective_hold without a break (a change of sense restarts the hold).
+        """
+        cfg = self.config
+        if cfg.effective_rubbing == "paper":
+            return abs(delta_alpha) > cfg.delta_alpha_c
+        if abs(delta_alpha) <= cfg.effective_alpha:
+            self._turn_since, self._turn_sign = math.nan, 0.0
+            return False
+        sign = math.copysign(1.0, delta_alpha)
+        if sign != self._turn_sign:
+            self._turn_since, self._turn_sign = t, sign
+        return t - self._turn_since >= cfg.effective_hold
 
     def restart(self) -> float:
         """Abandon the trial: 0P_des := latest P_des (sec. III-D). Returns the new 0P_des."""

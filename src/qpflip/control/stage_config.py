@@ -37,6 +37,10 @@ def _tilt_gains() -> PIDGains:
     return PIDGains(kp=5e-4, ki=0.0, kd=0.0, out_min=-1.0, out_max=1.0, d_tau=0.02, reverse=True)
 
 
+EFFECTIVE_RUBBING = ("turning", "paper")
+"""The effective-rubbing rules (StageConfig.effective_rubbing): ours, and the paper's literal one."""
+
+
 @dataclass(frozen=True)
 class StageConfig:
     """Parameters of Press -> Rub -> Up -> Shape Control (defaults: the paper's where it has one).
@@ -46,7 +50,14 @@ class StageConfig:
         dp: Increment of P_des per ineffective interval [counts].
         ineffective_interval: Length of one rubbing interval judged effective or not [s]
             (the paper's "servo cycle"; a time so the behaviour does not depend on 125/500 Hz).
-        delta_alpha_c: Rubbing is effective once |delta_alpha| exceeds this [rad] (paper: 2 deg).
+        effective_rubbing: How rubbing is judged effective. "paper": the paper's literal rule,
+            |delta_alpha| > delta_alpha_c. "turning" (default): the finger has turned by more
+            than effective_alpha, in one sense, for effective_hold without a break (a page
+            dragged on a stiff block turns the finger by only ~1-1.7 deg in the
+            slide_threshold the counter allows; docs/control_logic.md, "Robustness").
+        delta_alpha_c: The paper's rule: effective once |delta_alpha| exceeds this [rad] (2 deg).
+        effective_alpha: The "turning" rule's angle [rad].
+        effective_hold: The "turning" rule's hold [s].
         slide_threshold: Ineffective-rubbing counter threshold: sliding distance since the rub
             trial started [m]; reaching it restarts at Press with 0P_des := P_des.
         max_rub_trials: Fault instead of starting rub trial number max_rub_trials + 1.
@@ -98,7 +109,10 @@ class StageConfig:
     p_des_0: float = 1000.0
     dp: float = 75.0
     ineffective_interval: float = 0.2
+    effective_rubbing: str = "turning"
     delta_alpha_c: float = math.radians(2.0)
+    effective_alpha: float = math.radians(0.5)
+    effective_hold: float = 0.05
     slide_threshold: float = 0.004
     max_rub_trials: int = 60
     p_des_limit: float = 12000.0
@@ -136,10 +150,15 @@ class StageConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, bool):
+            if isinstance(value, bool | str):
                 continue
             if isinstance(value, float | int) and not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"StageConfig.{f.name} must be finite and > 0, got {value}")
+        if self.effective_rubbing not in EFFECTIVE_RUBBING:
+            raise ConfigError(
+                f"StageConfig.effective_rubbing must be one of {EFFECTIVE_RUBBING}, "
+                f"got {self.effective_rubbing!r}"
+            )
         if not self.p_des_0 < self.p_des_limit < self.p_max:
             raise ConfigError(
                 f"need p_des_0 < p_des_limit < p_max, got {self.p_des_0}, {self.p_des_limit}, "

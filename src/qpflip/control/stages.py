@@ -11,7 +11,8 @@ Transitions (parameters in :class:`~qpflip.control.stage_config.StageConfig`; th
 and choices are in docs/control_logic.md):
 - Press -> Rub: |P_s - P_des| <= press_tolerance held for press_settle_time.
 - Rub -> Return -> Press (restart, :mod:`qpflip.control.adaptive`; Return lifts off and goes back to
-  where the rub started, unless ``return_to_start`` is off: then Rub -> Press directly) or, once rubbing is effective, Rub -> Up when
+  where the rub started, unless ``return_to_start`` is off: then Rub -> Press directly) or, once
+  rubbing is effective, Rub -> Up when
   |mu| <= mu_zero_eps held for mu_zero_hold (1P_des := P_des).
 - Up (P_des := k 1P_des) -> Shape: local minimum of the EMA-filtered (signed) mu, or |mu| in
   the zero band once armed (after up_zero_arm_time, or after |mu| left the band). Shape starts
@@ -48,6 +49,9 @@ from qpflip.control.stage_config import (
 from qpflip.control.tactile import TactileFeatures
 from qpflip.errors import NonFiniteInputError, SensorError
 from qpflip.servo.tasks import STOP, TaskReferences
+
+RUB_MU_SENSE = 0.1
+"""|mu| from which Rub takes the sense of the rubbing friction (the sign mu falls from to 0)."""
 
 __all__ = [
     "EventKind",
@@ -113,7 +117,8 @@ class StageMachine:
         self._p_s_ema = Ema(cfg.up_mu_tau)
         self._p_s_up = math.nan
         self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
-        self._zero_armed = False
+        self._zero_armed = self._up_armed = False
+        self._t_up_armed = math.nan
         self._alpha = self._d_alpha = self._slide = 0.0
         self._shape_in: Any | None = None
 
@@ -206,6 +211,8 @@ class StageMachine:
 
     def _rub(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
         a, cfg = self.adaptive, self.config
+        if self._rub_mu_sense == 0.0 and math.isfinite(f.mu) and abs(f.mu) >= RUB_MU_SENSE:
+            self._rub_mu_sense = math.copysign(1.0, f.mu)  # the rub's friction: the first grip
         step = a.rub_step(t, self._d_alpha, self._slide)
         vals = {
             "delta_alpha": self._d_alpha,
@@ -226,8 +233,20 @@ class StageMachine:
             a.restart()
             to = Stage.RETURN if cfg.return_to_start else Stage.PRESS
             self._enter(to, t, finger, "ineffective-rubbing counter tripped", vals)
-        elif self._mu_zero.update(t, a.effective and f.contact and abs(f.mu) <= cfg.mu_zero_eps):
+        elif self._mu_zero.update(t, a.effective and f.contact and self._mu_at_zero(f.mu)):
             self._enter(Stage.UP, t, finger, "mu reached 0", {"mu": f.mu, **vals})
+
+    def _mu_at_zero(self, mu: float) -> bool:
+        """Rub's "mu = 0": mu has come down to the zero band *or through it*.
+
+        The rub's friction sense is that of the trial's first |mu| >= ``RUB_MU_SENSE`` (the skin
+        gripping as the rub starts; +1 until then); mu counts as reached 0 when mu times that sense is at most
+        ``mu_zero_eps``. A page near separation turns fast and mu can cross the band between
+        two cycles, or within less than mu_zero_hold; |mu| <= eps alone then misses it.
+        """
+        if not math.isfinite(mu):
+            return False
+        return (self._rub_mu_sense or 1.0) * mu <= self.config.mu_zero_eps
 
     def _return(self, t: float, f: TactileFeatures, finger: FingerPose) -> None:
         """Lift off, then turn back and slide back to the rub's start, then press again."""
@@ -257,14 +276,29 @@ class StageMachine:
             self._mu_zero.reset()
             return
         cfg = self.config
+        if not self._up_armed:
+            # Up's end is judged only once the pressure reduction has taken effect (the page
+            # carries no more than 3P_des). Rub may end as mu crosses 0 with the page still on
+            # the block; it separates in Up, and its transient (P_s collapsing, mu jumping) is
+            # not Up's local minimum. The detectors start afresh here.
+            if f.p_s > self._p_des + cfg.press_tolerance:
+                return
+            self._up_armed, self._t_up_armed = True, t
+            self._mu_ema = Ema(cfg.up_mu_tau)
+            self._p_s_ema = Ema(cfg.up_mu_tau)
+            self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
         y = self._mu_ema.update(t, f.mu)  # signed: "mu reaches its local minimum" (sec. III-C)
         self._p_s_up = self._p_s_ema.update(t, f.p_s)
         self._zero_armed = (
             self._zero_armed
             or abs(y) > cfg.mu_zero_eps + cfg.up_min_margin
-            or t - self._t0 >= cfg.up_zero_arm_time
+            or t - self._t_up_armed >= cfg.up_zero_arm_time
         )
         vals = {"mu": f.mu, "mu_filtered": y, "p_des": self._p_des}
+        # Once separated, the held page carries what its shape allows (a buckling plateau), often
+        # less than 3P_des: a reference far above it winds the force loop up and rolls the page
+        # over the spine. Anti-windup as in Shape Control: P_des leads P_s by <= shape_p_lead.
+        self._p_des = min(self._p_des, f.p_s + cfg.shape_p_lead)
         if self._mu_min.update(t, y):
             vals["mu_min"] = self._mu_min.trough
             self._enter(Stage.SHAPE, t, finger, "mu local minimum", vals)
@@ -279,9 +313,11 @@ class StageMachine:
                 raise NonFiniteInputError(f"shape controller returned dP_des={dp}, V_t={v_t}; fix the hook")
             # P_des leads the measured force by at most shape_p_lead: a page at its buckling
             # plateau cannot carry more, and a reference far beyond it only winds the loops up.
-            p_des = min(max(self._p_des + dp, f.p_s - cfg.shape_p_lead), f.p_s + cfg.shape_p_lead)
-            self._p_des = min(max(p_des, cfg.shape_p_des_min), cfg.p_des_limit)
+            self._p_des += dp
             self._v_t = min(max(v_t, -cfg.shape_v_t_max), cfg.shape_v_t_max)
+        if f.contact:  # with or without a hook: a held P_des the page cannot carry winds up too
+            p_des = min(max(self._p_des, f.p_s - cfg.shape_p_lead), f.p_s + cfg.shape_p_lead)
+            self._p_des = min(max(p_des, cfg.shape_p_des_min), cfg.p_des_limit)
         if t - self._t0 >= cfg.shape_duration:
             self._enter(Stage.DONE, t, finger, "shape control time elapsed", {"p_des": self._p_des})
 
@@ -326,6 +362,7 @@ class StageMachine:
             self._settled.reset()
         elif stage is Stage.RUB:
             a.begin_rub(t)
+            self._rub_mu_sense = 0.0
             self._v_t = cfg.v_t_rub
             if self._rub_start_pos is None and finger is not None:  # where trial 1's rub began
                 self._rub_start_pos, self._rub_start_rot = finger.position, finger.rotation
@@ -341,7 +378,7 @@ class StageMachine:
             self._p_s_ema = Ema(cfg.up_mu_tau)
             self._p_s_up = math.nan
             self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
-            self._zero_armed = False
+            self._zero_armed = self._up_armed = False
         elif stage is Stage.SHAPE:
             self._v_t = 0.0
             if math.isfinite(self._p_s_up):  # bumpless: start from the force the page carries
