@@ -1,33 +1,11 @@
-"""Build the UR backend's :class:`~.ur_config.URConfig` from a robot file (``robots/ur5.toml``).
+"""Build the UR backend's :class:`~qpflip.backends.ur.config.URConfig` from a robot file.
 
-The QP servo keeps its commands inside the robot file's limits; the backend has its own,
-last-line limits (a command above ``qd_limit`` is a fault, servoJ targets are clamped to the
-joint box). Both must describe the same robot, so the backend's are derived from the file:
-
-=====================  =========================================================================
-URConfig field         from the robot file
-=====================  =========================================================================
-``q_min``, ``q_max``   ``[limits] q_min + position_margin``, ``q_max - position_margin``: the box
-                       the servo's commands never leave
-``qd_limit``           ``[limits] velocity_max``, per joint: the servo never commands more, so
-                       anything above it is a bug upstream and stops the robot
-``acceleration``       ``max([limits] acceleration_max)``: speedJ's acceleration applies to the
-                       leading axis, so this lets every joint reach each new command within one
-                       period (the servo already keeps each joint's change within its own cap)
-``stop_deceleration``  ``min([limits] acceleration_max)``: speedStop / servoStop scale every joint
-                       to the leading one, so no joint brakes harder than its own cap
-=====================  =========================================================================
-
-Caveat on the stop: speedStop brakes all joints to rest in the same time, so a slow joint
-close to its limit brakes more gently than the servo's braking bound assumes (it travels
-``|v_i| max|v| / (2 stop_deceleration)``). The controller therefore brings the arm to rest
-through the QP with zero references before it calls ``stop()`` (only a robot fault skips that;
-then ``position_margin`` absorbs it). The 2-3 periods of latency between a command and the
-streamed state are compensated in the controller (``ControllerConfig.latency_cycles``: the
-servo is given the predicted joint state).
-
-The control period is not part of ``URConfig``: the backend reads it from the controller
-version (``URBackend.period``); build the servo with ``robot.with_period(backend.period)``.
+The backend's last-line limits are derived from the same file as the servo's: ``q_min``/``q_max``
+= ``[limits] q_min + position_margin`` / ``q_max - position_margin``; ``qd_limit`` =
+``velocity_max``; ``acceleration`` = ``max(acceleration_max)``; ``stop_deceleration`` =
+``min(acceleration_max)``. Why each, and the caveat on speedStop, are in docs/hardware.md sec. 6.
+The control period is not part of ``URConfig``: build the servo with
+``robot.with_period(backend.period)``.
 """
 
 from __future__ import annotations
