@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpflip.config import ROBOTS_DIR, load_robot_config, parse_robot_config
+from qpflip.config import ROBOTS_DIR, load_robot_config, parse_robot_config, resolve_robot_file
 from qpflip.errors import ConfigError, RobotModelError
 from qpflip.servo.robot import FingerRobot
 
@@ -89,3 +89,56 @@ def test_invalid_toml_is_a_config_error(tmp_path):
     p.write_text("[robot\nname=")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_robot_config(p)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (
+            lambda d: d["limits"].update(veloctiy_max=[1.0] * 6),
+            "[limits] unknown key 'veloctiy_max'; did you mean 'velocity_max'?",
+        ),
+        (lambda d: d.update(limts={}), "unknown section [limts]; did you mean 'limits'?"),
+        (lambda d: d.pop("servo"), "[servo] section is missing (required: [robot], [finger], [limits]"),
+        (lambda d: d["servo"].pop("solver"), "[servo] is missing 'solver'"),
+        (
+            lambda d: d["limits"].update(acceleration_max=["4.0"] * 6),
+            "[limits] acceleration_max[0] must be a number, got str '4.0'",
+        ),
+        (lambda d: d["control"].update(period=True), "[control] period must be a number, got bool True"),
+        (lambda d: d["pad"].update(rows=4.0), "[pad] rows must be an integer, got float 4.0"),
+        (lambda d: d["robot"].update(urdf=3), "[robot] urdf must be a string, got int 3"),
+        (lambda d: d["finger"].update(rpy=[0, 0]), "[finger] rpy must hold 3 numbers, got 2"),
+        (lambda d: d.update(servo=3), "[servo] must be a table"),
+    ],
+)
+def test_robot_files_are_strict_with_the_section_and_key_first(mutate, message):
+    doc = _doc()
+    mutate(doc)
+    with pytest.raises(ConfigError) as exc:
+        parse_robot_config(doc)
+    assert str(exc.value).splitlines()[0].startswith(message)
+
+
+def test_constraints_tables_are_accepted_at_the_top_level():
+    doc = _doc()
+    doc["constraints"] = []
+    parse_robot_config(doc)
+
+
+def test_the_packaged_file_is_used_unless_a_path_is_given(tmp_path, monkeypatch):
+    stray = tmp_path / "ur5.toml"
+    stray.write_text((ROBOTS_DIR / "ur5.toml").read_text().replace("period = 0.008", "period = 0.002"))
+    monkeypatch.chdir(tmp_path)
+    assert resolve_robot_file() == ROBOTS_DIR / "ur5.toml"
+    assert load_robot_config().period == 0.008  # the stray ./ur5.toml is not picked up
+    named = load_robot_config("ur5.toml")  # ... unless named
+    assert named.period == 0.002 and named.source == stray.resolve()
+
+
+def test_a_bad_file_names_itself_then_the_key(tmp_path):
+    p = tmp_path / "r.toml"
+    p.write_text((ROBOTS_DIR / "ur5.toml").read_text().replace("[servo]", "[servoo]"))
+    with pytest.raises(ConfigError) as exc:
+        load_robot_config(p)
+    assert str(exc.value) == f"robot file {p.resolve()}: unknown section [servoo]; did you mean 'servo'?"

@@ -1,7 +1,13 @@
 """Robot + finger descriptions (``robots/*.toml``) as validated, frozen dataclasses.
 
 Every value is checked when the file is read, so that a bad file fails at start-up with a
-:class:`~qpflip.errors.ConfigError` naming the key, never mid-motion.
+:class:`~qpflip.errors.ConfigError` naming the section and key, never mid-motion. The file is
+strict (:data:`ROBOT_FILE_SCHEMA`): an unknown section or key is an error with a "did you mean"
+suggestion, a missing required section or key is an error, and every value is type-checked
+(numbers, integers, strings, arrays of a fixed length) before any is used.
+
+Which file: :func:`resolve_robot_file` -- the path given (``qpflip ... --config PATH``), else the
+packaged ``robots/ur5.toml``; nothing is picked up from the working folder unless named.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from qpflip.errors import ConfigError
+from qpflip.tables import check_value, did_you_mean
 
 NQ = 6
 """Number of arm joints (UR5)."""
@@ -22,6 +29,43 @@ NQ = 6
 ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 """Bundled robot files (also reachable as ``robots/`` at the repository root)."""
 DEFAULT_ROBOT_FILE = "ur5.toml"
+
+_Vec3 = tuple[float, float, float]
+_Vec6 = tuple[float, float, float, float, float, float]
+ROBOT_FILE_SCHEMA: dict[str, dict[str, Any]] = {
+    "robot": {"name": str, "urdf": str, "tool_frame": str},
+    "finger": {"frame": str, "stick_length": float, "pad_offset": _Vec3, "rpy": _Vec3},
+    "pad": {"rows": int, "cols": int, "pitch": float},
+    "limits": {
+        "q_min": _Vec6,
+        "q_max": _Vec6,
+        "position_margin": float,
+        "velocity_max": _Vec6,
+        "acceleration_max": _Vec6,
+    },
+    "control": {"period": float},
+    "posture": {"q_nominal": _Vec6},
+    "servo": {
+        "solver": str,
+        "task_weights": _Vec6,
+        "damping": float,
+        "posture_weight": float,
+        "posture_gain": float,
+    },
+}
+"""Section -> key -> type of every value a robot file may hold (docs/hardware.md, "Robot file")."""
+REQUIRED_KEYS: dict[str, tuple[str, ...]] = {
+    "robot": ("name", "urdf", "tool_frame"),
+    "finger": ("stick_length",),
+    "limits": ("q_min", "q_max", "position_margin", "velocity_max", "acceleration_max"),
+    "control": ("period",),
+    "posture": ("q_nominal",),
+    "servo": ("solver",),
+}
+"""The required sections and their required keys; ``[pad]`` is optional (default: the XELA uSkin
+4x4 at 4.7 mm), and so are the keys not listed (defaults of :class:`FingerConfig`, :class:`ServoConfig`)."""
+FREE_SECTIONS = ("constraints",)
+"""Top-level arrays of tables with their own parser (``[[constraints]]``: Cartesian constraints)."""
 
 
 @dataclass(frozen=True)
@@ -101,9 +145,49 @@ def _check_positive(key: str, value: float) -> None:
         raise ConfigError(f"{key} must be a positive finite number, got {value!r}")
 
 
+def check_robot_document(doc: dict[str, Any]) -> None:
+    """Check a parsed robot file against :data:`ROBOT_FILE_SCHEMA`: section and key names (with a
+    "did you mean" suggestion), required sections and keys, and the type of every value.
+
+    Raises:
+        ConfigError: The first problem; the message starts with the section (and key).
+    """
+    known = [*ROBOT_FILE_SCHEMA, *FREE_SECTIONS]
+    for name, value in doc.items():
+        if name in FREE_SECTIONS:
+            continue
+        if name not in ROBOT_FILE_SCHEMA:
+            hint = did_you_mean(name, known) or f" (sections: {', '.join(f'[{k}]' for k in known)})"
+            what = "section" if isinstance(value, dict) else "top-level key"
+            shown = f"[{name}]" if isinstance(value, dict) else repr(name)
+            raise ConfigError(f"unknown {what} {shown}{hint}")
+        if not isinstance(value, dict):
+            raise ConfigError(
+                f"[{name}] must be a table (a [{name}] section), got {type(value).__name__} {value!r}"
+            )
+        schema = ROBOT_FILE_SCHEMA[name]
+        for key, item in value.items():
+            if key not in schema:
+                hint = did_you_mean(key, schema) or f" (keys of [{name}]: {', '.join(schema)})"
+                raise ConfigError(f"[{name}] unknown key {key!r}{hint}")
+            check_value(item, schema[key], f"[{name}] {key}")
+    for name, keys in REQUIRED_KEYS.items():
+        if name not in doc:
+            raise ConfigError(
+                f"[{name}] section is missing (required: {', '.join(f'[{k}]' for k in REQUIRED_KEYS)})"
+            )
+        missing = [k for k in keys if k not in doc[name]]
+        if missing:
+            raise ConfigError(f"[{name}] is missing {', '.join(repr(k) for k in missing)}")
+
+
 def _vector(table: dict[str, Any], key: str, section: str, n: int = NQ) -> np.ndarray:
     if key not in table:
         raise ConfigError(f"[{section}] is missing '{key}' (a list of {n} numbers)")
+    items = table[key] if isinstance(table[key], list) else []
+    bad = [v for v in items if isinstance(v, bool) or not isinstance(v, (int, float))]
+    if bad:
+        raise ConfigError(f"[{section}] {key} must hold numbers only, got {type(bad[0]).__name__} {bad[0]!r}")
     try:
         v = np.asarray(table[key], dtype=float)
     except (TypeError, ValueError) as exc:
@@ -160,8 +244,10 @@ def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> Robot
     """Validate a parsed TOML document into a :class:`RobotConfig`.
 
     Raises:
-        ConfigError: naming the section and key of the first bad value.
+        ConfigError: naming the section and key of the first bad value (an unknown section or
+            key, a missing required one, a value of the wrong type or out of range).
     """
+    check_robot_document(doc)
     robot = _section(doc, "robot")
     for key in ("name", "urdf", "tool_frame"):
         if not isinstance(robot.get(key), str) or not robot[key]:
@@ -176,7 +262,7 @@ def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> Robot
     if finger.stick_length < 0:
         raise ConfigError(f"[finger] stick_length must be >= 0, got {finger.stick_length}")
     p = doc.get("pad", {})
-    pad = PadConfig(int(p.get("rows", 4)), int(p.get("cols", 4)), _number(p, "pitch", "pad", 0.0047))
+    pad = PadConfig(p.get("rows", 4), p.get("cols", 4), _number(p, "pitch", "pad", 0.0047))
     if pad.rows <= 0 or pad.cols <= 0 or pad.pitch <= 0:
         raise ConfigError(f"[pad] rows, cols and pitch must be positive, got {pad}")
     control = _section(doc, "control")
@@ -216,26 +302,39 @@ def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> Robot
 
 
 def resolve_robot_file(path: str | Path | None = None) -> Path:
-    """Path of a robot file: ``None`` -> the bundled ``robots/ur5.toml``; a bare name -> ``robots/<name>``."""
+    """The robot file to use: ``path`` when given (relative to the working folder), else the
+    packaged ``robots/ur5.toml``. Nothing is taken from the working folder unless named.
+
+    Raises:
+        ConfigError: ``path`` is not a file.
+    """
     if path is None:
-        path = DEFAULT_ROBOT_FILE
+        return ROBOTS_DIR / DEFAULT_ROBOT_FILE
     p = Path(path)
-    if not p.exists() and not p.is_absolute() and (ROBOTS_DIR / p).exists():
-        p = ROBOTS_DIR / p
-    if not p.exists() and (ROBOTS_DIR / f"{path}.toml").exists():
-        p = ROBOTS_DIR / f"{path}.toml"
     if not p.is_file():
+        packaged = ", ".join(sorted(f.name for f in ROBOTS_DIR.glob("*.toml")))
         raise ConfigError(
-            f"robot file {str(path)!r} not found (looked in the working folder and {ROBOTS_DIR})"
+            f"robot file {str(path)!r} not found (give a path; the packaged files, used without "
+            f"--config, are in {ROBOTS_DIR}: {packaged})"
         )
-    return p
+    return p.resolve()
 
 
 def load_robot_config(path: str | Path | None = None) -> RobotConfig:
-    """Read and validate a robot description (``robots/ur5.toml`` by default)."""
+    """Read and validate a robot description: ``path``, else the packaged ``robots/ur5.toml``.
+
+    Raises:
+        ConfigError: the file is missing, not TOML, or fails :func:`parse_robot_config`; the
+            message starts with ``robot file PATH:`` and then the section and key.
+    """
     p = resolve_robot_file(path)
     try:
         doc = tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
-    return parse_robot_config(doc, source=p)
+        raise ConfigError(f"robot file {str(p)!r} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read robot file {str(p)!r}: {exc.strerror or exc}") from None
+    try:
+        return parse_robot_config(doc, source=p)
+    except ConfigError as exc:
+        raise ConfigError(f"robot file {p}: {exc}") from None

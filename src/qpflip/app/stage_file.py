@@ -33,9 +33,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from qpflip.app.tables import build_dataclass, read_toml
 from qpflip.control.stage_config import StageConfig
 from qpflip.errors import ConfigError
+from qpflip.tables import build_dataclass, read_toml
 
 VARIANTS_KEY = "variant"
 """The array of tables holding the variants."""

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from qpflip.app.tables import build_dataclass, did_you_mean, read_toml
 from qpflip.errors import ConfigError
 from qpflip.sim.books import BOOKS, Book, random_books
+from qpflip.tables import build_dataclass, did_you_mean, read_toml
 
 BOOK_FILE_EXTRA_KEYS = ("predicted_counts", "observed")
 """Keys a book file may hold besides :class:`Book` fields (notes, ignored)."""

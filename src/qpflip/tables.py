@@ -1,10 +1,14 @@
-"""Strict construction of frozen dataclasses from TOML tables (books, stage configs).
+"""Strict construction of frozen dataclasses from TOML tables (robot files, books, stage configs).
+
+A base module (docs/design.md sec. 5): it imports nothing from qpflip but :mod:`qpflip.errors`, so
+that :mod:`qpflip.config` (robot files) and the app's loaders (stage and book files) share it.
 
 Every key must be a field of the dataclass (an unknown key is an error with a "did you mean"
 suggestion), every value is type-checked against the field's annotation (``float`` accepts a
-TOML integer, ``int`` and ``float`` never accept a boolean), and a nested dataclass field (e.g.
-``StageConfig.press_gains``, a :class:`~qpflip.control.pid.PIDGains`) is a nested table that overrides
-the fields it names on the base value.
+TOML integer, ``int`` and ``float`` never accept a boolean, ``tuple[float, float, float]`` is an
+array of exactly three numbers and ``tuple[float, ...]`` one of any length), and a nested
+dataclass field (e.g. ``StageConfig.press_gains``, a :class:`~qpflip.control.pid.PIDGains`) is a
+nested table that overrides the fields it names on the base value.
 """
 
 from __future__ import annotations
@@ -62,8 +66,36 @@ def _type_name(tp: Any) -> str:
     return str(tp)
 
 
+def check_value(value: Any, tp: Any, where: str) -> Any:
+    """``value`` checked against the annotation ``tp`` and converted (int -> float, list -> tuple).
+
+    Args:
+        value: A value read from TOML.
+        tp: ``bool``, ``int``, ``float``, ``str``, a tuple annotation of those, a union, or a dataclass.
+        where: The section and key, first in every message (e.g. ``"[limits] q_min"``).
+
+    Raises:
+        ConfigError: ``"<where> must be <what>, got <type> <value>"``.
+    """
+    return _check(value, tp, where, None)
+
+
 def _check(value: Any, tp: Any, where: str, base: Any) -> Any:
     """``value`` converted to the annotation ``tp`` (int -> float), or a ConfigError."""
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        variadic = len(args) == 2 and args[1] is Ellipsis
+        if variadic:
+            what = "an array of numbers" if args[0] is float else f"an array, each {_type_name(args[0])}"
+        else:
+            noun = "numbers" if all(a is float for a in args) else "values"
+            what = f"an array of {len(args)} {noun}"
+        if not isinstance(value, list):
+            raise ConfigError(f"{where} must be {what}, got {type(value).__name__} {value!r}")
+        if not variadic and len(value) != len(args):
+            raise ConfigError(f"{where} must hold {len(args)} {noun}, got {len(value)}")
+        item_types = [args[0]] * len(value) if variadic else list(args)
+        return tuple(_check(v, a, f"{where}[{i}]", None) for i, (v, a) in enumerate(zip(value, item_types)))
     if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
         errors = []
         for arm in typing.get_args(tp):
