@@ -154,9 +154,14 @@ def time_pink(config: RobotConfig, inputs) -> np.ndarray | None:
     return out
 
 
-def run(steps: int = 10_000, period: float = 0.008, solvers: tuple[str, ...] = NATIVE_SOLVERS) -> str:
-    """Run the benchmark and return its report as Markdown."""
-    config = load_robot_config().with_period(period)
+def run(
+    steps: int = 10_000,
+    period: float = 0.008,
+    solvers: tuple[str, ...] = NATIVE_SOLVERS,
+    robot_file: str | Path | None = None,
+) -> str:
+    """Run the benchmark and return its report as Markdown (robot: ``robot_file`` or the packaged one)."""
+    config = load_robot_config(robot_file).with_period(period)
     inputs = record_trajectory(config, page_flip_references(steps, period))
     rows, medians = [], {}
     header = ["what", "median us", "p95 us", "p99 us", "max us", "> 2 ms", "> 8 ms"]
@@ -202,10 +207,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--period", type=float, default=0.008, help="control period [s] (default 0.008)")
     parser.add_argument("--solvers", default=",".join(NATIVE_SOLVERS), help="comma-separated solver names")
     parser.add_argument("--out", type=Path, help="also write the Markdown report to this file")
+    parser.add_argument("--config", type=Path, default=None, help="robot file (default: the packaged one)")
     args = parser.parse_args(argv)
     if args.steps < 100:
         parser.error("--steps must be at least 100")
-    report = run(args.steps, args.period, tuple(s for s in args.solvers.split(",") if s))
+    report = run(args.steps, args.period, tuple(s for s in args.solvers.split(",") if s), args.config)
     print(report)
     if args.out:
         args.out.write_text(report + "\n")

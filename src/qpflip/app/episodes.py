@@ -72,6 +72,7 @@ def summarize(
         {
             "book": book.name,
             "stiffness_class": book.stiffness_class,
+            "robot_file": str(config.source) if config.source is not None else None,
             "paper_p_des_1": book.table_i if math.isfinite(book.table_i) else None,
             "stages_reached": list(dict.fromkeys(stages)),
             "joint_limit_violations": joint_limit_violations(log, config),
@@ -127,9 +128,17 @@ def write_episode(episode: SimEpisode, folder: str | Path, stem: str = "episode"
     folder = Path(folder)
     episode.log.summary.update(episode.summary)
     paths = episode.log.save(folder, stem)
-    title = f"{episode.book.name} ({episode.book.stiffness_class} stiffness): {episode.result.outcome}"
+    title = episode_title(episode.summary)
     paths["figure"] = plot_first_three_stages(episode.log, folder / f"{stem}.png", title=title)
     return paths
+
+
+def episode_title(summary: dict[str, Any]) -> str:
+    """The Fig. 4.2 title of a run from its summary: ``book1 (low stiffness): done`` for a simulated
+    book, ``qpflip run on HOST: done`` for the rig."""
+    if "book" in summary:
+        return f"{summary['book']} ({summary.get('stiffness_class')} stiffness): {summary.get('outcome')}"
+    return f"qpflip run on {summary.get('robot_host', 'the rig')}: {summary.get('outcome')}"
 
 
 THETA_TOLERANCE_DEG = 1.0
@@ -259,34 +268,48 @@ def summarize_shape(log: EpisodeLog, row: Table2Row) -> dict[str, Any]:
 
 
 def write_shape_episode(episode: SimEpisode, folder: str | Path, stem: str) -> dict[str, Path]:
-    """The episode's files (:func:`~qpflip.app.episodes.write_episode`) and the Fig. 5.1 analogue
-    (``<stem>_shape.png``: Theta and X_c against time, the last camera frame with its fit)."""
-    from qpflip.app.episodes import write_episode
-    from qpflip.app.plots import plot_shape_control
+    """The episode's files (:func:`~qpflip.app.episodes.write_episode`) and, when Shape Control
+    ran, the Fig. 5.1 analogue (``<stem>_shape.png``: Theta and X_c against time, the last camera
+    frame with its fit)."""
     from qpflip.vision.debug import draw_shape_debug
 
     paths = write_episode(episode, folder, stem)
     s, sensor = episode.summary["shape"], episode.shape_sensor
+    if not s["frames"]:  # Shape Control never ran (or saw no frame): no empty figure
+        return paths
     frame = None
     if sensor is not None and sensor.last_image is not None:
         frame = draw_shape_debug(sensor.last_image, sensor.last_detection, sensor.last)
-    t, theta, x_c = shape_series(episode.log)
-    reached = s["reached_s"]
-    verdict = f"reached at {reached:.1f} s" if math.isfinite(reached) else "not reached"
-    title = (
-        f"{episode.book.name}: target ({s['theta_des']:g} deg, {s['x_c_des']:g} px), {verdict}, "
-        f"{'pass' if s['pass'] else 'FAIL'}"
+    paths["shape_figure"] = plot_shape_figure(
+        episode.log, s, Path(folder) / f"{stem}_shape.png", episode.book.name, frame
     )
-    paths["shape_figure"] = plot_shape_control(
+    return paths
+
+
+def plot_shape_figure(
+    log: EpisodeLog, shape: dict[str, Any], path: str | Path, name: str, frame: np.ndarray | None = None
+) -> Path:
+    """The Fig. 5.1 analogue of a Shape Control episode from its log and the summary's ``shape``
+    (:func:`summarize_shape`), with the camera frame when there is one (a replot has none)."""
+    from qpflip.app.plots import plot_shape_control
+
+    t, theta, x_c = shape_series(log)
+    reached = shape["reached_s"]
+    reached_ok = reached is not None and math.isfinite(reached)
+    verdict = f"reached at {reached:.1f} s" if reached_ok else "not reached"
+    title = (
+        f"{name}: target ({shape['theta_des']:g} deg, {shape['x_c_des']:g} px), {verdict}, "
+        f"{'pass' if shape['pass'] else 'FAIL'}"
+    )
+    return plot_shape_control(
         t,
         theta,
         x_c,
-        s["theta_des"],
-        s["x_c_des"],
-        Path(folder) / f"{stem}_shape.png",
+        shape["theta_des"],
+        shape["x_c_des"],
+        path,
         frame,
         (THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX),
         REACH_LIMIT_S,
         title,
     )
-    return paths

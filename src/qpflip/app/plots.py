@@ -23,7 +23,7 @@ STAGE_COLOURS = {
     "shape": "#eadcf2",
     "done": "#eeeeee",
     "fault": "#f8c8c8",
-    "stopping": "#f0f0f0",
+    "stopping": "#c8c8c8",
 }
 
 
@@ -43,12 +43,24 @@ def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
             start = i
 
 
-def _save(fig, path: str | Path, title: str, dpi: int) -> Path:
-    """Title, lay out, write as PNG and close the figure."""
+STAGE_LABELS = {
+    "press": "Press",
+    "rub": "Rub",
+    "return": "Return",
+    "up": "Up",
+    "shape": "Shape Control",
+    "done": "Done",
+    "fault": "Fault",
+    "stopping": "stopping (arm brought to rest)",
+}
+
+
+def _save(fig, path: str | Path, title: str, dpi: int, top: float = 1.0) -> Path:
+    """Title, lay out (the axes below ``top``, a fraction of the height), write as PNG, close."""
     import matplotlib.pyplot as plt
 
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
     path = Path(path)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
@@ -88,10 +100,23 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
         if y2 is not None:
             _twin(ax, t, y2, label2, "tab:red")
     axes[-1].set_xlabel("t [s]")
-    names = ("press", "rub", "return", "up", "shape")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[s]) for s in names]
-    axes[0].legend(handles, [n.capitalize() for n in names], loc="upper left", ncol=5, fontsize=8)
-    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", dpi=110)
+    # The legend of the stage shading sits above the panels (not over a curve) and names only the
+    # stages this run went through, the grey end bands included (Done, and bringing the arm to rest).
+    seen = {str(x) for x in stages}
+    names = [n for n in STAGE_COLOURS if n in seen] or list(STAGE_COLOURS)[:5]
+    handles = [plt.Rectangle((0, 0), 1, 1, color=STAGE_COLOURS[n], ec="0.6", lw=0.5) for n in names]
+    fig.legend(
+        handles,
+        [STAGE_LABELS[n] for n in names],
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.965),
+        ncol=min(len(names), 8),
+        fontsize=8,
+        frameon=False,
+        title="stage (background shading)",
+        title_fontsize=8,
+    )
+    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", dpi=110, top=0.93)
 
 
 def plot_shape_control(
@@ -133,5 +158,7 @@ def plot_shape_control(
     if frame_bgr is not None:
         ax.imshow(frame_bgr[..., ::-1])
         ax.set_title("last camera frame: markers, Bezier fit, control polygon", fontsize=9)
+    else:
+        ax.text(0.5, 0.5, "camera frame not recorded in the log", ha="center", va="center", color="0.4")
     ax.set_axis_off()
     return _save(fig, path, title or "Shape Control (paper Fig. 5.1 analogue)", dpi=100)

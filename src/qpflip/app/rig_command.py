@@ -6,54 +6,83 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from qpflip.config import load_robot_config
-
 
 def _cmd_run(args: argparse.Namespace) -> int:
     """The paper's method on the real rig: UR5 over ur_rtde, XELA pad over its websocket server."""
-    from qpflip.app.plots import plot_first_three_stages
-    from qpflip.backends.ur.backend import URBackend
-    from qpflip.backends.ur.from_robot import ur_config_from_robot
-    from qpflip.backends.xela.client import XelaClient
-    from qpflip.backends.xela.config import OffsetClock
+    from qpflip.app.cli_args import EXIT_FAILED, EXIT_INTERRUPTED, load_robot, load_stages, output_folder
+    from qpflip.app.progress import ProgressBar
     from qpflip.control.controller import Controller, ControllerConfig
-    from qpflip.control.log import check_output_dir
-    from qpflip.control.stages import StageMachine
-    from qpflip.servo.qp import QPServo
 
-    robot = load_robot_config(args.config)
-    out = check_output_dir(args.out)
-    clock = OffsetClock()
-    xela_url = args.xela  # the XELA server runs on this PC, not on the robot
-    with XelaClient(xela_url, clock=clock) as xela:
-        ur_config = ur_config_from_robot(robot, args.robot, dry_run=args.dry_run, mode=args.mode)
-        with URBackend(ur_config, tactile=xela.latest) as backend:
-            clock.sync(backend.read().t)  # tactile timestamps on the controller's clock
-            servo = QPServo(robot.with_period(backend.period))
-            config = ControllerConfig(max_duration=args.duration, latency_cycles=args.latency_cycles)
-            controller = Controller(backend, servo, StageMachine(), config=config)
-            result = controller.run()
-            paths = result.log.save(out, "run")
-    if args.dry_run:
-        print(f"dry run: {len(backend.dry_commands)} commands logged in {paths['log']}, none sent")
-    plot_first_three_stages(result.log, out / "run.png", title=f"qpflip run on {args.robot}")
+    # Every file and value is checked before anything connects (numbers at parse time).
+    robot, stages = load_robot(args), load_stages(args)
+    config = ControllerConfig(max_duration=args.duration, latency_cycles=args.latency_cycles)
+    with output_folder(args) as out:
+        from qpflip.app.plots import plot_first_three_stages
+        from qpflip.backends.ur.backend import URBackend
+        from qpflip.backends.ur.from_robot import ur_config_from_robot
+        from qpflip.backends.xela.client import XelaClient
+        from qpflip.backends.xela.config import OffsetClock
+        from qpflip.control.stages import StageMachine
+        from qpflip.servo.qp import QPServo
+
+        clock = OffsetClock()
+        xela_url = args.xela  # the XELA server runs on this PC, not on the robot
+        with XelaClient(xela_url, clock=clock) as xela:
+            ur_config = ur_config_from_robot(robot, args.robot, dry_run=args.dry_run, mode=args.mode)
+            with URBackend(ur_config, tactile=xela.latest) as backend:
+                clock.sync(backend.read().t)  # tactile timestamps on the controller's clock
+                servo = QPServo(robot.with_period(backend.period))
+                controller = Controller(backend, servo, StageMachine(stages), config=config)
+                bar = ProgressBar("run", quiet=args.quiet, upper_bound=True)
+                result = controller.run(progress=lambda done, total: bar(int(10 * done), int(10 * total)))
+                bar.close()
+                result.log.summary.update(
+                    {
+                        "robot_file": str(robot.source),
+                        "stage_file": str(Path(args.stages).resolve()) if args.stages else None,
+                        "robot_host": args.robot,
+                        "dry_run": bool(args.dry_run),
+                    }
+                )
+                paths = result.log.save(out, "run")
+        if args.dry_run:
+            print(f"dry run: {len(backend.dry_commands)} commands logged in {paths['log']}, none sent")
+        plot_first_three_stages(
+            result.log, out / "run.png", title=f"qpflip run on {args.robot}: {result.outcome}"
+        )
     print(
         f"{result.outcome}: {result.reason} ({result.cycles} cycles, {result.duration:.1f} s); log in {out}"
     )
+    if result.outcome == "interrupted":
+        return EXIT_INTERRUPTED
     if args.dry_run:  # nothing moves, so the run ends on its duration: that is a success
-        return 0 if result.outcome in ("done", "timeout") else 1
-    return 0 if result.ok else 1
+        return 0 if result.outcome in ("done", "timeout") else EXIT_FAILED
+    return 0 if result.ok else EXIT_FAILED
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``run``."""
+    from qpflip.app.cli_args import (
+        EXIT_CODES,
+        POSITIVE,
+        add_config_option,
+        add_output_options,
+        add_quiet_option,
+        add_stages_option,
+        number,
+    )
+
     run = sub.add_parser(
         "run",
         help="run on the real UR5 + XELA pad (with --dry-run: read only, send nothing)",
         description="The paper's method on the rig: ur_rtde to the UR5, the XELA server's "
-        "websocket for the pad. See docs/hardware.md first.",
+        "websocket for the pad. See docs/hardware.md first. Every option and file is checked "
+        "before anything connects.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    run.add_argument("--config", default=None, help="robot file (default: robots/ur5.toml)")
+    add_config_option(run)
+    add_stages_option(run)
     run.add_argument("--robot", required=True, metavar="HOST", help="UR controller address")
     run.add_argument(
         "--xela",
@@ -68,12 +97,23 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     run.add_argument(
         "--mode", choices=("speedj", "servoj"), default="speedj", help="UR command (default speedj)"
     )
-    run.add_argument("--duration", type=float, default=120.0, help="longest run [s] (default 120)")
+    run.add_argument(
+        "--duration", type=POSITIVE, default=120.0, metavar="S", help="longest run [s] (default 120)"
+    )
     run.add_argument(
         "--latency-cycles",
-        type=int,
+        type=number(minimum=0, integer=True),
         default=2,
-        help="commands not yet visible in the measured joints (default 2; see docs/hardware.md)",
+        metavar="N",
+        help="commands not yet visible in the measured joints, >= 0 (default 2; see docs/hardware.md)",
     )
-    run.add_argument("--out", type=Path, default=Path("runs/rig"), help="output folder (default runs/rig)")
+    run.add_argument(
+        "--p-des-0",
+        type=POSITIVE,
+        default=None,
+        metavar="COUNTS",
+        help="initial press force 0P_des [counts] (default: the stage file's, else 1000)",
+    )
+    add_output_options(run, "runs/rig")
+    add_quiet_option(run)
     run.set_defaults(func=_cmd_run)

@@ -8,45 +8,43 @@ import math
 from pathlib import Path
 
 
-def _progress(label: str):
-    """A progress callback on simulated seconds (tenths), and a function that closes the bar."""
+def _progress(label: str, quiet: bool):
+    """A progress callback on simulated seconds (tenths), and a function that ends the bar."""
     from qpflip.app.progress import ProgressBar
 
-    bar = ProgressBar(label)
+    bar = ProgressBar(label, quiet=quiet, upper_bound=True)
     last = [1]
 
     def update(done: float, total: float) -> None:
         last[0] = int(total * 10)
         bar(min(int(done * 10), last[0]), last[0])
 
-    return update, lambda: bar(last[0], last[0])
+    return update, bar.close
 
 
 def _sim_episode(
     book,
     out: Path,
     stem: str,
-    duration: float,
-    seed: int,
+    args: argparse.Namespace,
+    robot,
+    stage_config,
     label: str,
-    p_des_0: float | None = None,
     shape_target=None,
 ):
-    """One simulated episode with a progress bar, written to ``out``. With ``shape_target`` (a
+    """One simulated episode with progress, written to ``out``. With ``shape_target`` (a
     :class:`~qpflip.app.episodes.Table2Row`) Shape Control runs with the camera to its target."""
-    from dataclasses import replace
-
+    from qpflip.app.cli_args import stage_file_text
     from qpflip.app.episodes import run_shape_episode, run_sim_episode, write_episode, write_shape_episode
     from qpflip.backends.sim import SimConfig
     from qpflip.control.controller import ControllerConfig
-    from qpflip.control.stage_config import StageConfig
 
-    stage_config = StageConfig() if p_des_0 is None else replace(StageConfig(), p_des_0=p_des_0)
-    update, finish = _progress(label)
+    update, finish = _progress(label, args.quiet)
     common = dict(
-        sim_config=SimConfig(seed=seed),
+        robot=robot,
+        sim_config=SimConfig(seed=args.seed),
         stage_config=stage_config,
-        controller_config=ControllerConfig(max_duration=duration),
+        controller_config=ControllerConfig(max_duration=args.duration),
         progress=update,
     )
     if shape_target is None:
@@ -54,8 +52,19 @@ def _sim_episode(
     else:
         episode = run_shape_episode(shape_target, **common)
     finish()
+    episode.summary["stage_file"] = stage_file_text(args)
     write = write_episode if shape_target is None else write_shape_episode
     return episode, write(episode, out, stem)
+
+
+def _exit_code(episode, ok: bool) -> int:
+    """130 for an interrupted run (after its files are written), else 0 if ``ok``, else 1."""
+    from qpflip.app.cli_args import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+
+    if episode.summary["outcome"] == "interrupted":
+        print("interrupted (Ctrl-C): the files above hold what was recorded")
+        return EXIT_INTERRUPTED
+    return EXIT_OK if ok else EXIT_FAILED
 
 
 def _write_table(
@@ -81,103 +90,99 @@ def _write_table(
 
 
 def _print_episode(episode, paths) -> None:
-    s = episode.summary
-    print(f"{s['book']} ({s['stiffness_class']}): {s['outcome']} - {s['reason']}")
-    print(f"  stages: {' -> '.join(s['stages_reached'])}; rub trials: {s.get('rub_trials')}")
-    print(
-        f"  1P_des found: {s.get('p_des_1')} counts (paper: {s['paper_p_des_1']}, "
-        f"error {100 * s['p_des_1_error']:+.1f} %); 3P_des: {s.get('p_des_3')}"
-    )
-    effective, effective_error = s["p_des_effective"], 100 * s["p_des_effective_error"]
-    print(f"  P_des when rubbing turned effective: {effective} ({effective_error:+.1f} %)")
-    print(
-        f"  joint-limit violations: {s['joint_limit_violations']}; "
-        f"max P_s {s['max_p_s']:.0f} (P_max {s['p_max']:.0f})"
-    )
-    print(
-        f"  {s['duration_s']:.1f} s simulated in {s['wall_time_s']:.1f} s "
-        f"({s['real_time_factor']:.0f}x real time)"
-    )
+    from qpflip.app.run_files import episode_lines
+
+    for line in episode_lines(episode.summary):
+        print(line)
     print("  files: " + ", ".join(str(p) for p in paths.values()))
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from qpflip.control.log import check_output_dir
+    from qpflip.app.cli_args import load_robot, load_stages, output_folder
     from qpflip.sim.books import get_book
 
     book = get_book(args.book)  # unknown book -> error before any work
-    out = check_output_dir(args.out)
-    episode, paths = _sim_episode(
-        book, out, f"{book.name}", args.duration, args.seed, book.name, args.p_des_0
-    )
+    robot, stages = load_robot(args), load_stages(args)
+    with output_folder(args) as out:
+        episode, paths = _sim_episode(book, out, book.name, args, robot, stages, book.name)
     _print_episode(episode, paths)
-    return 0 if episode.summary["joint_limit_violations"] == 0 else 1
+    s = episode.summary
+    return _exit_code(episode, s["outcome"] == "done" and s["joint_limit_violations"] == 0)
 
 
 def _cmd_table1(args: argparse.Namespace) -> int:
+    from qpflip.app.cli_args import load_robot, load_stages, output_folder
     from qpflip.app.episodes import TABLE1_TOLERANCE
-    from qpflip.control.log import check_output_dir
     from qpflip.sim.books import BOOKS
 
-    out = check_output_dir(args.out)
+    robot, stages = load_robot(args), load_stages(args)
     rows = []
-    for n, book in BOOKS.items():
-        episode, _ = _sim_episode(book, out, book.name, args.duration, args.seed, f"book {n}/7")
-        s = episode.summary
-        err = 100 * s["p_des_1_error"]
-        ok = bool(s["table1_pass"]) and s["joint_limit_violations"] == 0
-        stages = " -> ".join(dict.fromkeys(x for x in s["stages_reached"] if x != "stopping"))
-        rows.append(
-            [
-                book.name,
-                book.stiffness_class,
-                f"{s['paper_p_des_1']:.0f}",
-                f"{s['p_des_1']:.0f}",
-                f"{err:+.1f}",
-                f"{s['p_des_effective']:.0f}",
-                f"{100 * s['p_des_effective_error']:+.1f}",
-                str(s.get("rub_trials")),
-                stages,
-                str(s["joint_limit_violations"]),
-                "pass" if ok else "FAIL",
-            ]
-        )
-    header = [
-        "book",
-        "stiffness",
-        "paper 1P_des",
-        "found 1P_des (end of Rub)",
-        "error %",
-        "P_des when rubbing turned effective",
-        "error %",
-        "rub trials",
-        "stages",
-        "limit violations",
-        f"1P_des within +-{100 * TABLE1_TOLERANCE:.0f} %",
-    ]
-    csv_header = [
-        "book",
-        "stiffness",
-        "paper_p_des_1",
-        "found_p_des_1",
-        "error_pct",
-        "p_des_effective",
-        "effective_error_pct",
-        "rub_trials",
-        "stages",
-        "joint_limit_violations",
-        "pass",
-    ]
-    _write_table(out, "table1", "Table I in simulation", header, rows, csv_header)
+    with output_folder(args) as out:
+        for n, book in BOOKS.items():
+            episode, _ = _sim_episode(book, out, book.name, args, robot, stages, f"book {n}/7")
+            s = episode.summary
+            if s["outcome"] == "interrupted":
+                return _exit_code(episode, False)
+            ok = bool(s["table1_pass"]) and s["joint_limit_violations"] == 0
+            stages_seen = " -> ".join(dict.fromkeys(x for x in s["stages_reached"] if x != "stopping"))
+            rows.append(
+                [
+                    book.name,
+                    book.stiffness_class,
+                    _fmt(s["paper_p_des_1"], ".0f"),
+                    _fmt(s["p_des_1"], ".0f"),
+                    _fmt(100 * s["p_des_1_error"], "+.1f"),
+                    _fmt(s["p_des_effective"], ".0f"),
+                    _fmt(100 * s["p_des_effective_error"], "+.1f"),
+                    str(s.get("rub_trials")),
+                    stages_seen,
+                    str(s["joint_limit_violations"]),
+                    "pass" if ok else "FAIL",
+                ]
+            )
+        header = [
+            "book",
+            "stiffness",
+            "paper 1P_des",
+            "found 1P_des (end of Rub)",
+            "error %",
+            "P_des when rubbing turned effective",
+            "error %",
+            "rub trials",
+            "stages",
+            "limit violations",
+            f"1P_des within +-{100 * TABLE1_TOLERANCE:.0f} %",
+        ]
+        csv_header = [
+            "book",
+            "stiffness",
+            "paper_p_des_1",
+            "found_p_des_1",
+            "error_pct",
+            "p_des_effective",
+            "effective_error_pct",
+            "rub_trials",
+            "stages",
+            "joint_limit_violations",
+            "pass",
+        ]
+        _write_table(out, "table1", "Table I in simulation", header, rows, csv_header)
     return 0 if all(r[-1] == "pass" for r in rows) else 1
 
 
+def _fmt(value, spec: str) -> str:
+    """A number in ``spec``, or "-" for a missing one (None or NaN)."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return format(value, spec)
+
+
 def _cmd_table2(args: argparse.Namespace) -> int:
+    from qpflip.app.cli_args import load_robot, load_stages, output_folder
     from qpflip.app.episodes import REACH_LIMIT_S, TABLE2_ROWS
-    from qpflip.control.log import check_output_dir
     from qpflip.sim.books import get_book
 
-    out = check_output_dir(args.out)
+    robot, stages = load_robot(args), load_stages(args)
     header = [
         "book",
         "stiffness",
@@ -192,88 +197,118 @@ def _cmd_table2(args: argparse.Namespace) -> int:
         "pass",
     ]
     rows = []
-    for k, row in enumerate(TABLE2_ROWS, 1):
-        book = get_book(row.book)
-        episode, paths = _sim_episode(
-            row.book,
-            out,
-            f"table2_{book.name}",
-            args.duration,
-            args.seed,
-            f"row {k}/{len(TABLE2_ROWS)} {book.name}",
-            shape_target=row,
-        )
-        s, sh = episode.summary, episode.summary["shape"]
-        ok = sh["pass"] and s["joint_limit_violations"] == 0 and s["outcome"] == "done"
-        rows.append(
-            [
-                book.name,
-                book.stiffness_class,
-                f"{s['p_des_1']:.0f}",
-                f"({row.theta_des:g}, {row.x_c_des:g})",
-                f"{sh.get('final_theta', math.nan):.2f}",
-                f"{sh.get('final_x_c', math.nan):.1f}",
-                f"{sh['final_e_theta']:+.2f}",
-                f"{sh['final_e_x_c']:+.1f}",
-                f"{sh['reached_s']:.1f}",
-                str(s["joint_limit_violations"]),
-                "pass" if ok else "FAIL",
-            ]
-        )
-        print(
-            f"  {book.name}: {s['outcome']} - {s['reason']}; "
-            f"files: {', '.join(str(p) for p in paths.values())}"
-        )
-    _write_table(out, "table2", "Table II in simulation", header, rows)
+    with output_folder(args) as out:
+        for k, row in enumerate(TABLE2_ROWS, 1):
+            book = get_book(row.book)
+            episode, paths = _sim_episode(
+                row.book,
+                out,
+                f"table2_{book.name}",
+                args,
+                robot,
+                stages,
+                f"row {k}/{len(TABLE2_ROWS)} {book.name}",
+                shape_target=row,
+            )
+            s, sh = episode.summary, episode.summary["shape"]
+            if s["outcome"] == "interrupted":
+                return _exit_code(episode, False)
+            ok = sh["pass"] and s["joint_limit_violations"] == 0 and s["outcome"] == "done"
+            rows.append(
+                [
+                    book.name,
+                    book.stiffness_class,
+                    _fmt(s["p_des_1"], ".0f"),
+                    f"({row.theta_des:g}, {row.x_c_des:g})",
+                    _fmt(sh.get("final_theta"), ".2f"),
+                    _fmt(sh.get("final_x_c"), ".1f"),
+                    _fmt(sh["final_e_theta"], "+.2f"),
+                    _fmt(sh["final_e_x_c"], "+.1f"),
+                    _fmt(sh["reached_s"], ".1f"),
+                    str(s["joint_limit_violations"]),
+                    "pass" if ok else "FAIL",
+                ]
+            )
+            print(
+                f"  {book.name}: {s['outcome']} - {s['reason']}; "
+                f"files: {', '.join(str(p) for p in paths.values())}"
+            )
+        _write_table(out, "table2", "Table II in simulation", header, rows)
     return 0 if all(r[-1] == "pass" for r in rows) else 1
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from qpflip.app.cli_args import load_robot, load_stages, output_folder
     from qpflip.app.episodes import TABLE2_ROWS, Table2Row
-    from qpflip.control.log import check_output_dir
     from qpflip.sim.books import get_book
 
     book = get_book(args.book)
-    out = check_output_dir(args.out)
+    robot, stages = load_robot(args), load_stages(args)
     # Shape Control towards the Table II target of the book's stiffness class (low: row 1,
     # medium: row 2); a high-stiffness book has none in the paper, so its page is held.
     targets = {get_book(r.book).stiffness_class: r for r in TABLE2_ROWS}
     target = None if args.no_camera else targets.get(book.stiffness_class)
     if target is not None:
         target = Table2Row(args.book, target.theta_des, target.x_c_des)
-    episode, paths = _sim_episode(
-        book, out, "demo", args.duration, args.seed, "demo", args.p_des_0, shape_target=target
-    )
+    with output_folder(args) as out:
+        episode, paths = _sim_episode(book, out, "demo", args, robot, stages, "demo", shape_target=target)
     _print_episode(episode, paths)
     s = episode.summary
-    if "shape" in s:
-        sh = s["shape"]
-        print(
-            f"  Shape Control to ({sh['theta_des']:g} deg, {sh['x_c_des']:g} px): final "
-            f"({sh.get('final_theta', math.nan):.2f}, {sh.get('final_x_c', math.nan):.1f}), reached "
-            f"at {sh['reached_s']:.1f} s: {'pass' if sh['pass'] else 'FAIL'}"
-        )
-    safe = s["joint_limit_violations"] == 0 and s["max_p_s"] <= s["p_max"]
+    shape_ok = bool(s["shape"]["pass"]) if "shape" in s else True  # printed with the episode
+    safe = s["joint_limit_violations"] == 0 and s["max_p_s"] is not None and s["max_p_s"] <= s["p_max"]
     print("safe run: zero joint-limit violations, P_s within P_max" if safe else "UNSAFE run")
-    return 0 if safe else 1
+    done = s["outcome"] == "done"
+    if not done:
+        print(f"the run did not reach Done: {s['outcome']} - {s['reason']}")
+    return _exit_code(episode, safe and done and shape_ok)
 
 
 def _add_sim_options(parser: argparse.ArgumentParser, out: str, duration_help: str) -> None:
-    """The options every simulated command shares: output folder, duration, seed."""
-    parser.add_argument("--out", type=Path, default=Path(out), help=f"output folder (default {out})")
-    parser.add_argument("--duration", type=float, default=250.0, help=duration_help)
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    """The options every simulated command shares: robot and stage files, output folder,
+    duration, seed, quiet."""
+    from qpflip.app.cli_args import (
+        POSITIVE,
+        SEED,
+        add_config_option,
+        add_output_options,
+        add_quiet_option,
+        add_stages_option,
+    )
+
+    add_config_option(parser)
+    add_stages_option(parser)
+    add_output_options(parser, out)
+    parser.add_argument("--duration", type=POSITIVE, default=250.0, metavar="S", help=duration_help)
+    parser.add_argument("--seed", type=SEED, default=0, help="random seed, an integer >= 0 (default 0)")
+    add_quiet_option(parser)
+
+
+def _add_p_des_0(parser: argparse.ArgumentParser) -> None:
+    from qpflip.app.cli_args import POSITIVE
+
+    parser.add_argument(
+        "--p-des-0",
+        type=POSITIVE,
+        default=None,
+        metavar="COUNTS",
+        help="initial press force 0P_des [counts] (default: the stage file's, else 1000)",
+    )
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``demo``, ``sim``, ``table1`` and ``table2``."""
+    from qpflip.app.cli_args import EXIT_CODES
+
     demo = sub.add_parser(
         "demo",
         help="the main job: one simulated book through all four stages",
         description="Simulate book 1 through Press, Rub (adaptive press force, Return "
         "between trials), Up and Shape Control (camera, eq. 7-9, to the book's "
         "Table II target); writes the log, summary and figures. Exit 0 when the "
-        "run was safe.",
+        "run reached Done safely (no joint-limit violation, P_s within P_max) and "
+        "Shape Control reached its target.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     demo.add_argument("--book", default="1", help="book 1..7 (default 1)")
     demo.add_argument(
@@ -281,9 +316,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="hold the page in Shape Control instead of shaping it (no camera frames)",
     )
-    demo.add_argument(
-        "--p-des-0", type=float, default=None, help="initial press force 0P_des [counts] (default 1000)"
-    )
+    _add_p_des_0(demo)
     _add_sim_options(demo, "runs/demo", "longest simulated time [s] (default 250)")
     demo.set_defaults(func=_cmd_demo)
 
@@ -291,21 +324,25 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "sim",
         help="simulate one book of Table I",
         description="One simulated episode of book N: log (CSV), events and summary (JSON), "
-        "and the paper's Fig. 4.2 analogue (PNG).",
+        "and the paper's Fig. 4.2 analogue (PNG). Exit 0 when it reached Done with no "
+        "joint-limit violation.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sim.add_argument("--book", required=True, help="book 1..7 (paper Table I)")
+    _add_p_des_0(sim)
     _add_sim_options(sim, "runs/sim", "longest simulated time [s] (default 250)")
-    sim.add_argument(
-        "--p-des-0", type=float, default=None, help="initial press force 0P_des [counts] (default 1000)"
-    )
     sim.set_defaults(func=_cmd_sim)
 
     table1 = sub.add_parser(
         "table1",
         help="the paper's Table I in simulation: all seven books",
         description="Run the seven books and write the Table I analogue (paper value, found "
-        "value, trials, pass/fail) as Markdown and CSV.",
+        "value, trials, pass/fail) as Markdown and CSV. Exit 0 when every row passes.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _add_p_des_0(table1)
     _add_sim_options(
         table1, "runs/table1", "longest simulated time per book [s] (default 250; book 7 needs ~130)"
     )
@@ -319,6 +356,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "write the table (Markdown, CSV) and a Fig. 5.1 analogue per row. Exit 0 "
         "when both targets are reached within 15 s and held, with no limit "
         "violation.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _add_p_des_0(table2)
     _add_sim_options(table2, "runs/table2", "longest simulated time per row [s] (default 250)")
     table2.set_defaults(func=_cmd_table2)

@@ -70,7 +70,12 @@ class StressReport:
         lines = [
             f"episodes: {self.episodes}, cycles: {self.cycles}",
             "violations: " + ", ".join(f"{k} {v}" for k, v in self.violations.items()),
-            f"worst margin to a hard limit (starts at rest inside the range): {self.worst_margin:.6f} rad",
+            "worst margin to a hard limit (starts at rest inside the range): "
+            + (
+                f"{self.worst_margin:.6f} rad"
+                if np.isfinite(self.worst_margin)
+                else "not measured (no episode started at rest inside the range)"
+            ),
             f"cycles with conflicting boxes (resolved by priority): {self.conflict_cycles}",
             f"cycles with non-finite references (held still): {self.nonfinite_reference_cycles}",
             f"solver failures (fell back to the safest command): {self.solver_failures}",

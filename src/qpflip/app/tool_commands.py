@@ -7,7 +7,6 @@ import argparse
 import runpy
 from pathlib import Path
 
-from qpflip.config import load_robot_config
 from qpflip.errors import QpflipError
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
@@ -22,28 +21,57 @@ def _benchmark_script(name: str) -> Path:
     raise QpflipError(f"benchmarks/{name} not found: run this command from a qpflip source checkout")
 
 
+def _check_bench_out(out: Path | None) -> None:
+    """``bench --out FILE``: a file whose folder exists and is writable (checked before the run)."""
+    import os
+
+    if out is None:
+        return
+    if out.is_dir():
+        raise QpflipError(f"--out {str(out)!r} is a folder: give a file name, e.g. {str(out / 'bench.md')!r}")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise QpflipError(f"--out {str(out)!r}: the folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise QpflipError(f"--out {str(out)!r} is not writable")
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
+    from qpflip.app.cli_args import load_robot
+    from qpflip.servo.solvers import NATIVE_SOLVERS
+
+    _check_bench_out(args.out)
+    solvers = [s for s in args.solvers.split(",") if s]
+    unknown = [s for s in solvers if s not in NATIVE_SOLVERS]
+    if unknown or not solvers:
+        raise QpflipError(
+            f"--solvers: unknown solver(s) {', '.join(unknown) or '(none given)'}; "
+            f"choose from {', '.join(NATIVE_SOLVERS)}"
+        )
+    robot = load_robot(args)
     script = _benchmark_script("servo_step.py")
     module = runpy.run_path(str(script), run_name="qpflip_bench")
-    argv = ["--steps", str(args.steps), "--period", str(args.period), "--solvers", args.solvers]
+    # Every value is checked above, so the script's own parser never reports an error.
+    argv = ["--steps", str(args.steps), "--period", repr(args.period), "--solvers", ",".join(solvers)]
     if args.out:
         argv += ["--out", str(args.out)]
+    if args.config is not None:
+        argv += ["--config", str(robot.source)]
     return int(module["main"](argv))
 
 
 def _cmd_safety(args: argparse.Namespace) -> int:
+    from qpflip.app.cli_args import load_robot
     from qpflip.app.progress import ProgressBar
     from qpflip.app.stress import StressConfig, run_stress
 
-    config = (
-        load_robot_config(args.config).with_period(args.period)
-        if args.period
-        else load_robot_config(args.config)
-    )
-    if args.episodes < 1 or args.steps < 1:
-        raise QpflipError("--episodes and --steps must be at least 1")
+    config = load_robot(args)
+    if args.period is not None:
+        config = config.with_period(args.period)
     cfg = StressConfig(episodes=args.episodes, steps=args.steps, reference_scale=args.scale, seed=args.seed)
-    report = run_stress(config, cfg, solver=args.solver, progress=ProgressBar("safety"))
+    bar = ProgressBar("safety", quiet=args.quiet)
+    report = run_stress(config, cfg, solver=args.solver, progress=bar)
+    bar.close()
     print(report.summary())
     if report.total_violations:
         print(f"FAIL: {report.total_violations} violation(s)")
@@ -54,16 +82,36 @@ def _cmd_safety(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``bench`` and ``safety``."""
+    from qpflip.app.cli_args import (
+        COUNT,
+        EXIT_CODES,
+        POSITIVE,
+        SEED,
+        add_config_option,
+        add_quiet_option,
+        number,
+    )
+
     bench = sub.add_parser(
         "bench",
         help="time the servo step per solver, against the bare solver and Pink",
         description="Time QPServo.step per solver on a page-flip trajectory "
         "(benchmarks/servo_step.py): median, p95, p99, max, overruns.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    bench.add_argument("--steps", type=int, default=10_000, help="cycles per solver (default 10000)")
-    bench.add_argument("--period", type=float, default=0.008, help="control period [s] (default 0.008)")
+    add_config_option(bench)
+    bench.add_argument(
+        "--steps",
+        type=number(minimum=100, integer=True),
+        default=10_000,
+        help="cycles per solver, >= 100 (default 10000)",
+    )
+    bench.add_argument(
+        "--period", type=POSITIVE, default=0.008, metavar="S", help="control period [s] (default 0.008)"
+    )
     bench.add_argument("--solvers", default="daqp,osqp,proxqp", help="comma-separated solvers")
-    bench.add_argument("--out", type=Path, help="also write the Markdown table to this file")
+    bench.add_argument("--out", type=Path, metavar="FILE", help="also write the Markdown table to this file")
     bench.set_defaults(func=_cmd_bench)
 
     safety = sub.add_parser(
@@ -72,16 +120,23 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         description="Random closed-loop episodes from random start states (inside, at and "
         "beyond the limits) under random and adversarial references; exits 1 on any "
         "violation.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    safety.add_argument("--config", default=None, help="robot file (default: robots/ur5.toml)")
-    safety.add_argument("--episodes", type=int, default=200, help="episodes (default 200)")
-    safety.add_argument("--steps", type=int, default=400, help="cycles per episode (default 400)")
+    add_config_option(safety)
+    safety.add_argument("--episodes", type=COUNT, default=200, help="episodes, >= 1 (default 200)")
+    safety.add_argument("--steps", type=COUNT, default=400, help="cycles per episode, >= 1 (default 400)")
     safety.add_argument(
-        "--scale", type=float, default=1e3, help="largest reference, times nominal (default 1000)"
+        "--scale", type=POSITIVE, default=1e3, help="largest reference, times nominal, > 0 (default 1000)"
     )
     safety.add_argument(
-        "--period", type=float, default=None, help="control period [s] (default: the robot file's)"
+        "--period",
+        type=POSITIVE,
+        default=None,
+        metavar="S",
+        help="control period [s] (default: the robot file's)",
     )
     safety.add_argument("--solver", default=None, help="QP solver (default: the robot file's)")
-    safety.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    safety.add_argument("--seed", type=SEED, default=0, help="random seed, an integer >= 0 (default 0)")
+    add_quiet_option(safety)
     safety.set_defaults(func=_cmd_safety)

@@ -105,6 +105,7 @@ class Controller:
         self._pending: deque[np.ndarray] = deque(maxlen=max(config.latency_cycles, 1))
         self._last_image_t: float | None = None
         self.last_output: StageOutput | None = None  # the stage machine's last StageOutput
+        self.first_output: StageOutput | None = None  # ... and its first (the run's start values)
 
     # --- set-up ---------------------------------------------------------------------------
     def tare(self) -> TactileProcessor:
@@ -163,6 +164,9 @@ class Controller:
                 "outcome": outcome,
                 "reason": reason,
                 "cycles": cycles,
+                # the CSV has a row per control cycle and one per cycle of bringing the arm to rest
+                "log_rows": len(self.log.rows),
+                "settle_rows": len(self.log.rows) - cycles,
                 "duration_s": duration,
                 "wall_time_s": time.monotonic() - wall0,
             }
@@ -173,7 +177,9 @@ class Controller:
                 {
                     "last_stage": out.stage.value,
                     "rub_trials": out.trial,
-                    "p_des_0": out.p_des_0,
+                    # the run's 0P_des as it started, and the last trial's (raised by Return)
+                    "p_des_0": self.first_output.p_des_0 if self.first_output is not None else out.p_des_0,
+                    "p_des_0_last": out.p_des_0,
                     "p_des_1": out.p_des_1,
                     "p_des_3": out.p_des_3,
                 }
@@ -210,6 +216,8 @@ class Controller:
         shape = self._shape(obs) if in_shape else None
         out = self.stages.update(obs.t, features, finger, shape)
         self.last_output = out
+        if self.first_output is None:
+            self.first_output = out
         for e in out.events:
             self.log.events.append(
                 {

@@ -50,13 +50,23 @@ COLUMNS = SCALAR_COLUMNS[:1] + JOINT_COLUMNS + SCALAR_COLUMNS[1:]
 _N_SCALARS = len(SCALAR_COLUMNS) - 1
 
 
-def check_output_dir(path: str | Path) -> Path:
+def check_output_dir(path: str | Path, force: bool = True) -> Path:
     """Create ``path`` if needed and make sure it is writable, before any work starts.
 
+    Args:
+        path: The folder.
+        force: Allow a folder that already holds files (they are overwritten by name); without it
+            such a folder is refused, so that no earlier run is overwritten by accident.
+
     Raises:
-        ConfigError: if the folder cannot be created or written.
+        ConfigError: the folder cannot be created or written, or holds files and not ``force``.
     """
     p = Path(path)
+    if not force and p.is_dir() and any(p.iterdir()):
+        raise ConfigError(
+            f"output folder {str(p)!r} is not empty: pass --force to overwrite its files, or choose "
+            "another --out"
+        )
     try:
         p.mkdir(parents=True, exist_ok=True)
         probe = p / ".qpflip-write-test"
@@ -116,16 +126,36 @@ class EpisodeLog:
             writer = csv.writer(fh)
             writer.writerow(COLUMNS)
             writer.writerows(self.rows)
-        paths["events"].write_text(json.dumps(self.events, indent=1, default=_json_default))
-        paths["summary"].write_text(json.dumps(self.summary, indent=1, default=_json_default))
+        write_json(paths["events"], self.events)
+        write_json(paths["summary"], self.summary)
         return paths
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
+def json_value(value: Any) -> Any:
+    """``value`` as plain JSON data: NaN and infinities become ``None`` (JSON has neither),
+    numpy scalars and arrays plain numbers and lists, enums their value, paths and anything
+    else their text; dicts, lists and tuples element by element."""
+    if isinstance(value, dict):
+        return {str(k): json_value(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_value(v) for v in value]
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        return [json_value(v) for v in value.tolist()]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if value is None or isinstance(value, str):
+        return value
     if hasattr(value, "value"):  # enums
-        return value.value
+        return json_value(value.value)
     return str(value)
+
+
+def write_json(path: str | Path, data: Any) -> Path:
+    """Write ``data`` as strict JSON (:func:`json_value`; ``allow_nan=False`` proves no NaN is left)."""
+    path = Path(path)
+    path.write_text(json.dumps(json_value(data), indent=1, allow_nan=False) + "\n")
+    return path
