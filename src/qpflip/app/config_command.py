@@ -67,13 +67,13 @@ def _value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):
-        return str(v)
+        return str(int(v))
     if isinstance(v, float):
         if math.isnan(v):
             return "nan"
         if math.isinf(v):
             return "inf" if v > 0 else "-inf"
-        return repr(v)
+        return repr(float(v))  # numpy scalars print as np.float64(...)
     if isinstance(v, str):
         return json.dumps(v)  # a TOML basic string
     if isinstance(v, (list, tuple)):

@@ -60,6 +60,7 @@ class SweepConfig:
         jobs: Worker processes (local runs).
         scheduler: A Dask scheduler address (``tcp://host:8786``): run there instead of locally.
         scheduler_timeout: How long to try to reach the scheduler [s].
+        robot_file: The robot file (``--config``); None: the packaged ``robots/ur5.toml``.
     """
 
     books: tuple[Book, ...]
@@ -69,6 +70,7 @@ class SweepConfig:
     jobs: int = field(default_factory=lambda: os.cpu_count() or 1)
     scheduler: str | None = None
     scheduler_timeout: float = 20.0
+    robot_file: Path | None = None
 
     def __post_init__(self) -> None:
         if not self.books:
@@ -93,8 +95,18 @@ class SweepConfig:
 
     def tasks(self) -> list[SweepTask]:
         """Every (variant, book) pair, variant-major."""
+        path = str(Path(self.robot_file).resolve()) if self.robot_file is not None else None
+        text = Path(self.robot_file).read_text() if self.robot_file is not None else None
         return [
-            SweepTask(name, cfg, book, self.max_duration, config_hash(book, cfg, self.max_duration))
+            SweepTask(
+                name,
+                cfg,
+                book,
+                self.max_duration,
+                config_hash(book, cfg, self.max_duration, text),
+                path,
+                text,
+            )
             for name, cfg in self.variants
             for book in self.books
         ]
@@ -109,15 +121,26 @@ _WORKER = threading.local()
 built once and reused by every pair that worker runs. Private; never shared between threads."""
 
 
-def _worker_models() -> tuple[Any, Any]:
-    models = getattr(_WORKER, "models", None)
-    if models is None:
-        from qpflip.config import load_robot_config
+def _worker_models(robot_file: str | None = None, robot_toml: str | None = None) -> tuple[Any, Any]:
+    """(robot, kinematics) of the packaged robot file, or of ``robot_toml`` (read from ``robot_file``)."""
+    cache = getattr(_WORKER, "models", None)
+    if cache is None:
+        cache = _WORKER.models = {}
+    key = (robot_file, robot_toml)
+    if key not in cache:
+        import tomllib
+
+        from qpflip.config import load_robot_config, parse_robot_config
         from qpflip.servo.robot import FingerRobot
 
-        robot = load_robot_config()
-        models = _WORKER.models = (robot, FingerRobot(robot))
-    return models
+        if robot_toml is None:
+            robot = load_robot_config()
+        else:
+            robot = parse_robot_config(
+                tomllib.loads(robot_toml), source=Path(robot_file) if robot_file else None
+            )
+        cache[key] = (robot, FingerRobot(robot))
+    return cache[key]
 
 
 def init_worker() -> None:
@@ -141,7 +164,9 @@ def run_task(task: SweepTask) -> SweepRow:
 
     t0 = time.perf_counter()
     try:
-        robot, kinematics = _worker_models()
+        robot, kinematics = (
+            _worker_models() if task.robot_toml is None else _worker_models(task.robot_file, task.robot_toml)
+        )
         episode = run_sim_episode(
             task.book,
             robot=robot,

@@ -89,6 +89,10 @@ def add_parser(subparsers: Any) -> None:
         metavar="DIR",
         help="output folder; rerun with the same one to resume (default runs/sweep)",
     )
+    from qpflip.app.cli_args import add_config_option, add_quiet_option
+
+    add_config_option(p)
+    add_quiet_option(p)
     p.add_argument(
         "--require-success",
         type=float,
@@ -161,6 +165,9 @@ def run(args: argparse.Namespace) -> int:
         books, source = sweep_books.preset_books(), "--presets"
     else:
         books, source = sweep_books.load_books_file(args.books), f"--books {args.books}"
+    from qpflip.app.cli_args import load_robot
+
+    robot = load_robot(args)  # checked (and named) here; the workers read its text from the tasks
     variants = load_stage_variants(args.stages) if args.stages else [("default", StageConfig())]
     try:
         config = sweep.SweepConfig(
@@ -170,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
             max_duration=args.max_duration,
             jobs=args.jobs or os.cpu_count() or 1,
             scheduler=args.scheduler,
+            robot_file=robot.source if args.config is not None else None,
         )
     except ConfigError as exc:
         parser.error(str(exc))
@@ -183,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
     )
     t0 = time.perf_counter()
     try:
-        result = sweep.run_sweep(config, progress=ProgressBar("sweep"), notify=say)
+        result = sweep.run_sweep(config, progress=ProgressBar("sweep", quiet=args.quiet), notify=say)
     except KeyboardInterrupt:
         say(f"the rows finished so far are in {config.csv_path}: rerun the same command to resume")
         raise
@@ -192,7 +200,9 @@ def run(args: argparse.Namespace) -> int:
     notes = [
         f"Command: `qpflip sweep {source}"
         + (f" --stages {args.stages}" if args.stages else "")
+        + (f" --config {args.config}" if args.config else "")
         + f" --max-duration {args.max_duration:g}`",
+        f"Robot file: `{robot.source}`",
         f"Pairs: {result.total} ({result.skipped} from an earlier run, {result.ran} run now"
         + (f" in {elapsed:.1f} s" if result.ran else "")
         + ")",

@@ -22,13 +22,16 @@ _RETRY_OUTCOMES = ("error", "interrupted")
 
 
 # --- plan ---------------------------------------------------------------------------------------
-def config_hash(book: Book, stage_config: StageConfig, max_duration: float) -> str:
-    """12 hex digits of SHA-256 over the book's parameters, the stage config and ``max_duration``."""
-    blob = json.dumps(
-        {"book": asdict(book), "stage": asdict(stage_config), "max_duration": max_duration},
-        sort_keys=True,
-        default=repr,
-    )
+def config_hash(
+    book: Book, stage_config: StageConfig, max_duration: float, robot_toml: str | None = None
+) -> str:
+    """12 hex digits of SHA-256 over the book's parameters, the stage config and ``max_duration``
+    (and the robot file's text when one was named with ``--config``; the packaged one is not
+    hashed, so that earlier sweeps still resume)."""
+    data: dict[str, Any] = {"book": asdict(book), "stage": asdict(stage_config), "max_duration": max_duration}
+    if robot_toml is not None:
+        data["robot"] = hashlib.sha256(robot_toml.encode()).hexdigest()
+    blob = json.dumps(data, sort_keys=True, default=repr)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -39,7 +42,9 @@ class SweepTask:
     Attributes:
         variant: The stage config's name. stage_config: The config.
         book: The book. max_duration: Longest simulated episode [s].
-        config_hash: :func:`config_hash` of the three.
+        config_hash: :func:`config_hash` of the three (four with a robot file).
+        robot_file, robot_toml: The ``--config`` robot file's path and text (None: the packaged
+            one); the text travels with the task, so a Dask worker needs no copy of the file.
     """
 
     variant: str
@@ -47,6 +52,8 @@ class SweepTask:
     book: Book
     max_duration: float
     config_hash: str
+    robot_file: str | None = None
+    robot_toml: str | None = None
 
     @property
     def key(self) -> tuple[str, str, str]:
