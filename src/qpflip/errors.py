@@ -107,6 +107,15 @@ class XelaNoDataError(SensorError):
     """Connected, but no usable frame for the sensor arrived in time."""
 
 
+class CameraError(SensorError):
+    """A camera source failed: it cannot be opened, or it stopped delivering frames."""
+
+
+class CameraOpenError(CameraError):
+    """A camera source cannot be opened (no device, unreadable file or folder, unreachable URL,
+    a bad ``--camera`` spec); nothing has been read from it."""
+
+
 class XelaMessageError(SensorError):
     """A message from the XELA server was rejected; no frame is made from it.
 
