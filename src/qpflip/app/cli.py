@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from qpflip.app import markers_command, rig_command, sim_commands, sweep_cli, tool_commands
+from qpflip.app import markers_command, rig_command, rig_rehearsal, sim_commands, sweep_cli, tool_commands
 from qpflip.errors import QpflipError
 
 
@@ -24,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     rig_command.add_parsers(sub)
     sweep_cli.add_parser(sub)
     markers_command.add_parsers(sub)
+    rig_rehearsal.add_parsers(sub)
     return parser
 
 

@@ -44,6 +44,12 @@ class FakeUR:
     """Handle on a fake UR controller process (start, inject faults, inspect, stop)."""
 
     ports = (DASHBOARD_PORT, SCRIPT_PORT, RTDE_PORT)
+    server_module = "qpflip.testing.fake_ur_server"
+    """The process's module (``python -m``); the rig rehearsal runs its own (``rig_server``)."""
+
+    def _server_args(self) -> list[str]:
+        """Command-line arguments of the server process after the module."""
+        return [json.dumps(self.config.to_dict())]
 
     def __init__(self, config: FakeURConfig | None = None, *, answer_timeout: float = 5.0) -> None:
         self.config = config or FakeURConfig()
@@ -58,7 +64,7 @@ class FakeUR:
         if self._proc is not None:
             raise FakeURError("FakeUR already started")
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "qpflip.testing.fake_ur_server", json.dumps(self.config.to_dict())],
+            [sys.executable, "-m", self.server_module, *self._server_args()],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=self._log,
