@@ -1,0 +1,61 @@
+"""The rig rehearsal end to end: ``qpflip run`` in a child process through the real clients
+(ur_rtde -> fake UR controller driving the simulated page, websocket-client -> XELA stand-in,
+OpenCV -> MJPEG stream), one short run and one fault. Binds the fixed UR ports 29999/30003/30004."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from qpflip.app.cli import build_parser
+from qpflip.config import load_robot_config
+from qpflip.testing.rig import RigConfig, RigStandIn
+from qpflip.testing.rig_harness import joint_limit_violations, rehearse
+
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("rtde_control") is None or importlib.util.find_spec("websocket") is None,
+    reason="needs ur_rtde and websocket-client (pip install qpflip[hardware])",
+)
+LIM = load_robot_config().limits
+
+
+def test_stand_in_serves_pad_and_camera_and_prints_the_run_line(tmp_path):
+    with RigStandIn(RigConfig(book=1, lifetime=30)) as rig:
+        args = rig.run_args(tmp_path)
+        parsed = build_parser().parse_args(args)  # the printed line is a valid qpflip run line
+        assert parsed.camera == rig.camera_url and parsed.xela == rig.xela_url
+        assert parsed.shape_target == "183.198,780"
+        assert rig.camera_url.startswith("http://127.0.0.1:") and rig.xela_url.startswith("ws://127.0.0.1:")
+        state = rig.state()
+        assert np.allclose(state["q"], load_robot_config().q_nominal)
+        assert state["world"]["steps"] > 0  # the page is stepped by the controller's ticks
+
+
+def test_short_rehearsal_presses_and_rubs_through_the_real_clients(tmp_path):
+    r = rehearse(RigConfig(book=1, lifetime=60), tmp_path / "run", duration=12.0, timeout=50.0)
+    assert r.rc == 1, r.stdout + r.stderr[-2000:]  # ends on --duration: "timeout"
+    assert r.summary["outcome"] == "timeout", r.summary
+    assert {"press", "rub"} <= set(r.stages), r.stages
+    assert np.nanmax(r.column("p_s")) > 1000  # the simulated pad felt the press through the websocket
+    assert r.summary["camera"]["frames"] > 100  # ~30 fps over OpenCV for ~15 s
+    assert r.summary["camera"]["errors"] == 0
+    kinds = [e["kind"] for e in r.events]
+    assert "speedj_started" in kinds and "protective_stop" not in kinds
+    assert joint_limit_violations(r, LIM.q_min, LIM.q_max) == 0
+    assert "status: " in r.stderr and "stage=rub" in r.stderr  # the live status line
+    assert {"run.csv", "run_summary.json", "run_events.json", "run.png"} <= set(r.files)
+
+
+def test_xela_frozen_mid_rub_stops_within_the_limits(tmp_path):
+    r = rehearse(
+        RigConfig(book=1, lifetime=60), tmp_path / "run", fault="xela_frozen", after=1.0, timeout=50.0
+    )
+    assert r.fault_stage == "rub", r.stderr[-2000:]
+    assert r.rc == 1
+    assert r.summary["outcome"] == "tripped" and r.summary["reason"] == "tactile frame is stale", r.summary
+    assert "tactile frame is stale" in r.stdout
+    assert r.final["qd"] == [0.0] * 6  # at rest
+    assert joint_limit_violations(r, LIM.q_min, LIM.q_max) == 0
+    assert {"run.csv", "run_summary.json", "run_events.json", "run.png"} <= set(r.files)
