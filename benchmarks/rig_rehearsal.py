@@ -41,6 +41,8 @@ def shape_verdict(r: Rehearsal) -> dict[str, object]:
     t0 = t[np.argmax(in_shape)]
     sel = in_shape & np.isfinite(theta)
     ts, e_th, e_x = t[sel] - t0, theta[sel] - target[0], x_c[sel] - target[1]
+    if ts.size == 0:
+        return {"reached_s": math.nan, "pass": False, "frames": 0}
     i = settle_index(e_th, e_x)
     reached = float(ts[i]) if i < len(ts) else math.nan
     last = ts >= ts[-1] - 1.0
@@ -175,6 +177,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/rig_bench"))
     ap.add_argument("--only", choices=("runs", "faults", "latency"), default=None)
     ap.add_argument("--fault-book", type=int, default=1)
+    ap.add_argument(
+        "--books", default="1:0.008,3:0.008,5:0.008,1:0.002", help="BOOK:PERIOD,... of --only runs"
+    )
+    ap.add_argument(
+        "--faults", default=None, help="STAGE:FAULT,... (default: every fault mid-Rub and mid-Shape)"
+    )
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     runs, faults, lat = [], [], []
@@ -183,7 +191,8 @@ def main() -> None:
         lat = [latency(0.008), latency(0.002)]
         print(markdown([], [], lat), flush=True)
     if args.only in (None, "runs"):
-        for book, period in ((1, 0.008), (3, 0.008), (5, 0.008), (1, 0.002)):
+        for item in args.books.split(","):
+            book, period = int(item.split(":")[0]), float(item.split(":")[1])
             r = rehearse(
                 RigConfig(book=book, period=period),
                 args.out / f"book{book}_{round(1 / period)}hz",
@@ -193,19 +202,22 @@ def main() -> None:
             runs.append(row_of(r))
             print(markdown(runs[-1:], [], []), flush=True)
     if args.only in (None, "faults"):
-        for stage, after in (("rub", 1.0), ("shape", 3.0)):
-            for fault in (*FAULTS, CTRL_C):
-                r = rehearse(
-                    RigConfig(book=args.fault_book),
-                    args.out / f"fault_{fault}_{stage}",
-                    fault=fault,
-                    at_stage=stage,
-                    after=after,
-                    duration=150.0,
-                    timeout=300.0,
-                )
-                faults.append(row_of(r))
-                print(markdown([], faults[-1:], []), flush=True)
+        plan = [(st, f) for st in ("rub", "shape") for f in (*FAULTS, CTRL_C)]
+        if args.faults:
+            plan = [(x.split(":")[0], x.split(":")[1]) for x in args.faults.split(",")]
+        for stage, fault in plan:
+            after = 1.0 if stage == "rub" else 3.0
+            r = rehearse(
+                RigConfig(book=args.fault_book),
+                args.out / f"fault_{fault}_{stage}",
+                fault=fault,
+                at_stage=stage,
+                after=after,
+                duration=150.0,
+                timeout=300.0,
+            )
+            faults.append(row_of(r))
+            print(markdown([], faults[-1:], []), flush=True)
     (args.out / "results.json").write_text(
         json.dumps({"runs": runs, "faults": faults, "latency": lat}, indent=1, default=str)
     )

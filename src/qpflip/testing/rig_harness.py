@@ -134,17 +134,30 @@ def rehearse(
                     else:
                         rig.inject(fault)
 
+        out_chunks: list[str] = []
+
+        def read_stdout() -> None:
+            assert proc.stdout is not None
+            out_chunks.append(proc.stdout.read())
+
         watcher = threading.Thread(target=watch, daemon=True)
+        reader = threading.Thread(target=read_stdout, daemon=True)
         watcher.start()
+        reader.start()  # (not communicate(): it would also read stderr, which the watcher reads)
         try:
-            stdout, _ = proc.communicate(timeout=timeout)
+            proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             proc.kill()
-            stdout, _ = proc.communicate()
+            proc.wait(10.0)
         watcher.join(5.0)
+        reader.join(5.0)
+        stdout = "".join(out_chunks)
         wall = time.monotonic() - t0
         events = rig.ur.events() if rig.ur.alive else []
         final = rig.state() if rig.ur.alive else {}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "rehearsal_stdout.txt").write_text(stdout or "")
+    (out / "rehearsal_stderr.txt").write_text("".join(err_lines))
     summary: dict[str, Any] = {}
     rows: list[dict[str, str]] = []
     if (out / "run_summary.json").exists():
