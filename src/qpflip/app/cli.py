@@ -8,7 +8,16 @@ from __future__ import annotations
 import argparse
 import sys
 
-from qpflip.app import config_command, rig_command, run_files, sim_commands, sweep_cli, tool_commands
+from qpflip.app import (
+    config_command,
+    markers_command,
+    rig_command,
+    rig_rehearsal,
+    run_files,
+    sim_commands,
+    sweep_cli,
+    tool_commands,
+)
 from qpflip.app.cli_args import EXIT_CODES, EXIT_INTERRUPTED, EXIT_USAGE, Parser
 from qpflip.errors import QpflipError
 
@@ -39,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_cli.add_parser(sub)
     run_files.add_parsers(sub)
     config_command.add_parsers(sub)
+    markers_command.add_parsers(sub)
+    rig_rehearsal.add_parsers(sub)
     return parser
 
 

@@ -6,12 +6,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from qpflip.app.rig_camera import add_rig_camera_arguments
+
 
 def _cmd_run(args: argparse.Namespace) -> int:
     """The paper's method on the real rig: UR5 over ur_rtde, XELA pad over its websocket server."""
     from qpflip.app.cli_args import EXIT_FAILED, EXIT_INTERRUPTED, load_robot, load_stages, output_folder
-    from qpflip.app.progress import ProgressBar
+    from qpflip.app.rig_camera import RigCamera
     from qpflip.control.controller import Controller, ControllerConfig
+    from qpflip.servo.robot import FingerRobot
 
     # Every file and value is checked before anything connects (numbers at parse time).
     robot, stages = load_robot(args), load_stages(args)
@@ -22,29 +25,32 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from qpflip.backends.ur.from_robot import ur_config_from_robot
         from qpflip.backends.xela.client import XelaClient
         from qpflip.backends.xela.config import OffsetClock
-        from qpflip.control.stages import StageMachine
         from qpflip.servo.qp import QPServo
 
         clock = OffsetClock()
+        kinematics = FingerRobot(robot)  # ~0.9 s: before connecting, or the RTDE watchdog (10 Hz) fires
+        cam = RigCamera(args, clock)  # --camera, --shape-target, status line (app/rig_camera.py)
         xela_url = args.xela  # the XELA server runs on this PC, not on the robot
-        with XelaClient(xela_url, clock=clock) as xela:
+        with XelaClient(xela_url, clock=clock) as xela, cam:
             ur_config = ur_config_from_robot(robot, args.robot, dry_run=args.dry_run, mode=args.mode)
-            with URBackend(ur_config, tactile=xela.latest) as backend:
-                clock.sync(backend.read().t)  # tactile timestamps on the controller's clock
-                servo = QPServo(robot.with_period(backend.period))
-                controller = Controller(backend, servo, StageMachine(stages), config=config)
-                bar = ProgressBar("run", quiet=args.quiet, upper_bound=True)
-                result = controller.run(progress=lambda done, total: bar(int(10 * done), int(10 * total)))
-                bar.close()
-                result.log.summary.update(
-                    {
-                        "robot_file": str(robot.source),
-                        "stage_file": str(Path(args.stages).resolve()) if args.stages else None,
-                        "robot_host": args.robot,
-                        "dry_run": bool(args.dry_run),
-                    }
+            with URBackend(ur_config, tactile=xela.latest, camera=cam.camera) as backend:
+                cam.sync(backend, clock)  # tactile and camera timestamps on the controller's clock
+                servo = QPServo(robot.with_period(backend.period), robot=kinematics)
+                controller = Controller(
+                    backend, servo, cam.stage_machine(stages), config=config, shape_sensor=cam.shape_sensor
                 )
-                paths = result.log.save(out, "run")
+                result = controller.run(progress=cam.status(controller))
+            # after the backend's stop and close: writing the log can take longer than the watchdog allows
+            cam.finish(result)
+            result.log.summary.update(
+                {
+                    "robot_file": str(robot.source),
+                    "stage_file": str(Path(args.stages).resolve()) if args.stages else None,
+                    "robot_host": args.robot,
+                    "dry_run": bool(args.dry_run),
+                }
+            )
+            paths = result.log.save(out, "run")
         if args.dry_run:
             print(f"dry run: {len(backend.dry_commands)} commands logged in {paths['log']}, none sent")
         plot_first_three_stages(
@@ -116,4 +122,5 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     add_output_options(run, "runs/rig")
     add_quiet_option(run)
+    add_rig_camera_arguments(run)
     run.set_defaults(func=_cmd_run)
