@@ -17,7 +17,7 @@ from qpflip.servo.tasks import TaskReferences
 def loose_config(ur5_config):
     """Limits so wide that no bound is active: the QP is then unconstrained."""
     lim = replace(ur5_config.limits, velocity_max=np.full(6, 1e3), acceleration_max=np.full(6, 1e6))
-    return replace(ur5_config, limits=lim)
+    return replace(ur5_config, limits=lim, constraints=())
 
 
 def closed_form(config, J, q, xi):
@@ -107,17 +107,20 @@ def test_wrong_shapes_are_refused(ur5_config, ur5_robot):
 
 
 def test_solver_failure_falls_back_to_the_safest_command(ur5_config, ur5_robot):
-    from qpflip.servo.solvers import SolveResult
+    from qpflip.servo.solvers import QPSolver, SolveResult
 
     servo = QPServo(ur5_config, robot=ur5_robot)
 
-    class Failing:
+    class Failing(QPSolver):
         name = "failing"
 
-        def solve(self, H, f, lb, ub):
+        def solve_box(self, H, f, lb, ub):
             return SolveResult(np.full(6, np.nan), False, 0.0)
 
-    servo.solver = Failing()
+        def solve_rows(self, H, f, G, h, lb, ub):
+            return SolveResult(np.full(6, np.nan), False, 0.0)
+
+    servo.solver = Failing(6)
     qd_prev = np.array([0.5, -0.5, 0.2, 0.0, 0.01, -0.3])
     qd, diag = servo.step(ur5_config.q_nominal, qd_prev, TaskReferences(0.01))
     assert diag.status == "solver_failed"

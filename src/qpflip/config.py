@@ -65,6 +65,46 @@ class ServoConfig:
     posture_gain: float = 1.0
 
 
+CONSTRAINT_KINDS = ("halfspace", "tilt_cone")
+"""Kinds of ``[[constraints]]`` tables (docs/servo.md, "Cartesian constraints")."""
+
+PAD_CORNERS = "pad_corners"
+"""Pseudo-frame of ``[[constraints]]``: expands to the pad's four corners (points in the finger frame)."""
+
+
+@dataclass(frozen=True)
+class ConstraintConfig:
+    """One Cartesian constraint of the servo's QP, from a ``[[constraints]]`` table.
+
+    ``halfspace``: the point ``point`` of frame ``frame`` (world position ``p(q)``) stays in
+    ``normal . p(q) >= offset + margin`` (the plane itself is ``normal . p = offset``).
+    ``tilt_cone``: the finger axis z_F stays within ``offset`` rad (less ``margin``) of the
+    direction ``normal``. Both are enforced with a braking bound of deceleration ``deceleration``
+    and approach speed ``speed`` along the normal (docs/servo.md).
+
+    Attributes:
+        kind: ``"halfspace"`` or ``"tilt_cone"``.
+        name: Name in diagnostics (``binding``, conflict reports).
+        frame: A frame of the robot model (``"finger"``, ``"tool0"``, ``"wrist_1_joint"``, ...).
+        point: Offset of the constrained point in ``frame`` [m].
+        normal: Unit normal of the plane (pointing to the allowed side), or the cone's axis.
+        offset: Plane offset [m] along ``normal`` (world frame), or the cone's half-angle [rad].
+        margin: Kept clear of the plane [m] (or of the cone's edge [rad]).
+        deceleration: Braking deceleration along the normal [m/s^2] (cone: of cos, [1/s^2]).
+        speed: Largest approach speed toward the plane [m/s] (cone: of cos, [1/s]).
+    """
+
+    kind: str
+    name: str
+    frame: str
+    point: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    offset: float
+    margin: float
+    deceleration: float
+    speed: float
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     """A complete, validated robot description."""
@@ -79,6 +119,7 @@ class RobotConfig:
     q_nominal: np.ndarray
     servo: ServoConfig
     source: Path | None = None
+    constraints: tuple[ConstraintConfig, ...] = ()
 
     def with_period(self, period: float) -> RobotConfig:
         """A copy with another control period (e.g. 0.002 s for an e-Series controller)."""
@@ -88,6 +129,12 @@ class RobotConfig:
     def with_solver(self, solver: str) -> RobotConfig:
         """A copy whose servo uses another QP solver."""
         return _replace(self, servo=_replace(self.servo, solver=solver))
+
+    def with_constraints(
+        self, constraints: tuple[ConstraintConfig, ...] | list[ConstraintConfig]
+    ) -> RobotConfig:
+        """A copy with another set of Cartesian constraints (``()``: joint limits only)."""
+        return _replace(self, constraints=tuple(constraints))
 
 
 def _replace(obj: Any, **changes: Any) -> Any:
@@ -156,6 +203,82 @@ def _limits(doc: dict[str, Any]) -> LimitsConfig:
     return LimitsConfig(q_min, q_max, margin, v_max, a_max)
 
 
+def _vec3(v: np.ndarray) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in v)
+    return (x, y, z)
+
+
+_CONSTRAINT_KEYS = {"kind", "name", "frame", "point", "normal", "offset", "margin", "deceleration", "speed"}
+DEFAULT_DECELERATION = {"halfspace": 1.0, "tilt_cone": 2.0}
+"""Default braking deceleration along the normal: [m/s^2] for planes, [1/s^2] (of cos) for cones."""
+DEFAULT_SPEED = {"halfspace": 0.25, "tilt_cone": 0.5}
+"""Default approach-speed cap along the normal: [m/s] for planes, [1/s] (of cos) for cones."""
+
+
+def _constraints(doc: dict[str, Any], finger: FingerConfig, pad: PadConfig) -> tuple[ConstraintConfig, ...]:
+    """The ``[[constraints]]`` tables, validated; ``frame`` may be a list, and ``"pad_corners"``
+    expands to the pad's four corners (points in the finger frame)."""
+    tables = doc.get("constraints", [])
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        raise ConfigError("constraints must be an array of tables: write each one as [[constraints]]")
+    out: list[ConstraintConfig] = []
+    for k, t in enumerate(tables):
+        where = f"constraints #{k + 1}"
+        unknown = sorted(set(t) - _CONSTRAINT_KEYS)
+        if unknown:
+            raise ConfigError(
+                f"[[{where}]] has unknown key(s) {unknown}; allowed: {sorted(_CONSTRAINT_KEYS)}"
+            )
+        kind = t.get("kind")
+        if kind not in CONSTRAINT_KINDS:
+            raise ConfigError(f"[[{where}]] kind must be one of {list(CONSTRAINT_KINDS)}, got {kind!r}")
+        normal = _vector(t, "normal", where, 3)
+        norm = float(np.linalg.norm(normal))
+        if not norm > 1e-9:
+            raise ConfigError(f"[[{where}]] normal must be a non-zero vector, got {normal.tolist()}")
+        unit = _vec3(normal / norm)
+        offset = _number(t, "offset", where)
+        margin = _number(t, "margin", where, 0.0)
+        if margin < 0:
+            raise ConfigError(f"[[{where}]] margin must be >= 0, got {margin}")
+        if kind == "tilt_cone" and not (offset - margin > 0.0 and offset < math.pi):
+            raise ConfigError(
+                f"[[{where}]] a tilt_cone's offset is its half-angle [rad]: need 0 < offset - margin "
+                f"and offset < pi, got offset {offset}, margin {margin}"
+            )
+        decel = _number(t, "deceleration", where, DEFAULT_DECELERATION[kind])
+        speed = _number(t, "speed", where, DEFAULT_SPEED[kind])
+        _check_positive(f"[[{where}]] deceleration", decel)
+        _check_positive(f"[[{where}]] speed", speed)
+        frames = t.get("frame", finger.frame)
+        frames = [frames] if isinstance(frames, str) else frames
+        if not isinstance(frames, list) or not frames or not all(isinstance(f, str) and f for f in frames):
+            raise ConfigError(f"[[{where}]] frame must be a frame name or a non-empty list of names")
+        if kind == "tilt_cone" and frames != [finger.frame]:
+            raise ConfigError(
+                f"[[{where}]] a tilt_cone acts on the finger axis: frame must be {finger.frame!r}"
+            )
+        point = _vec3(_vector(t, "point", where, 3)) if "point" in t else (0.0, 0.0, 0.0)
+        half = 0.5 * pad.pitch * max(pad.rows, pad.cols)
+        for frame in frames:
+            if frame == PAD_CORNERS:
+                corners = [(sx * half, sy * half, 0.0) for sx in (1.0, -1.0) for sy in (1.0, -1.0)]
+                targets = [(finger.frame, c, f"pad_corner_{i}") for i, c in enumerate(corners)]
+            else:
+                targets = [(frame, point, frame)]
+            targets_typed: list[tuple[str, tuple[float, float, float], str]] = targets
+            for fr, pt, label in targets_typed:
+                name = str(t.get("name", kind))
+                out.append(
+                    ConstraintConfig(kind, f"{name}@{label}", fr, pt, unit, offset, margin, decel, speed)
+                )
+    names = [c.name for c in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"[[constraints]] names must be unique per point; repeated: {dup} (set 'name')")
+    return tuple(out)
+
+
 def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> RobotConfig:
     """Validate a parsed TOML document into a :class:`RobotConfig`.
 
@@ -212,6 +335,7 @@ def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> Robot
         q_nominal=q_nominal,
         servo=servo,
         source=source,
+        constraints=_constraints(doc, finger, pad),
     )
 
 

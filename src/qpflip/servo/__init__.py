@@ -5,24 +5,43 @@ Usable on its own: it imports nothing from the control logic, the backends or th
 """
 
 from qpflip.servo.baseline import PseudoInverseServo
-from qpflip.servo.limits import JointVelocityBox, braking_velocity
+from qpflip.servo.constraints import (
+    ConstraintConflict,
+    ConstraintStack,
+    HalfSpaceConstraint,
+    ScalarConstraint,
+    TiltConeConstraint,
+    make_constraint,
+)
+from qpflip.servo.limits import BoundConstraint, JointVelocityBox, braking_velocity
 from qpflip.servo.qp import QPServo, ServoDiagnostics, ServoStatus
 from qpflip.servo.robot import FingerRobot
-from qpflip.servo.solvers import BoxQPSolver, SolveResult, available_solvers, make_solver
-from qpflip.servo.tasks import STOP, TaskReferences
+from qpflip.servo.solvers import BoxQPSolver, QPSolver, SolveResult, available_solvers, make_solver
+from qpflip.servo.tasks import STOP, FingerTwistTask, RegularisationTask, Task, TaskReferences
 
 __all__ = [
     "STOP",
+    "BoundConstraint",
     "BoxQPSolver",
+    "ConstraintConflict",
+    "ConstraintStack",
     "FingerRobot",
+    "FingerTwistTask",
+    "HalfSpaceConstraint",
     "JointVelocityBox",
     "PseudoInverseServo",
     "QPServo",
+    "QPSolver",
+    "RegularisationTask",
+    "ScalarConstraint",
     "ServoDiagnostics",
     "ServoStatus",
     "SolveResult",
+    "Task",
     "TaskReferences",
+    "TiltConeConstraint",
     "available_solvers",
     "braking_velocity",
+    "make_constraint",
     "make_solver",
 ]

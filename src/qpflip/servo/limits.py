@@ -41,6 +41,7 @@ The returned box is then a single point per conflicting joint, and :attr:`confli
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from enum import IntEnum
 
 import numpy as np
@@ -77,8 +78,24 @@ def braking_velocity(d: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
     return np.where(d < 0.0, d / dt, b)
 
 
-class JointVelocityBox:
+class BoundConstraint(ABC):
+    """A constraint that contributes joint-velocity bounds ``lb <= qd <= ub`` to the QP (the other
+    kind contributes inequality rows: :class:`qpflip.servo.constraints.ScalarConstraint`)."""
+
+    lb: np.ndarray
+    ub: np.ndarray
+    conflict: np.ndarray
+    any_conflict: bool
+
+    @abstractmethod
+    def compute(self, q: np.ndarray, qd_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """This cycle's ``(lb, ub)`` at state ``(q, qd_prev)``; ``lb <= ub`` always."""
+
+
+class JointVelocityBox(BoundConstraint):
     """Per-cycle velocity bounds ``lb <= qd <= ub`` for the QP, with buffers reused every call.
+
+    The position/braking, velocity and acceleration boxes of the module docstring, intersected.
 
     Attributes:
         limits: The joint limits.

@@ -11,8 +11,13 @@ Decision variable: joint velocities :math:`\dot q \in \mathbb{R}^6`. With the fi
     \quad \text{s.t.}\quad lb \le \dot q \le ub,
 
 i.e. ``H = J' W J + (lambda + rho) I`` and ``f = -(J' W xi* + rho K (q_nom - q))``, with the box of
-:mod:`qpflip.servo.limits`. H and f are built in preallocated buffers without Python loops; the solver
-object persists across cycles. After the solve the command is projected onto the box, so a
+:mod:`qpflip.servo.limits`. The cost is the sum of the :class:`~qpflip.servo.tasks.Task` objects'
+rows (the finger twist, then damping and posture); the constraints are the
+:class:`~qpflip.servo.limits.JointVelocityBox` (bounds) and the Cartesian constraints of the robot
+file (:mod:`qpflip.servo.constraints`, inequality rows ``G qd <= h``). When no row can bind (no
+Cartesian constraint configured, or all far away) the servo solves the box QP exactly as before;
+otherwise the QP with rows. H and f are built in preallocated buffers without Python loops; the
+solver object persists across cycles. After the solve the command is projected onto the box, so a
 solver's tolerance (OSQP's ADMM) can never leak into a limit violation.
 
 Non-finite inputs (documented behaviour):
@@ -22,7 +27,10 @@ Non-finite inputs (documented behaviour):
 - a non-finite *reference* -> it is replaced by zero (hold still), the command decelerates within
   the limits, and ``diagnostics.status == "nonfinite_reference"``.
 - a failed solve -> the box point closest to zero velocity (the hardest allowed deceleration),
-  ``status == "solver_failed"``.
+  ``status == "solver_failed"``; ``"constraint_infeasible"`` if the QP had Cartesian rows (they
+  did not intersect within the box), the violated rows reported in ``constraint_conflicts``.
+- a Cartesian row no command in the box can meet -> the box's best effort along its normal,
+  ``status == "constraint_conflict"``, reported in ``constraint_conflicts``.
 """
 
 from __future__ import annotations
@@ -35,10 +43,11 @@ import numpy as np
 
 from qpflip.config import NQ, RobotConfig
 from qpflip.errors import ShapeError
+from qpflip.servo.constraints import ConstraintConflict, ConstraintStack, make_constraint
 from qpflip.servo.limits import JointVelocityBox
 from qpflip.servo.robot import FingerRobot
-from qpflip.servo.solvers import BoxQPSolver, make_solver
-from qpflip.servo.tasks import STOP, TaskReferences
+from qpflip.servo.solvers import QPSolver, SolveResult, make_solver
+from qpflip.servo.tasks import STOP, FingerTwistTask, RegularisationTask, Task, TaskReferences
 
 
 class ServoStatus(StrEnum):
@@ -48,6 +57,8 @@ class ServoStatus(StrEnum):
     NONFINITE_REFERENCE = "nonfinite_reference"  # a reference was NaN/inf: replaced by STOP
     SOLVER_FAILED = "solver_failed"  # the solver failed: hardest allowed deceleration
     CONFLICT = "conflict"  # the limit boxes did not intersect: resolved by priority
+    CONSTRAINT_CONFLICT = "constraint_conflict"  # a Cartesian row could not be met within the box
+    CONSTRAINT_INFEASIBLE = "constraint_infeasible"  # the rows did not intersect: hardest deceleration
 
 
 @dataclass(slots=True)
@@ -55,13 +66,14 @@ class ServoDiagnostics:
     """What one servo step did. ``residual`` and ``binding`` are computed on request.
 
     Attributes:
-        status: A :class:`ServoStatus` (``"ok"``, ``"nonfinite_reference"``,
-            ``"solver_failed"`` or ``"conflict"``).
+        status: A :class:`ServoStatus` (``"ok"``, ``"nonfinite_reference"``, ``"solver_failed"``,
+            ``"conflict"``, ``"constraint_conflict"`` or ``"constraint_infeasible"``).
         solver: Solver name.
         solve_time: The solver call alone [s].
         step_time: The whole step: kinematics + limits + QP build + solve [s].
         iterations: Solver iterations (-1 if unknown).
         conflict: (6,) joints whose limit boxes did not intersect.
+        constraint_conflicts: Cartesian rows that could not be met (which, by how much).
     """
 
     status: ServoStatus
@@ -70,6 +82,7 @@ class ServoDiagnostics:
     step_time: float
     iterations: int
     conflict: np.ndarray
+    constraint_conflicts: tuple[ConstraintConflict, ...]
     _J: np.ndarray = field(repr=False)
     _refs: TaskReferences = field(repr=False)
     _qd: np.ndarray = field(repr=False)
@@ -78,6 +91,7 @@ class ServoDiagnostics:
     _lb: np.ndarray = field(repr=False)
     _ub: np.ndarray = field(repr=False)
     _box: JointVelocityBox = field(repr=False)
+    _cartesian: tuple[str, ...] = field(repr=False, default=())
 
     @property
     def residual(self) -> np.ndarray:
@@ -86,8 +100,10 @@ class ServoDiagnostics:
 
     @property
     def binding(self) -> list[str]:
-        """Per joint: ``""`` or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``."""
-        return self._box.explain(self._q, self._qd_prev, self._qd, self._lb, self._ub, self.conflict)
+        """Per joint (six entries): ``""`` or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``;
+        then one entry per binding Cartesian constraint, ``"<name>:<plane|cone|conflict>"``."""
+        joints = self._box.explain(self._q, self._qd_prev, self._qd, self._lb, self._ub, self.conflict)
+        return joints + list(self._cartesian) if self._cartesian else joints
 
 
 def _as_vector(name: str, x: np.ndarray) -> np.ndarray:
@@ -114,28 +130,36 @@ class QPServo:
         self.robot = robot if robot is not None else FingerRobot(config)
         self.dt = config.period
         self.box = JointVelocityBox(config.limits, self.dt)
-        self.solver: BoxQPSolver = make_solver(solver or config.servo.solver, NQ)
-        s = config.servo
-        sqrt_w = np.sqrt(np.asarray(s.task_weights, dtype=float))
-        self._sqrt_w_col = sqrt_w[:, None]
-        self._neg_sqrt_w = (-sqrt_w).tolist()
-        # The QP as one least-squares stack: cost = 1/2 || M [qd; 1] ||^2 + const with
-        #   M = [ W^(1/2) J     | -W^(1/2) xi             ]   (6 task rows)
-        #       [ c I           | -(rho K / c)(q_nom - q) ]   (6 regularisation rows, c^2 = lambda + rho)
+        self.solver: QPSolver = make_solver(solver or config.servo.solver, NQ)
+        # The cost as one least-squares stack of the tasks' rows: cost = 1/2 || M [qd; 1] ||^2 + const,
+        #   M = [ W^(1/2) J     | -W^(1/2) xi             ]   (FingerTwistTask, 6 rows)
+        #       [ c I           | -(rho K / c)(q_nom - q) ]   (RegularisationTask, 6 rows, c^2 = lambda + rho)
         # so that G = M'M holds H = G[:6, :6] and f = G[:6, 6] after one Gram product.
-        c = np.sqrt(s.damping + s.posture_weight)
-        self._M = np.zeros((12, NQ + 1))
-        self._M[6:, :NQ] = c * np.eye(NQ)
-        self._Jw = self._M[:6, :NQ]
-        self._xi_col = self._M[:6, NQ]
-        self._posture_col = self._M[6:, NQ]
-        self._posture_scale = s.posture_weight * s.posture_gain / c
-        self._posture_offset = -self._posture_scale * np.asarray(config.q_nominal, dtype=float)
+        self.tasks: tuple[Task, ...] = (
+            FingerTwistTask(config.servo.task_weights),
+            RegularisationTask(config),
+        )
+        self._M = np.zeros((sum(t.rows for t in self.tasks), NQ + 1))
+        self._blocks, start = [], 0
+        for task in self.tasks:
+            block = self._M[start : start + task.rows]
+            task.setup(block)
+            self._blocks.append((task, block))
+            start += task.rows
         self._G = np.empty((NQ + 1, NQ + 1))
         self._H = self._G[:NQ, :NQ]  # views: the solver wrappers that need contiguous data copy them
         self._f = self._G[:NQ, NQ]
         self._no_conflict = np.zeros(NQ, dtype=bool)
         self._no_conflict.setflags(write=False)
+        # Cartesian constraints of the robot file: None when there are none (the box QP, always).
+        self._last_result = SolveResult(np.zeros(NQ), True, 0.0)
+        self.constraints: ConstraintStack | None = (
+            ConstraintStack(
+                [make_constraint(c, self.robot) for c in config.constraints], config.limits, self.dt
+            )
+            if config.constraints
+            else None
+        )
 
     def build(self, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> tuple[np.ndarray, np.ndarray]:
         """Cost ``(H, f)`` of the QP at ``q`` for Jacobian ``J`` and finite references (owned buffers).
@@ -144,13 +168,9 @@ class QPServo:
         product; ``xi* = [0, V_t, V_v, omega_x, 0, 0]`` (:meth:`TaskReferences.twist`) is written
         straight into the stack's last column (its zero rows stay zero).
         """
-        M, col, w = self._M, self._xi_col, self._neg_sqrt_w
-        np.multiply(J, self._sqrt_w_col, out=self._Jw)
-        col[1] = w[1] * refs.v_t
-        col[2] = w[2] * refs.v_v
-        col[3] = w[3] * refs.omega_x
-        np.multiply(q, self._posture_scale, out=self._posture_col)
-        self._posture_col += self._posture_offset
+        for task, block in self._blocks:
+            task.fill(block, q, J, refs)
+        M = self._M
         M.T.dot(M, out=self._G)  # the Gram product of np.matmul (same values), less call overhead
         return self._H, self._f
 
@@ -164,11 +184,13 @@ class QPServo:
             qd_prev: (6,) the previous velocity *command* [rad/s] (zeros at start from rest).
             refs: Task references (V_t, V_v, omega_x) from the stage machine.
             jacobian: F's LOCAL Jacobian at ``q`` if the caller already computed it this cycle
-                (``robot.kinematics(q)``), to skip a second kinematics pass.
+                with this servo's ``robot`` (``robot.kinematics(q)``), to skip a second kinematics
+                pass (the Cartesian constraints read the same ``robot.data``).
 
         Returns:
             ``(qd, diagnostics)``: a new (6,) command that respects the velocity and acceleration
-            caps and, integrated over one period, the position limits with margin (module doc).
+            caps and, integrated over one period, the position limits with margin and the
+            Cartesian constraints (module doc; conflicts by the documented priority).
 
         Raises:
             ShapeError: wrong shapes. NonFiniteInputError: non-finite ``q`` or ``qd_prev``.
@@ -182,15 +204,22 @@ class QPServo:
             refs, status = STOP, ServoStatus.NONFINITE_REFERENCE
         J = self.robot.jacobian_unchecked(q) if jacobian is None else jacobian
         H, f = self.build(q, J, refs)
-        result = self.solver.solve(H, f, lb, ub)
-        if result.ok:  # project onto the box: no solver tolerance can leak into a violation
-            qd = np.maximum(result.x, lb)
-            if status is ServoStatus.OK and self.box.any_conflict:
-                status = ServoStatus.CONFLICT
-        else:  # the box point closest to rest: the hardest allowed deceleration
-            qd = np.maximum(0.0, lb)
-            status = ServoStatus.SOLVER_FAILED
-        np.minimum(qd, ub, out=qd)
+        stack = self.constraints
+        if stack is None or not stack.update(self.robot, J, q, lb, ub):
+            result = self.solver.solve_box(H, f, lb, ub)  # the fast path: no row can bind
+            if result.ok:  # project onto the box: no solver tolerance can leak into a violation
+                qd = np.maximum(result.x, lb)
+                if status is ServoStatus.OK and self.box.any_conflict:
+                    status = ServoStatus.CONFLICT
+            else:  # the box point closest to rest: the hardest allowed deceleration
+                qd = np.maximum(0.0, lb)
+                status = ServoStatus.SOLVER_FAILED
+            np.minimum(qd, ub, out=qd)
+            cartesian: tuple[str, ...] = ()
+            conflicts: tuple[ConstraintConflict, ...] = ()
+        else:
+            qd, status, cartesian, conflicts = self._solve_rows(stack, H, f, lb, ub, status)
+            result = self._last_result
         step_time = (time.perf_counter_ns() - t0) * 1e-9
         lb_copy, ub_copy = self.box.copy_bounds()
         diag = ServoDiagnostics(
@@ -208,5 +237,41 @@ class QPServo:
             _lb=lb_copy,
             _ub=ub_copy,
             _box=self.box,
+            constraint_conflicts=conflicts,
+            _cartesian=cartesian,
         )
         return qd, diag
+
+    def _solve_rows(
+        self,
+        stack: ConstraintStack,
+        H: np.ndarray,
+        f: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+        status: ServoStatus,
+    ) -> tuple[np.ndarray, ServoStatus, tuple[str, ...], tuple[ConstraintConflict, ...]]:
+        """The QP with Cartesian rows; conflicts and infeasibility by the documented priority."""
+        result = self._last_result = self.solver.solve(H, f, stack.G, stack.h, lb, ub)
+        conflicts = stack.conflicts
+        if result.ok:
+            qd = np.maximum(result.x, lb)
+            np.minimum(qd, ub, out=qd)
+            if status is ServoStatus.OK:
+                if self.box.any_conflict:
+                    status = ServoStatus.CONFLICT
+                elif conflicts:
+                    status = ServoStatus.CONSTRAINT_CONFLICT
+        else:
+            # The rows do not intersect within the box (or the solver failed): the hardest allowed
+            # deceleration of every joint; report each row it violates and by how much.
+            qd = np.maximum(0.0, lb)
+            np.minimum(qd, ub, out=qd)
+            excess = stack.G @ qd - stack.h
+            conflicts = tuple(
+                ConstraintConflict(stack.names[j], float(excess[j]), float(excess[j]) * self.dt)
+                for j in np.flatnonzero(stack.active & (excess > 0.0)).tolist()
+            )
+            if status is ServoStatus.OK:
+                status = ServoStatus.CONSTRAINT_INFEASIBLE
+        return qd, status, tuple(stack.binding(qd)), conflicts

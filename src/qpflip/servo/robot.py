@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpflip.config import NQ, RobotConfig
-from qpflip.errors import RobotModelError, ShapeError
+from qpflip.errors import ConfigError, RobotModelError, ShapeError
 
 ERD_PREFIX = "example-robot-data:"
 
@@ -87,14 +87,46 @@ class FingerRobot:
             pin.FrameType.OP_FRAME,
         )
         self.finger_id = self.model.addFrame(frame)
+        self.constraint_frames = self._add_constraint_frames(config)
         self.data = self.model.createData()
         self._q = np.zeros(NQ)
+
+    def _add_constraint_frames(self, config: RobotConfig) -> dict[str, int]:
+        """Frame index of each ``[[constraints]]`` point: the named frame itself, or a new frame at
+        ``point`` in it (named after the constraint), fixed to the same joint.
+
+        Raises:
+            ConfigError: a constraint names a frame the model does not have.
+        """
+        out: dict[str, int] = {}
+        for c in config.constraints:
+            if not self.model.existFrame(c.frame):
+                names = [fr.name for fr in self.model.frames]
+                raise ConfigError(
+                    f"[[constraints]] {c.name!r}: unknown frame {c.frame!r}; the model has {names}"
+                )
+            fid = self.model.getFrameId(c.frame)
+            if any(c.point):
+                parent = self.model.frames[fid]
+                offset = pin.SE3(np.eye(3), np.asarray(c.point, dtype=float))
+                fid = self.model.addFrame(
+                    pin.Frame(
+                        f"constraint:{c.name}",
+                        parent.parentJoint,
+                        fid,
+                        parent.placement * offset,
+                        pin.FrameType.OP_FRAME,
+                    )
+                )
+            out[c.name] = fid
+        return out
 
     def clone(self) -> FingerRobot:
         """Another FingerRobot on the same (read-only) model with its own workspace (no URDF re-parse)."""
         other = object.__new__(FingerRobot)
         other.config, other.model = self.config, self.model
         other.tool_id, other.finger_id = self.tool_id, self.finger_id
+        other.constraint_frames = dict(self.constraint_frames)
         other.data = self.model.createData()
         other._q = np.zeros(NQ)
         return other

@@ -1,12 +1,15 @@
-"""Box-constrained QP solvers kept alive across control cycles (docs/design.md sec. 4).
+"""QP solvers kept alive across control cycles (docs/design.md sec. 4).
 
-Every solver solves ``min 1/2 x'Hx + f'x  s.t.  lb <= x <= ub`` for a small dense SPD ``H``.
-The three native ones keep one workspace per servo and are *updated* each cycle (no re-setup),
-warm-started from the previous solution:
+Every solver solves ``min 1/2 x'Hx + f'x  s.t.  G x <= h,  lb <= x <= ub`` for a small dense SPD
+``H``; ``G`` is (m, n) and may have no rows (``m = 0``: the box QP, the servo's fast path). The
+three native ones keep one workspace per problem shape (the box QP and, once it is used, the QP
+with ``m`` rows) and *update* it each cycle (no re-setup), warm-started from the previous solution:
 
-- ``daqp``   (default) dual active-set; ``daqp.Model`` with ``update`` (bounds as simple bounds);
-- ``osqp``   ADMM; ``osqp.OSQP.update(Px, q, l, u)`` with ``A = I``; warm start on;
-- ``proxqp`` proximal ALM; ``proxsuite.proxqp.dense.QP`` with native box constraints.
+- ``daqp``   (default) dual active-set; ``daqp.Model`` with ``update``; the bounds are simple
+  bounds, the rows general constraints after them (``A = G``, ``bupper = [ub; h]``,
+  ``blower = [lb; -inf]``);
+- ``osqp``   ADMM; ``osqp.OSQP.update(Px, Ax, q, l, u)`` with ``A = [I; G]`` (dense G pattern);
+- ``proxqp`` proximal ALM; ``proxsuite.proxqp.dense.QP`` with native box constraints and ``C = G``.
 
 Any other name that :mod:`qpsolvers` knows is used through ``qpsolvers.solve_qp`` as a generic,
 stateless fallback (``qpsolvers:<name>`` forces that path, e.g. ``qpsolvers:daqp``).
@@ -18,12 +21,15 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
 from qpflip.errors import UnknownSolverError
 
 NATIVE_SOLVERS = ("daqp", "osqp", "proxqp")
+INF = 1e30
+"""Infinite bound for daqp and OSQP (both treat magnitudes >= 1e30 as infinite)."""
 
 
 @dataclass(slots=True)
@@ -36,12 +42,13 @@ class SolveResult:
     iterations: int = -1
 
 
-class BoxQPSolver(ABC):
-    """A persistent solver for ``min 1/2 x'Hx + f'x, lb <= x <= ub`` of fixed size ``n``.
+class QPSolver(ABC):
+    """A persistent solver for ``min 1/2 x'Hx + f'x, G x <= h, lb <= x <= ub`` with ``n`` variables.
 
     ``H`` and ``f`` may be strided views (daqp reads them as they are; the other wrappers copy
     them to contiguous arrays, since some bindings read vectors as raw contiguous memory);
-    ``lb`` and ``ub`` are contiguous.
+    ``G``, ``h``, ``lb`` and ``ub`` are contiguous. A ``G`` with no rows is the box QP; its
+    workspace is separate from the one with rows, so the box QP stays as fast as before.
     """
 
     name: str = ""
@@ -49,13 +56,41 @@ class BoxQPSolver(ABC):
     def __init__(self, n: int) -> None:
         self.n = n
         self._ready = False
+        self._rows = -1  # rows of the general workspace (-1: none yet)
+
+    def solve(
+        self, H: np.ndarray, f: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> SolveResult:
+        """Update the problem data and solve. ``H`` must be symmetric positive definite.
+
+        Args:
+            H: (n, n) cost matrix. f: (n,) cost vector.
+            G: (m, n) inequality rows (m may be 0). h: (m,) their right-hand sides.
+            lb, ub: (n,) bounds.
+
+        Returns:
+            The solution (owned by the solver: copy to keep), success, the call's time.
+        """
+        if G.shape[0] == 0:
+            return self.solve_box(H, f, lb, ub)
+        return self.solve_rows(H, f, G, h, lb, ub)
 
     @abstractmethod
-    def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
-        """Update the problem data and solve. ``H`` must be symmetric positive definite."""
+    def solve_box(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
+        """The box QP (``m = 0``): the fast path, one persistent workspace."""
+
+    @abstractmethod
+    def solve_rows(
+        self, H: np.ndarray, f: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> SolveResult:
+        """The QP with rows: a second persistent workspace, set up again only if ``m`` changes."""
 
 
-class DaqpSolver(BoxQPSolver):
+BoxQPSolver = QPSolver
+"""The former name of :class:`QPSolver` (box-only signature until issue 13)."""
+
+
+class DaqpSolver(QPSolver):
     """daqp.Model: workspace allocated once, data updated every cycle."""
 
     name = "daqp"
@@ -64,11 +99,14 @@ class DaqpSolver(BoxQPSolver):
         super().__init__(n)
         import daqp
 
+        self._daqp = daqp
         self._model = daqp.Model()
         self._A = np.zeros((0, n))
         self._sense = np.zeros(n, dtype=np.int32)
+        self._rows_model = daqp.Model()
+        self._bu = self._bl = np.zeros(0)
 
-    def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
+    def solve_box(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = time.perf_counter_ns()
         if self._ready:
             self._model.update(H, f, None, ub, lb)
@@ -79,8 +117,28 @@ class DaqpSolver(BoxQPSolver):
         dt = (time.perf_counter_ns() - t0) * 1e-9
         return SolveResult(x, exitflag >= 1, dt, int(info.get("iterations", -1)))
 
+    def solve_rows(
+        self, H: np.ndarray, f: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> SolveResult:
+        t0 = time.perf_counter_ns()
+        n, m = self.n, G.shape[0]
+        bu, bl = self._bu, self._bl
+        if m != self._rows:
+            bu, bl = np.empty(n + m), np.full(n + m, -INF)
+            self._bu, self._bl = bu, bl
+        bu[:n], bu[n:], bl[:n] = ub, h, lb
+        if m == self._rows:
+            self._rows_model.update(H, f, G, bu, bl)
+        else:
+            self._rows_model = self._daqp.Model()
+            self._rows_model.setup(H, f, G, bu, bl, np.zeros(n + m, dtype=np.int32))
+            self._rows = m
+        x, _, exitflag, info = self._rows_model.solve()
+        dt = (time.perf_counter_ns() - t0) * 1e-9
+        return SolveResult(x, exitflag >= 1, dt, int(info.get("iterations", -1)))
 
-class OsqpSolver(BoxQPSolver):
+
+class OsqpSolver(QPSolver):
     """osqp.OSQP with the identity as constraint matrix; ``Px`` updated in place each cycle."""
 
     name = "osqp"
@@ -96,8 +154,14 @@ class OsqpSolver(BoxQPSolver):
         # CSC of the upper triangle stores column by column: (row, col) ordered by col, then row.
         order = np.lexsort((self._triu[0], self._triu[1]))
         self._px_index = (self._triu[0][order], self._triu[1][order])
+        self._rows_osqp = osqp.OSQP()
+        self._ax = self._l = self._u = np.zeros(0)
 
-    def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
+    _SETTINGS: ClassVar[dict[str, Any]] = dict(
+        verbose=False, warm_starting=True, eps_abs=1e-7, eps_rel=1e-7, polishing=False, max_iter=4000
+    )
+
+    def solve_box(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = time.perf_counter_ns()
         f = np.ascontiguousarray(f)
         if self._ready:
@@ -105,27 +169,46 @@ class OsqpSolver(BoxQPSolver):
         else:
             P = self._sparse.csc_matrix((H[self._px_index], self._px_index), shape=H.shape)
             A = self._sparse.identity(self.n, format="csc")
-            self._osqp.setup(
-                P=P,
-                q=f,
-                A=A,
-                l=lb,
-                u=ub,
-                verbose=False,
-                warm_starting=True,
-                eps_abs=1e-7,
-                eps_rel=1e-7,
-                polishing=False,
-                max_iter=4000,
-            )
+            self._osqp.setup(P=P, q=f, A=A, l=lb, u=ub, **self._SETTINGS)
             self._ready = True
-        res = self._osqp.solve(raise_error=False)  # the status is checked below
+        return self._result(self._osqp, t0)
+
+    def solve_rows(
+        self, H: np.ndarray, f: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> SolveResult:
+        t0 = time.perf_counter_ns()
+        f = np.ascontiguousarray(f)
+        n, m = self.n, G.shape[0]
+        if m != self._rows:
+            # A = [I; G] in CSC with a dense G pattern: column i holds (i, 1) then G[:, i].
+            self._ax = np.empty((n, 1 + m))
+            self._ax[:, 0] = 1.0
+            self._l, self._u = np.full(n + m, -INF), np.empty(n + m)
+        ax, lo, up = self._ax, self._l, self._u
+        ax[:, 1:] = G.T
+        lo[:n], up[:n], up[n:] = lb, ub, h
+        if m == self._rows:
+            self._rows_osqp.update(Px=H[self._px_index], Ax=ax.ravel(), q=f, l=lo, u=up)
+        else:
+            P = self._sparse.csc_matrix((H[self._px_index], self._px_index), shape=H.shape)
+            indices = np.concatenate([np.concatenate([[i], n + np.arange(m)]) for i in range(n)])
+            A = self._sparse.csc_matrix((ax.ravel(), indices, np.arange(n + 1) * (1 + m)), shape=(n + m, n))
+            import osqp
+
+            self._rows_osqp = osqp.OSQP()
+            self._rows_osqp.setup(P=P, q=f, A=A, l=lo, u=up, **self._SETTINGS)
+            self._rows = m
+        return self._result(self._rows_osqp, t0)
+
+    @staticmethod
+    def _result(solver: object, t0: int) -> SolveResult:
+        res = solver.solve(raise_error=False)  # type: ignore[attr-defined]  # the status is checked below
         dt = (time.perf_counter_ns() - t0) * 1e-9
         ok = res.info.status_val in (1, 2) and res.x is not None and np.all(np.isfinite(res.x))
         return SolveResult(res.x, bool(ok), dt, int(res.info.iter))
 
 
-class ProxqpSolver(BoxQPSolver):
+class ProxqpSolver(QPSolver):
     """proxsuite.proxqp.dense.QP with native box constraints, updated and warm-started."""
 
     name = "proxqp"
@@ -134,27 +217,53 @@ class ProxqpSolver(BoxQPSolver):
         super().__init__(n)
         from proxsuite import proxqp
 
-        self._qp = proxqp.dense.QP(n, 0, 0, True)
-        self._qp.settings.eps_abs = 1e-8
-        self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        self._qp.settings.verbose = False
+        self._proxqp = proxqp
+        self._qp = self._make(0)
+        self._rows_qp = self._qp
         self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
+        self._l = np.zeros(0)
 
-    def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
+    def _make(self, m: int) -> object:
+        qp = self._proxqp.dense.QP(self.n, 0, m, True)
+        qp.settings.eps_abs = 1e-8
+        qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        qp.settings.verbose = False
+        return qp
+
+    def solve_box(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = time.perf_counter_ns()
         H, f = np.ascontiguousarray(H), np.ascontiguousarray(f)
+        qp = self._qp
         if self._ready:
-            self._qp.update(H=H, g=f, l_box=lb, u_box=ub)
+            qp.update(H=H, g=f, l_box=lb, u_box=ub)  # type: ignore[attr-defined]
         else:
-            self._qp.init(H, f, None, None, None, None, None, lb, ub)
+            qp.init(H, f, None, None, None, None, None, lb, ub)  # type: ignore[attr-defined]
             self._ready = True
-        self._qp.solve()
+        return self._result(qp, t0)
+
+    def solve_rows(
+        self, H: np.ndarray, f: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> SolveResult:
+        t0 = time.perf_counter_ns()
+        H, f = np.ascontiguousarray(H), np.ascontiguousarray(f)
+        m = G.shape[0]
+        if m == self._rows:
+            self._rows_qp.update(H=H, g=f, C=G, u=h, l_box=lb, u_box=ub)  # type: ignore[attr-defined]
+        else:
+            self._rows_qp = self._make(m)
+            self._l = np.full(m, -np.inf)
+            self._rows_qp.init(H, f, None, None, G, self._l, h, lb, ub)  # type: ignore[attr-defined]
+            self._rows = m
+        return self._result(self._rows_qp, t0)
+
+    def _result(self, qp: object, t0: int) -> SolveResult:
+        qp.solve()  # type: ignore[attr-defined]
         dt = (time.perf_counter_ns() - t0) * 1e-9
-        res = self._qp.results
+        res = qp.results  # type: ignore[attr-defined]
         return SolveResult(res.x, res.info.status == self._solved, dt, int(res.info.iter))
 
 
-class QpsolversSolver(BoxQPSolver):
+class QpsolversSolver(QPSolver):
     """Any solver that :mod:`qpsolvers` knows, called statelessly (generic fallback)."""
 
     def __init__(self, n: int, name: str) -> None:
@@ -164,12 +273,30 @@ class QpsolversSolver(BoxQPSolver):
         self.name = name
         self._solve_qp = qpsolvers.solve_qp
 
-    def solve(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
+    def solve_box(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
+        return self._call(H, f, None, None, lb, ub)
+
+    def solve_rows(
+        self, H: np.ndarray, f: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> SolveResult:
+        return self._call(H, f, G, h, lb, ub)
+
+    def _call(
+        self,
+        H: np.ndarray,
+        f: np.ndarray,
+        G: np.ndarray | None,
+        h: np.ndarray | None,
+        lb: np.ndarray,
+        ub: np.ndarray,
+    ) -> SolveResult:
         t0 = time.perf_counter_ns()
-        x = self._solve_qp(np.ascontiguousarray(H), np.ascontiguousarray(f), lb=lb, ub=ub, solver=self.name)
+        H, f = np.ascontiguousarray(H), np.ascontiguousarray(f)
+        x = self._solve_qp(H, f, G=G, h=h, lb=lb, ub=ub, solver=self.name)
         dt = (time.perf_counter_ns() - t0) * 1e-9
-        ok = x is not None and bool(np.all(np.isfinite(x)))
-        return SolveResult(x if ok else np.full(self.n, np.nan), ok, dt)
+        if x is None or not np.all(np.isfinite(x)):
+            return SolveResult(np.full(self.n, np.nan), False, dt)
+        return SolveResult(x, True, dt)
 
 
 def available_solvers() -> list[str]:
@@ -183,7 +310,7 @@ def available_solvers() -> list[str]:
     return list(NATIVE_SOLVERS) + others
 
 
-def make_solver(name: str, n: int) -> BoxQPSolver:
+def make_solver(name: str, n: int) -> QPSolver:
     """A persistent solver by name (``daqp``, ``osqp``, ``proxqp``, or any qpsolvers backend).
 
     Raises:

@@ -20,10 +20,12 @@ Sign rules (written once, here, and tested in ``tests/test_tasks.py``):
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
 
+from qpflip.config import NQ, RobotConfig
 from qpflip.errors import NonFiniteInputError
 
 #: Names of the six task rows, in the order of the twist vector.
@@ -74,3 +76,76 @@ class TaskReferences:
 
 STOP = TaskReferences()
 """Zero references: hold the finger still (the servo still decelerates within its limits)."""
+
+
+class Task(ABC):
+    """Weighted least-squares rows of the QP cost (after Pink's and mink's ``Task``).
+
+    A task owns ``rows`` rows of the servo's stack ``M`` so that its cost is
+    ``1/2 || M_task [qd; 1] ||^2``: the first 6 columns are the weighted task matrix ``A``, the
+    last is ``-b`` (the weighted reference). The servo allocates the stack once, lets every task
+    write its constant entries (:meth:`setup`) and, every cycle, its changing ones (:meth:`fill`),
+    then forms ``H`` and ``f`` with one Gram product (docs/servo.md, "Cost").
+    """
+
+    rows: int = 0
+
+    @abstractmethod
+    def setup(self, block: np.ndarray) -> None:
+        """Write the entries that never change into ``block`` (``rows`` x 7, zeros on entry)."""
+
+    @abstractmethod
+    def fill(self, block: np.ndarray, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> None:
+        """Write this cycle's entries: ``q`` (6,), F's LOCAL Jacobian ``J`` (6, 6), finite ``refs``."""
+
+
+class FingerTwistTask(Task):
+    """The six finger-twist rows ``W^(1/2) (J qd - xi*)`` (paper eq. 3-6; ``xi*``: :meth:`TaskReferences.twist`).
+
+    Args:
+        weights: (6,) row weights ``W`` (``[servo] task_weights``).
+    """
+
+    rows = 6
+
+    def __init__(self, weights: np.ndarray) -> None:
+        sqrt_w = np.sqrt(np.asarray(weights, dtype=float))
+        self._sqrt_w_col = sqrt_w[:, None]
+        self._neg_sqrt_w = (-sqrt_w).tolist()
+
+    def setup(self, block: np.ndarray) -> None:
+        self._Jw = block[:, :NQ]
+        self._col = block[:, NQ]
+
+    def fill(self, block: np.ndarray, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> None:
+        # xi* = [0, V_t, V_v, omega_x, 0, 0] straight into the last column (its zero rows stay zero).
+        col, w = self._col, self._neg_sqrt_w
+        np.multiply(J, self._sqrt_w_col, out=self._Jw)
+        col[1] = w[1] * refs.v_t
+        col[2] = w[2] * refs.v_v
+        col[3] = w[3] * refs.omega_x
+
+
+class RegularisationTask(Task):
+    """Damping and posture, ``lambda/2 ||qd||^2 + rho/2 ||qd - K (q_nom - q)||^2``, as six rows
+    ``c qd - (rho K / c)(q_nom - q)`` with ``c^2 = lambda + rho`` (equal up to a constant).
+
+    Args:
+        config: Robot description (``[servo] damping, posture_weight, posture_gain``, ``q_nominal``).
+    """
+
+    rows = NQ
+
+    def __init__(self, config: RobotConfig) -> None:
+        s = config.servo
+        self._c = float(np.sqrt(s.damping + s.posture_weight))
+        self._scale = s.posture_weight * s.posture_gain / self._c
+        self._offset = -self._scale * np.asarray(config.q_nominal, dtype=float)
+
+    def setup(self, block: np.ndarray) -> None:
+        block[:, :NQ] = self._c * np.eye(NQ)
+        self._col = block[:, NQ]
+
+    def fill(self, block: np.ndarray, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> None:
+        np.multiply(q, self._scale, out=self._col)
+        self._col += self._offset
