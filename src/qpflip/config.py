@@ -215,8 +215,10 @@ DEFAULT_SPEED = {"halfspace": 0.25, "tilt_cone": 0.5}
 """Default approach-speed cap along the normal: [m/s] for planes, [1/s] (of cos) for cones."""
 
 
-def _constraints(doc: dict[str, Any], finger: FingerConfig, pad: PadConfig) -> tuple[ConstraintConfig, ...]:
-    """The ``[[constraints]]`` tables, validated; ``frame`` may be a list, and ``"pad_corners"``
+def parse_constraints(
+    doc: dict[str, Any], finger: FingerConfig, pad: PadConfig
+) -> tuple[ConstraintConfig, ...]:
+    """The ``[[constraints]]`` tables of a parsed robot file ``doc``, validated; ``frame`` may be a list, and ``"pad_corners"``
     expands to the pad's four corners (points in the finger frame)."""
     tables = doc.get("constraints", [])
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
@@ -335,7 +337,7 @@ def parse_robot_config(doc: dict[str, Any], source: Path | None = None) -> Robot
         q_nominal=q_nominal,
         servo=servo,
         source=source,
-        constraints=_constraints(doc, finger, pad),
+        constraints=parse_constraints(doc, finger, pad),
     )
 
 

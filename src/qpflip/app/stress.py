@@ -169,3 +169,176 @@ def run_stress(
         if progress is not None:
             progress(episode + 1, cfg.episodes)
     return report
+
+
+# --- Cartesian constraints -----------------------------------------------------------------------
+
+PLANE_POINTS = (
+    "finger",
+    "pad_corners",
+    "tool0",
+    "wrist_3_joint",
+    "wrist_2_joint",
+    "wrist_1_joint",
+    "elbow_joint",
+)
+"""Frames the plane stress puts random planes on (``pad_corners``: the pad's four corners)."""
+
+PLANE_VIOLATION_KINDS = ("crossing", "deeper")
+
+
+@dataclass(frozen=True)
+class PlaneStressConfig:
+    """Random half-spaces around random start states (``qpflip safety --planes N``).
+
+    Attributes:
+        episodes, steps: Episode count and cycles per episode.
+        planes: Half-spaces per episode, each on a random point of :data:`PLANE_POINTS`.
+        reference_scale: Largest reference, times nominal.
+        start_on_fraction: Planes that start with their point inside the margin, on the plane or
+            up to ``beyond`` past it.
+        beyond: How far past its plane a point may start [m].
+        max_margin: Margins are uniform in [0, max_margin] [m].
+        nan_probability: Per cycle, a non-finite reference.
+        seed: Random seed.
+        tol: Tolerance of the counts [m].
+    """
+
+    episodes: int = 100
+    steps: int = 400
+    planes: int = 6
+    reference_scale: float = 1e3
+    start_on_fraction: float = 0.3
+    beyond: float = 0.01
+    max_margin: float = 0.02
+    nan_probability: float = 0.01
+    seed: int = 0
+    tol: float = 1e-9
+
+
+@dataclass
+class PlaneStressReport:
+    """Totals over all plane-stress episodes.
+
+    ``crossing``: a point on the allowed side of its plane (``n . p >= d``, exact kinematics) at
+    one cycle and past it (by more than ``tol``) at the next. ``deeper``: a point past its plane
+    that moves further past it. Joint-limit violations as in :class:`StressReport`.
+    """
+
+    episodes: int = 0
+    cycles: int = 0
+    violations: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(PLANE_VIOLATION_KINDS + VIOLATION_KINDS, 0)
+    )
+    worst_clearance: float = np.inf  # smallest n.p - d - margin of planes that started clear [m]
+    constraint_conflict_cycles: int = 0
+    infeasible_cycles: int = 0
+    nonfinite_reference_cycles: int = 0
+    solver_failures: int = 0
+    binding_cycles: int = 0
+
+    @property
+    def total_violations(self) -> int:
+        return sum(self.violations.values())
+
+    def summary(self) -> str:
+        """Human-readable lines for the CLI."""
+        return "\n".join(
+            [
+                f"plane episodes: {self.episodes}, cycles: {self.cycles}",
+                "violations: " + ", ".join(f"{k} {v}" for k, v in self.violations.items()),
+                f"worst clearance to margin (planes that started clear): {self.worst_clearance * 1e3:.4f} mm",
+                f"cycles with a binding plane: {self.binding_cycles}",
+                f"cycles with a plane in conflict (best effort along n): {self.constraint_conflict_cycles}",
+                f"cycles with rows that did not intersect (hardest deceleration): {self.infeasible_cycles}",
+                f"cycles with non-finite references (held still): {self.nonfinite_reference_cycles}",
+                f"solver failures (fell back to the safest command): {self.solver_failures}",
+            ]
+        )
+
+
+def _plane_candidates(config: RobotConfig) -> RobotConfig:
+    """``config`` with one placeholder half-space per point of :data:`PLANE_POINTS` (named ``rand@<point>``)."""
+    from qpflip.config import parse_constraints
+
+    tables = [
+        {"name": "rand", "kind": "halfspace", "frame": list(PLANE_POINTS), "normal": [0, 0, 1], "offset": 0.0}
+    ]
+    return config.with_constraints(parse_constraints({"constraints": tables}, config.finger, config.pad))
+
+
+def run_plane_stress(
+    config: RobotConfig,
+    cfg: PlaneStressConfig = PlaneStressConfig(),
+    solver: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> PlaneStressReport:
+    """Closed-loop episodes among random half-spaces; count crossings with exact kinematics."""
+    from dataclasses import replace
+
+    from qpflip.servo.robot import FingerRobot
+
+    rng = np.random.default_rng(cfg.seed)
+    base = _plane_candidates(config)
+    robot = FingerRobot(base)  # has a frame for every candidate point
+    checker = robot.clone()
+    lim, dt = config.limits, config.period
+    q_lo, q_hi = lim.q_min + lim.position_margin, lim.q_max - lim.position_margin
+    report = PlaneStressReport()
+    stress = StressConfig(reference_scale=cfg.reference_scale, nan_probability=cfg.nan_probability)
+    for episode in range(cfg.episodes):
+        q = rng.uniform(q_lo, q_hi)
+        qd_prev = np.zeros(NQ)
+        picks = rng.choice(len(base.constraints), size=cfg.planes)
+        frame_ids = [robot.constraint_frames[base.constraints[i].name] for i in picks]
+        p0 = checker.frame_positions(q, frame_ids)
+        normals = rng.normal(size=(cfg.planes, 3))
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        margins = rng.uniform(0.0, cfg.max_margin, cfg.planes)
+        on = rng.random(cfg.planes) < cfg.start_on_fraction
+        start = np.where(
+            on,
+            rng.uniform(-cfg.beyond, 1.0, cfg.planes) * margins,
+            rng.uniform(0.0, 0.3, cfg.planes) + margins,
+        )
+        offsets = np.einsum("ij,ij->i", normals, p0) - start
+        planes = []
+        for k, i in enumerate(picks):
+            c = base.constraints[i]
+            planes.append(
+                replace(
+                    c, normal=tuple(normals[k].tolist()), offset=float(offsets[k]), margin=float(margins[k])
+                )
+            )
+        # Names must be unique per row; two rows may share a point: reuse its frame under a new name.
+        named = []
+        for k, c in enumerate(planes):
+            named.append(replace(c, name=f"{c.name}#{k}"))
+            robot.constraint_frames[f"{c.name}#{k}"] = robot.constraint_frames[c.name]
+        servo = QPServo(config.with_constraints(named), robot=robot, solver=solver)
+        n, d = normals, offsets
+        value = np.einsum("ij,ij->i", n, p0) - d
+        clear = value >= margins
+        for refs in _references(rng, stress, cfg.steps):
+            qd, diag = servo.step(q, qd_prev, refs)
+            for kind, mask in check_command(config, q, qd_prev, qd, cfg.tol).items():
+                report.violations[kind] += int(mask.sum())
+            status = diag.status
+            report.constraint_conflict_cycles += status == "constraint_conflict"
+            report.infeasible_cycles += status == "constraint_infeasible"
+            report.nonfinite_reference_cycles += status == "nonfinite_reference"
+            report.solver_failures += status == "solver_failed"
+            report.binding_cycles += len(diag.binding) > NQ
+            q = q + qd * dt
+            qd_prev = qd
+            new = np.einsum("ij,ij->i", n, checker.frame_positions(q, frame_ids)) - d
+            report.violations["crossing"] += int(np.sum((value >= 0.0) & (new < -cfg.tol)))
+            report.violations["deeper"] += int(np.sum((value < 0.0) & (new < value - cfg.tol)))
+            if clear.any():
+                report.worst_clearance = min(report.worst_clearance, float(np.min((new - margins)[clear])))
+            value = new
+            report.cycles += 1
+        report.episodes += 1
+        if progress is not None:
+            progress(episode + 1, cfg.episodes)
+    return report

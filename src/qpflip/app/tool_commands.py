@@ -33,7 +33,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_safety(args: argparse.Namespace) -> int:
     from qpflip.app.progress import ProgressBar
-    from qpflip.app.stress import StressConfig, run_stress
+    from qpflip.app.stress import (
+        PlaneStressConfig,
+        PlaneStressReport,
+        StressConfig,
+        StressReport,
+        run_plane_stress,
+        run_stress,
+    )
 
     config = (
         load_robot_config(args.config).with_period(args.period)
@@ -42,8 +49,22 @@ def _cmd_safety(args: argparse.Namespace) -> int:
     )
     if args.episodes < 1 or args.steps < 1:
         raise QpflipError("--episodes and --steps must be at least 1")
-    cfg = StressConfig(episodes=args.episodes, steps=args.steps, reference_scale=args.scale, seed=args.seed)
-    report = run_stress(config, cfg, solver=args.solver, progress=ProgressBar("safety"))
+    report: StressReport | PlaneStressReport
+    if args.planes:
+        pcfg = PlaneStressConfig(
+            episodes=args.episodes,
+            steps=args.steps,
+            planes=args.planes,
+            reference_scale=args.scale,
+            seed=args.seed,
+        )
+        report = run_plane_stress(config, pcfg, solver=args.solver, progress=ProgressBar("safety"))
+    else:
+        cfg = StressConfig(
+            episodes=args.episodes, steps=args.steps, reference_scale=args.scale, seed=args.seed
+        )
+        report = run_stress(config, cfg, solver=args.solver, progress=ProgressBar("safety"))
+    print(f"period {config.period * 1e3:g} ms, solver {args.solver or config.servo.solver}")
     print(report.summary())
     if report.total_violations:
         print(f"FAIL: {report.total_violations} violation(s)")
@@ -84,4 +105,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     safety.add_argument("--solver", default=None, help="QP solver (default: the robot file's)")
     safety.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    safety.add_argument(
+        "--planes",
+        type=int,
+        default=0,
+        help="stress Cartesian constraints instead: this many random half-spaces per episode on "
+        "random robot points, some starting on or past them (default 0: joint limits, with the "
+        "robot file's constraints)",
+    )
     safety.set_defaults(func=_cmd_safety)

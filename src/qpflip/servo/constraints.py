@@ -302,7 +302,11 @@ class ConstraintStack:
             self._c_ref[j] = c
             self._q_ref[j] = q
             e2 = 0.5 * float(step @ self._Lambda[j] @ step)
-            h = min(_braking(c - self._margin[j] - e2, self._decel[j], self.dt), self._speed_l[j])
+            x = c - self._margin[j] - e2
+            if x >= 0.0:  # braking: stop before the margin (h >= 0: rest is always allowed)
+                h = min(_braking(x, self._decel[j], self.dt), self._speed_l[j])
+            else:  # inside the margin band or past the plane: never deeper (e_2 covered), come back
+                h = -(e2 / self.dt + min(-x / self.dt, self._decel[j] * self.dt))
             h = h * self._SAFETY if h > 0.0 else h * (2.0 - self._SAFETY)
             row = (-g).tolist()
             hi = lo = 0.0  # largest and smallest row value G qd over the box

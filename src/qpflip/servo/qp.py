@@ -46,7 +46,7 @@ from qpflip.errors import ShapeError
 from qpflip.servo.constraints import ConstraintConflict, ConstraintStack, make_constraint
 from qpflip.servo.limits import JointVelocityBox
 from qpflip.servo.robot import FingerRobot
-from qpflip.servo.solvers import QPSolver, SolveResult, make_solver
+from qpflip.servo.solvers import INF, QPSolver, SolveResult, make_solver
 from qpflip.servo.tasks import STOP, FingerTwistTask, RegularisationTask, Task, TaskReferences
 
 
@@ -153,6 +153,7 @@ class QPServo:
         self._no_conflict.setflags(write=False)
         # Cartesian constraints of the robot file: None when there are none (the box QP, always).
         self._last_result = SolveResult(np.zeros(NQ), True, 0.0)
+        self._elastic_solver: QPSolver | None = None
         self.constraints: ConstraintStack | None = (
             ConstraintStack(
                 [make_constraint(c, self.robot) for c in config.constraints], config.limits, self.dt
@@ -242,6 +243,39 @@ class QPServo:
         )
         return qd, diag
 
+    ELASTIC_WEIGHT = 1e8
+    """Weight of the squared row violations [per (m/s)^2] in the elastic QP (the tasks: ~1e2)."""
+
+    def _elastic(
+        self, stack: ConstraintStack, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> np.ndarray:
+        """``min 1/2 qd'H qd + f'qd + w/2 ||s||^2  s.t.  G qd - s <= h, s >= 0, lb <= qd <= ub``: the
+        box command closest to the rows (always feasible); the box point nearest rest if it fails."""
+        m = stack.m
+        if self._elastic_solver is None:
+            self._elastic_solver = make_solver(self.solver.name, NQ + m)
+            self._eH = np.zeros((NQ + m, NQ + m))
+            self._eH[NQ:, NQ:] = self.ELASTIC_WEIGHT * np.eye(m)
+            self._ef = np.zeros(NQ + m)
+            self._eG = np.zeros((m, NQ + m))
+            self._eG[:, NQ:] = -np.eye(m)
+            self._elb = np.zeros(NQ + m)
+            self._eub = np.full(NQ + m, 1e6)  # slack [m/s]: finite (ProxQP scales by the bounds)
+        self._eH[:NQ, :NQ] = H
+        self._ef[:NQ] = f
+        self._eG[:, :NQ] = stack.G
+        self._elb[:NQ], self._eub[:NQ] = lb, ub
+        res = self._elastic_solver.solve(self._eH, self._ef, self._eG, stack.h, self._elb, self._eub)
+        self._last_result = SolveResult(
+            res.x, res.ok, self._last_result.solve_time + res.solve_time, res.iterations
+        )
+        if res.ok:
+            qd = np.maximum(res.x[:NQ], lb)
+        else:
+            qd = np.maximum(0.0, lb)
+        np.minimum(qd, ub, out=qd)
+        return qd
+
     def _solve_rows(
         self,
         stack: ConstraintStack,
@@ -263,15 +297,18 @@ class QPServo:
                 elif conflicts:
                     status = ServoStatus.CONSTRAINT_CONFLICT
         else:
-            # The rows do not intersect within the box (or the solver failed): the hardest allowed
-            # deceleration of every joint; report each row it violates and by how much.
-            qd = np.maximum(0.0, lb)
-            np.minimum(qd, ub, out=qd)
+            # The rows do not intersect within the box (or the solver failed): the elastic QP, the
+            # box command that violates them least (squared, weighted far above the tasks), then
+            # the hardest allowed deceleration of every joint if that fails too.
+            qd = self._elastic(stack, H, f, lb, ub)
             excess = stack.G @ qd - stack.h
+            violated = stack.active & (excess > 0.0)
             conflicts = tuple(
                 ConstraintConflict(stack.names[j], float(excess[j]), float(excess[j]) * self.dt)
-                for j in np.flatnonzero(stack.active & (excess > 0.0)).tolist()
+                for j in np.flatnonzero(violated).tolist()
             )
+            h = np.where(violated, stack.h + excess, stack.h)
+            stack.h[:] = h
             if status is ServoStatus.OK:
                 status = ServoStatus.CONSTRAINT_INFEASIBLE
         return qd, status, tuple(stack.binding(qd)), conflicts

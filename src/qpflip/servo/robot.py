@@ -171,6 +171,12 @@ class FingerRobot:
         placement = pin.updateFramePlacement(self.model, self.data, self.finger_id).homogeneous
         return placement[:3, 3], placement[:3, :3]
 
+    def frame_positions(self, q: np.ndarray, frame_ids: list[int]) -> np.ndarray:
+        """(k, 3) world positions of the frames ``frame_ids`` at ``q``: one forward pass (exact kinematics)."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, self._check_q(q))
+        return np.array([pin.updateFramePlacement(model, data, fid).translation for fid in frame_ids])
+
     def tool_pose(self, q: np.ndarray) -> pin.SE3:
         """World pose of the tool flange frame at ``q`` (a copy)."""
         pin.framesForwardKinematics(self.model, self.data, self._check_q(q))

@@ -226,6 +226,9 @@ class ProxqpSolver(QPSolver):
     def _make(self, m: int) -> object:
         qp = self._proxqp.dense.QP(self.n, 0, m, True)
         qp.settings.eps_abs = 1e-8
+        # A warm-started 6-variable solve takes < 30 iterations; without a cap an infeasible QP
+        # (Cartesian rows that do not intersect) runs ~10 ms before it is declared so.
+        qp.settings.max_iter = 200
         qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         qp.settings.verbose = False
         return qp
