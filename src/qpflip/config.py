@@ -91,7 +91,8 @@ class ConstraintConfig:
         offset: Plane offset [m] along ``normal`` (world frame), or the cone's half-angle [rad].
         margin: Kept clear of the plane [m] (or of the cone's edge [rad]).
         deceleration: Braking deceleration along the normal [m/s^2] (cone: of cos, [1/s^2]).
-        speed: Largest approach speed toward the plane [m/s] (cone: of cos, [1/s]).
+        speed: Largest approach speed toward the plane [m/s] (cone: of cos, [1/s]); ``inf`` (the
+            default): none beyond what the braking bound allows.
     """
 
     kind: str
@@ -209,10 +210,8 @@ def _vec3(v: np.ndarray) -> tuple[float, float, float]:
 
 
 _CONSTRAINT_KEYS = {"kind", "name", "frame", "point", "normal", "offset", "margin", "deceleration", "speed"}
-DEFAULT_DECELERATION = {"halfspace": 1.0, "tilt_cone": 2.0}
+DEFAULT_DECELERATION = {"halfspace": 0.5, "tilt_cone": 2.0}
 """Default braking deceleration along the normal: [m/s^2] for planes, [1/s^2] (of cos) for cones."""
-DEFAULT_SPEED = {"halfspace": 0.25, "tilt_cone": 0.5}
-"""Default approach-speed cap along the normal: [m/s] for planes, [1/s] (of cos) for cones."""
 
 
 def parse_constraints(
@@ -249,9 +248,10 @@ def parse_constraints(
                 f"and offset < pi, got offset {offset}, margin {margin}"
             )
         decel = _number(t, "deceleration", where, DEFAULT_DECELERATION[kind])
-        speed = _number(t, "speed", where, DEFAULT_SPEED[kind])
+        speed = _number(t, "speed", where, math.inf) if "speed" in t else math.inf
         _check_positive(f"[[{where}]] deceleration", decel)
-        _check_positive(f"[[{where}]] speed", speed)
+        if "speed" in t:
+            _check_positive(f"[[{where}]] speed", speed)
         frames = t.get("frame", finger.frame)
         frames = [frames] if isinstance(frames, str) else frames
         if not isinstance(frames, list) or not frames or not all(isinstance(f, str) and f for f in frames):

@@ -26,10 +26,11 @@ margin. Since ``b_c(x) dt <= x``, a command on the row gives ``c(q + delta) >= m
 kinematics, not the linearisation, so the point never crosses the plane under a feasible row.
 
 Screening (the fast path). Each row keeps the last exact value ``c_ref`` at ``q_ref``;
-``|dc/dq_i| <= L_i`` everywhere, so ``c(q) >= c_ref - L . |q - q_ref|`` for any measured q. A row
-whose lower bound is at least ``m + e_2,max + D(v_c)`` (``D`` the braking distance from ``v_c``)
-and whose reachable rate ``L . |qd|_max`` is at most ``v_c`` cannot bind: no kinematics is
-computed for it, and when no row can bind the servo solves the box QP of before.
+``|dc/dq_i| <= L_i`` everywhere, so ``c(q) >= c_ref - L . |q - q_ref|`` for any measured q. With
+the reachable rate ``r = L . |qd|_max`` (``|qd|_max`` from the box), a row whose lower bound
+leaves ``x >= (2 r + a_c dt)^2 / (8 a_c)`` beyond ``m + e_2,max`` has ``b_c(x) >= r`` and cannot
+bind: no kinematics is computed for it, and when no row can bind the servo solves the box QP of
+before. Exact (a sufficient condition), not a heuristic.
 
 Conflicts (priority: joint caps, joint positions, then these rows). A row that no command in the
 box can meet is reported (:class:`ConstraintConflict`: which, by how much) and replaced by the
@@ -231,22 +232,26 @@ class ConstraintStack:
         self.active = np.zeros(m, dtype=bool)
         self.conflicts: tuple[ConstraintConflict, ...] = ()
         self.any_active = False
+        self.room = np.zeros(m)  # x = c - m - e2 of each row at the last update (>= 0 clipped)
         self._L = np.array([c.lipschitz for c in self.constraints]).reshape(m, NQ)
         self._Lambda = [c.curvature for c in self.constraints]
         self._margin = [c.margin for c in self.constraints]
         self._decel = [c.deceleration for c in self.constraints]
         self._speed_l = [c.speed for c in self.constraints]
         self._speed = np.array(self._speed_l)
-        # Static worst case of e_2 (every joint at its velocity cap) and the braking distance from
-        # v_c: beyond margin + e2_max + D(v_c) a row with reachable rate <= v_c cannot bind.
+        self._capped = bool(np.isfinite(self._speed).any())
+        # Screening, exact: with x = c - m - e2 >= c_ref - L.|q - q_ref| - m - e2_max and the reachable
+        # rate r = L.|qd|_max, the row cannot bind if b_c(x) >= r, implied by 8 a x >= (2 r + a dt)^2
+        # (and r <= v_c). e2_max: the static worst case, every joint at its velocity cap.
         step_max = np.asarray(limits.velocity_max, dtype=float) * self.dt
-        e2_max = np.array([0.5 * step_max @ lam @ step_max for lam in self._Lambda])
-        a_dt = np.array(self._decel) * self.dt
-        d_brake = (2.0 * self._speed + a_dt) ** 2 / (8.0 * np.array(self._decel))
-        self._threshold = np.array(self._margin) + e2_max + d_brake
-        # Screening state: the last exact value of each row and the q it was taken at. Start with
-        # -inf: the first call evaluates every row.
-        self._c_ref = np.full(m, -np.inf)
+        self._e2_max = np.array([0.5 * step_max @ lam @ step_max for lam in self._Lambda])
+        eight_a = 8.0 * np.array(self._decel)
+        self._eight_a = eight_a
+        self._L8 = eight_a[:, None] * self._L
+        self._L2 = 2.0 * self._L
+        self._a_dt = np.array(self._decel) * self.dt
+        # Per row: 8 a (c_ref - m - e2_max), refreshed at each exact evaluation; -inf: evaluate first.
+        self._K = np.full(m, -np.inf)
         self._q_ref = np.zeros((m, NQ))
         self._diff = np.zeros((m, NQ))
         self._box_abs = np.zeros(NQ)
@@ -268,8 +273,15 @@ class ConstraintStack:
         box_abs = np.maximum(ub, np.negative(lb, out=self._box_abs), out=self._box_abs)
         diff = np.subtract(q, self._q_ref, out=self._diff)
         np.abs(diff, out=diff)
-        moved = np.einsum("ij,ij->i", self._L, diff)
-        near = (self._c_ref - moved < self._threshold) | (self._L.dot(box_abs) > self._speed)
+        t = self._L2.dot(box_abs)
+        if self._capped:
+            near = t > 2.0 * self._speed
+        t += self._a_dt
+        slack = self._K - np.einsum("ij,ij->i", self._L8, diff) - t * t
+        if self._capped:
+            near |= slack < 0.0
+        else:
+            near = slack < 0.0
         if not near.any():
             if self.any_active:
                 self._clear()
@@ -299,10 +311,11 @@ class ConstraintStack:
         lb_l, ub_l = lb.tolist(), ub.tolist()
         for j in np.flatnonzero(near).tolist():
             c, g = self.constraints[j].evaluate(robot, J_finger)
-            self._c_ref[j] = c
+            self._K[j] = self._eight_a[j] * (c - self._margin[j] - self._e2_max[j])
             self._q_ref[j] = q
             e2 = 0.5 * float(step @ self._Lambda[j] @ step)
             x = c - self._margin[j] - e2
+            self.room[j] = max(x, 0.0)
             if x >= 0.0:  # braking: stop before the margin (h >= 0: rest is always allowed)
                 h = min(_braking(x, self._decel[j], self.dt), self._speed_l[j])
             else:  # inside the margin band or past the plane: never deeper (e_2 covered), come back

@@ -243,25 +243,29 @@ class QPServo:
         )
         return qd, diag
 
-    ELASTIC_WEIGHT = 1e8
-    """Weight of the squared row violations [per (m/s)^2] in the elastic QP (the tasks: ~1e2)."""
+    ELASTIC_WEIGHT = 1e4
+    """Weight of the squared row violations in the elastic QP, per (m/s)^2 and divided by
+    ``(x + ELASTIC_ROOM)^2`` (x: the row's room to its margin, m): the row closest to its plane
+    comes first (at x = 0: 1e10; 0.1 m away: ~1e6; the tasks weigh ~1e2)."""
+    ELASTIC_ROOM = 1e-3
 
     def _elastic(
         self, stack: ConstraintStack, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> np.ndarray:
-        """``min 1/2 qd'H qd + f'qd + w/2 ||s||^2  s.t.  G qd - s <= h, s >= 0, lb <= qd <= ub``: the
+        """``min 1/2 qd'H qd + f'qd + 1/2 s'Ws  s.t.  G qd - s <= h, s >= 0, lb <= qd <= ub``: the
         box command closest to the rows (always feasible); the box point nearest rest if it fails."""
         m = stack.m
         if self._elastic_solver is None:
             self._elastic_solver = make_solver(self.solver.name, NQ + m)
             self._eH = np.zeros((NQ + m, NQ + m))
-            self._eH[NQ:, NQ:] = self.ELASTIC_WEIGHT * np.eye(m)
             self._ef = np.zeros(NQ + m)
             self._eG = np.zeros((m, NQ + m))
             self._eG[:, NQ:] = -np.eye(m)
             self._elb = np.zeros(NQ + m)
             self._eub = np.full(NQ + m, 1e6)  # slack [m/s]: finite (ProxQP scales by the bounds)
         self._eH[:NQ, :NQ] = H
+        diag = self.ELASTIC_WEIGHT / (stack.room + self.ELASTIC_ROOM) ** 2
+        self._eH[range(NQ, NQ + m), range(NQ, NQ + m)] = diag
         self._ef[:NQ] = f
         self._eG[:, :NQ] = stack.G
         self._elb[:NQ], self._eub[:NQ] = lb, ub

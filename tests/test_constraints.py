@@ -1,0 +1,202 @@
+"""Cartesian constraints: robot-file validation, solvers with rows, exact-kinematics safety
+(properties and a closed-loop drive into the table), fast path unchanged, conflict reports."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qpflip.app.stress import PlaneStressConfig, _plane_candidates, check_command, run_plane_stress
+from qpflip.config import ROBOTS_DIR, parse_robot_config
+from qpflip.errors import ConfigError
+from qpflip.servo.baseline import PseudoInverseServo
+from qpflip.servo.qp import QPServo
+from qpflip.servo.robot import FingerRobot
+from qpflip.servo.solvers import make_solver
+from qpflip.servo.tasks import TaskReferences
+
+DOC = tomllib.loads((ROBOTS_DIR / "ur5.toml").read_text())
+TABLE_Z, TABLE_MARGIN = 0.2479, 0.005
+
+
+def _doc_with(constraints):
+    doc = copy.deepcopy(DOC)
+    doc["constraints"] = constraints
+    return doc
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ({"kind": "wall", "normal": [0, 0, 1], "offset": 0.0}, "kind must be one of"),
+        ({"kind": "halfspace", "normal": [0, 0, 0], "offset": 0.0}, "non-zero"),
+        ({"kind": "halfspace", "normal": [0, float("nan"), 1], "offset": 0.0}, "finite"),
+        ({"kind": "halfspace", "normal": [0, 0, 1], "offset": float("nan")}, "finite number"),
+        ({"kind": "halfspace", "normal": [0, 0, 1]}, "missing 'offset'"),
+        ({"kind": "halfspace", "normal": [0, 0, 1], "offset": 0.0, "margn": 0.1}, "unknown key"),
+        ({"kind": "halfspace", "normal": [0, 0, 1], "offset": 0.0, "margin": -1.0}, "margin must be >= 0"),
+        ({"kind": "tilt_cone", "normal": [0, 0, -1], "offset": 0.1, "margin": 0.2}, "half-angle"),
+        ({"kind": "tilt_cone", "frame": "tool0", "normal": [0, 0, -1], "offset": 1.0}, "finger axis"),
+        ({"kind": "halfspace", "normal": [0, 0, 1], "offset": 0.0, "speed": 0.0}, "speed"),
+    ],
+)
+def test_bad_constraint_tables_fail_with_a_clear_error(table, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_robot_config(_doc_with([table]))
+
+
+def test_unknown_frame_is_named_when_the_kinematics_is_built():
+    config = parse_robot_config(_doc_with([{"kind": "halfspace", "frame": "nose", "normal": [0, 0, 1], "offset": 0.0}]))
+    with pytest.raises(ConfigError, match="unknown frame 'nose'"):
+        FingerRobot(config)
+
+
+def test_defaults_expand_to_every_listed_point(ur5_config):
+    names = [c.name for c in ur5_config.constraints]
+    for point in ("finger", "pad_corner_0", "pad_corner_3", "tool0", "wrist_1_joint", "elbow_joint"):
+        assert f"table@{point}" in names
+    assert "book_depth@finger" in names
+    assert all(np.isclose(np.linalg.norm(c.normal), 1.0) for c in ur5_config.constraints)
+
+
+@pytest.mark.parametrize("name", ["daqp", "osqp", "proxqp", "qpsolvers:daqp"])
+def test_solvers_agree_with_inequality_rows(name):
+    rng = np.random.default_rng(2)
+    A = rng.normal(size=(6, 6))
+    H, f = A @ A.T + np.eye(6), rng.normal(size=6)
+    lb, ub = -np.ones(6), np.ones(6)
+    G = rng.normal(size=(3, 6))
+    h = np.array([-0.3, 0.2, 0.1])
+    solver = make_solver(name, 6)
+    for _ in range(3):  # persistent: the second and third calls update the workspace
+        res = solver.solve(H, f, G, h, lb, ub)
+        assert res.ok
+        x = res.x
+        assert np.all(G @ x <= h + 1e-6) and np.all((x >= lb - 1e-6) & (x <= ub + 1e-6))
+        ref = make_solver("daqp", 6).solve(H, f, G, h, lb, ub).x
+        assert np.allclose(x, ref, atol=1e-5)
+        box = solver.solve(H, f, np.zeros((0, 6)), np.zeros(0), lb, ub)  # the box workspace too
+        assert box.ok and np.any(G @ box.x > h + 1e-6)
+
+
+def test_far_planes_leave_the_box_qp_bit_identical(ur5_config, ur5_robot):
+    """The fast path: no row can bind, so the step is the joint-limits-only QP, to the bit."""
+    plain = QPServo(ur5_config.with_constraints(()), robot=ur5_robot.clone())
+    constrained = QPServo(ur5_config, robot=FingerRobot(ur5_config))
+    q, qd = ur5_config.q_nominal + 0.05, np.zeros(6)
+    refs = TaskReferences(0.01, -0.01, 0.05)  # away from the book: no row near
+    for _ in range(50):
+        a, da = plain.step(q, qd, refs)
+        b, db = constrained.step(q, qd, refs)
+        assert np.array_equal(a, b) and db.status == "ok" and len(db.binding) == 6
+        q, qd = q + a * ur5_config.period, a
+
+
+@pytest.mark.parametrize("period", [0.008, 0.002])
+def test_driving_the_pad_into_the_table_stops_it_at_the_margin(ur5_config, period):
+    """References press down at full speed for 2 s: the QP stops the pad at the table plane plus
+    its margin (exact kinematics); the paper's unconstrained servo goes through the table."""
+    table = tuple(c for c in ur5_config.constraints if c.name.startswith("table@"))
+    config = ur5_config.with_constraints(table).with_period(period)
+    refs = TaskReferences(v_v=1.0)  # +z_F presses: straight down, far beyond the caps
+    qp, baseline = QPServo(config), PseudoInverseServo(config)
+    checker = qp.robot.clone()
+    pad = [qp.robot.constraint_frames[c.name] for c in table if "finger" in c.name or "pad_corner" in c.name]
+    q, qd, q_base = config.q_nominal.copy(), np.zeros(6), config.q_nominal.copy()
+    lowest, base_lowest, bound = np.inf, np.inf, False
+    for _ in range(int(2.0 / period)):
+        qd_new, diag = qp.step(q, qd, refs)
+        assert not any(m.any() for m in check_command(config, q, qd, qd_new).values())
+        bound |= any(b.startswith("table@") and b.endswith(":plane") for b in diag.binding)
+        q, qd = q + qd_new * period, qd_new
+        lowest = min(lowest, float(checker.frame_positions(q, pad)[:, 2].min()))
+        q_base = q_base + baseline.step(q_base, refs) * period
+        base_lowest = min(base_lowest, float(checker.frame_positions(q_base, pad)[:, 2].min()))
+    assert bound, "the table rows should have bound"
+    assert lowest >= TABLE_Z + TABLE_MARGIN - 1e-9  # never into the margin, let alone the table
+    assert lowest <= TABLE_Z + TABLE_MARGIN + 2e-3  # and stopped at it, not far above
+    z_end = checker.frame_positions(q, pad)[:, 2]
+    z_next = checker.frame_positions(q + qd * period, pad)[:, 2]
+    assert np.max(np.abs(z_next - z_end)) / period < 1e-5  # stopped there (along the normal)
+    assert base_lowest < TABLE_Z, "the unconstrained baseline should go through the table"
+
+
+@pytest.fixture(scope="module")
+def candidates(ur5_config):
+    config = _plane_candidates(ur5_config)
+    return config, FingerRobot(config)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    u=st.lists(st.floats(0.0, 1.0), min_size=6, max_size=6),
+    v=st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6),
+    point=st.integers(0, 9),
+    normal=st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(lambda n: np.linalg.norm(n) > 0.1),
+    start=st.floats(-0.02, 0.05),
+    scale=st.floats(-3.0, 3.0),
+    period=st.sampled_from([0.008, 0.002]),
+)
+def test_one_command_never_crosses_nor_deepens(candidates, u, v, point, normal, start, scale, period):
+    """From any state the servo could be in (moving, as its own commands leave it: the braking
+    row satisfied) or at rest anywhere, also on or past the plane: one command, exact kinematics."""
+    base, robot = candidates
+    lim = base.limits
+    q = lim.q_min + lim.position_margin + np.array(u) * (lim.q_max - lim.q_min - 2 * lim.position_margin)
+    c = base.constraints[point]
+    n = np.array(normal) / np.linalg.norm(normal)
+    p0 = robot.frame_positions(q, [robot.constraint_frames[c.name]])[0]
+    plane = replace(c, normal=tuple(n.tolist()), offset=float(n @ p0 - start), margin=0.01)
+    config = base.with_constraints((plane,)).with_period(period)
+    servo = QPServo(config, robot=robot, solver="daqp")
+    qd_prev = np.zeros(6)
+    if start > 0.01 + 0.04:  # far enough to start moving: take the servo's own commands there
+        for _ in range(5):
+            qd_prev, _ = servo.step(q, qd_prev, TaskReferences(*(np.array(v[:3]) * 10.0**scale * 0.01)))
+    refs = TaskReferences(*(np.array(v[3:]) * 10.0**scale * np.array([0.01, 0.01, 0.1])))
+    qd, diag = servo.step(q, qd_prev, refs)
+    assert not any(m.any() for m in check_command(config, q, qd_prev, qd).values())
+    before = servo.constraints.values(robot, q)[0]
+    after = servo.constraints.values(robot, q + qd * period)[0]
+    if before >= 0.0:
+        assert after >= -1e-12, diag
+    else:
+        assert after >= before - 1e-12, diag
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp", "proxqp"])
+def test_plane_stress_counts_zero(ur5_config, solver):
+    report = run_plane_stress(ur5_config, PlaneStressConfig(episodes=3, steps=200, seed=5), solver=solver)
+    assert report.cycles == 600
+    assert report.violations == dict.fromkeys(report.violations, 0)
+    assert report.binding_cycles > 0
+
+
+def test_a_conflict_is_reported_and_resolved_without_raising(ur5_config, ur5_robot):
+    """Full speed down toward a plane 1 mm under the pad: no command within the caps can stop in
+    time. The step reports which row and by how much, and brakes as hard as the box allows."""
+    robot = FingerRobot(ur5_config)
+    servo = QPServo(ur5_config, robot=robot)
+    q = ur5_config.q_nominal.copy()
+    _, J = robot.kinematics(q)
+    down = np.linalg.solve(J, np.array([0.0, 0.0, 0.25, 0.0, 0.0, 0.0]))  # +z_F: down at 0.25 m/s
+    pad_z = robot.finger_pose(q).translation[2]
+    plane = replace(
+        next(c for c in ur5_config.constraints if c.name == "table@finger"), offset=pad_z - 0.0012, margin=0.001
+    )
+    config = ur5_config.with_constraints((plane,))
+    servo = QPServo(config, robot=FingerRobot(config))
+    qd, diag = servo.step(q, down, TaskReferences(v_v=0.25))
+    assert diag.status == "constraint_conflict"
+    (conflict,) = diag.constraint_conflicts
+    assert conflict.name == "table@finger" and conflict.shortfall > 0 and conflict.depth > 0
+    assert "table@finger:conflict" in diag.binding
+    rate = (J @ qd)[2]
+    assert rate < 0.25  # braking along the normal
+    assert not any(m.any() for m in check_command(config, q, down, qd).values())
