@@ -64,7 +64,9 @@ def measure(samples: int = 20_000, seed: int = 0, periods: tuple[float, ...] = (
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--samples", type=int, default=20_000, help="random states per period (default 20000)")
+    parser.add_argument(
+        "--samples", type=int, default=20_000, help="random states per period (default 20000)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     print(f"{args.samples} random states per period, every joint at +-qd_max")

@@ -15,6 +15,14 @@ collector paused during each timed loop:
 - *pink*: ``pink.solve_ik`` on the equivalent weighted frame task (target = pose * exp(xi* dt),
   so its velocity is xi*) with ConfigurationLimit, VelocityLimit and AccelerationLimit set to the
   same caps, plus the ``Configuration.update`` (kinematics) it needs, per cycle.
+
+Cartesian half-spaces (issue 13). The per-solver rows above use the joint limits alone (as before
+that change). A second table times, per solver, *interleaved* in blocks of 250 cycles on the same
+inputs: the servo code from before the change (git ``PRE_CHANGE_REF``, imported from the
+repository's history into a private package, if git is there), and the current servo with 0, 2, 6
+and 10 of the robot file's half-spaces (the table plane under the listed points; see
+:data:`HALF_SPACES`). The ``rows active`` column counts the cycles that solved the QP with rows
+instead of the box QP.
 """
 
 from __future__ import annotations
@@ -154,9 +162,106 @@ def time_pink(config: RobotConfig, inputs) -> np.ndarray | None:
     return out
 
 
+PRE_CHANGE_REF = "fdadbb2"
+"""The commit before issue 13 (tasks/constraints as classes, Cartesian rows)."""
+
+HALF_SPACES = {
+    2: ("table@finger", "table@tool0"),
+    6: (
+        "table@finger",
+        "table@pad_corner_0",
+        "table@pad_corner_3",
+        "table@tool0",
+        "table@wrist_3_joint",
+        "table@elbow_joint",
+    ),
+}
+"""Half-spaces of the robot file per row. Not ``book_depth``: this trajectory is recorded without
+it and presses the pad ~20 mm down, through that plane (the simulated episodes press <= 2 mm)."""
+
+
+def load_pre_change(ref: str = PRE_CHANGE_REF):
+    """The ``QPServo`` class of the servo at git ``ref``, as a private package, or None (no git)."""
+    import importlib
+    import subprocess
+    import tempfile
+
+    root = Path(__file__).resolve().parent.parent
+    names = ("__init__", "baseline", "limits", "qp", "robot", "solvers", "tasks")
+    folder = Path(tempfile.mkdtemp(prefix="qpflip_pre13_")) / "qpflip_pre13"
+    folder.mkdir()
+    try:
+        for name in names:
+            text = subprocess.run(
+                ["git", "-C", str(root), "show", f"{ref}:src/qpflip/servo/{name}.py"],
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout
+            (folder / f"{name}.py").write_text(text.replace("qpflip.servo.", "qpflip_pre13."))
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    sys.path.insert(0, str(folder.parent))
+    return importlib.import_module("qpflip_pre13.qp").QPServo
+
+
+def time_interleaved(
+    config: RobotConfig, solver: str, inputs, block: int = 250
+) -> list[tuple[str, np.ndarray, int]]:
+    """Whole-step durations [s] of the pre-change servo and of 0/2/6/11 half-spaces, interleaved in
+    blocks on the same inputs; with the count of cycles that solved the QP with rows."""
+    from qpflip.servo.robot import FingerRobot
+
+    robot = FingerRobot(config)  # has a frame for every default constraint
+    variants: list[tuple[str, object]] = []
+    old = load_pre_change()
+    if old is not None:
+        variants.append(
+            (
+                f"before issue 13 ({PRE_CHANGE_REF}), joint limits",
+                old(config.with_constraints(()), solver=solver),
+            )
+        )
+    variants.append(
+        ("0 half-spaces", QPServo(config.with_constraints(()), robot=robot.clone(), solver=solver))
+    )
+    for k, names in HALF_SPACES.items():
+        chosen = tuple(c for c in config.constraints if c.name in names)
+        variants.append(
+            (f"{k} half-spaces", QPServo(config.with_constraints(chosen), robot=robot.clone(), solver=solver))
+        )
+    table = tuple(c for c in config.constraints if c.name.startswith("table@"))
+    variants.append(
+        (
+            f"{len(table)} half-spaces (the table planes)",
+            QPServo(config.with_constraints(table), robot=robot.clone(), solver=solver),
+        )
+    )
+    times = {label: np.empty(len(inputs)) for label, _ in variants}
+    active = dict.fromkeys(times, 0)
+    gc.collect()
+    gc.disable()
+    try:
+        for start in range(0, len(inputs), block):
+            for label, servo in variants:
+                out = times[label]
+                stack = getattr(servo, "constraints", None)
+                for i in range(start, min(start + block, len(inputs))):
+                    q, qd_prev, r = inputs[i]
+                    t0 = time.perf_counter_ns()
+                    servo.step(q, qd_prev, r)  # type: ignore[attr-defined]
+                    out[i] = (time.perf_counter_ns() - t0) * 1e-9
+                    if stack is not None and stack.any_active:
+                        active[label] += 1
+    finally:
+        gc.enable()
+    return [(label, times[label], active[label]) for label, _ in variants]
+
+
 def run(steps: int = 10_000, period: float = 0.008, solvers: tuple[str, ...] = NATIVE_SOLVERS) -> str:
     """Run the benchmark and return its report as Markdown."""
-    config = load_robot_config().with_period(period)
+    full = load_robot_config().with_period(period)
+    config = full.with_constraints(())  # the per-solver table: joint limits only
     inputs = record_trajectory(config, page_flip_references(steps, period))
     rows, medians = [], {}
     header = ["what", "median us", "p95 us", "p99 us", "max us", "> 2 ms", "> 8 ms"]
@@ -184,6 +289,26 @@ def run(steps: int = 10_000, period: float = 0.008, solvers: tuple[str, ...] = N
         f"Servo step, {steps} cycles, period {period * 1e3:g} ms, UR5 + finger, {len(inputs)} QPs per solver",
         "",
         markdown_table(header, rows),
+        "",
+    ]
+    header2 = ["solver: whole step", "median us", "p95 us", "p99 us", "max us", "rows active", "median vs 0"]
+    rows2 = []
+    for name in solvers:
+        print(f"timing {name}, half-spaces, interleaved ...", file=sys.stderr)
+        series = time_interleaved(full, name, inputs)
+        zero = next(float(np.median(t)) for label, t, _ in series if label == "0 half-spaces")
+        for label, t, n_active in series:
+            stats = TimingStats.from_seconds(t)
+            delta = stats.median_us - zero * 1e6
+            rows2.append(
+                [f"{name}: {label}"]
+                + stats.row()[:4]
+                + [str(n_active), f"{stats.median_us / (zero * 1e6):.3f}x ({delta:+.1f} us)"]
+            )
+    lines += [
+        f"Half-spaces, interleaved in blocks of 250 cycles on the same {len(inputs)} inputs:",
+        "",
+        markdown_table(header2, rows2),
         "",
     ]
     step = medians.get("daqp: whole step")

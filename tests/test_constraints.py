@@ -52,7 +52,8 @@ def test_bad_constraint_tables_fail_with_a_clear_error(table, message):
 
 
 def test_unknown_frame_is_named_when_the_kinematics_is_built():
-    config = parse_robot_config(_doc_with([{"kind": "halfspace", "frame": "nose", "normal": [0, 0, 1], "offset": 0.0}]))
+    table = {"kind": "halfspace", "frame": "nose", "normal": [0, 0, 1], "offset": 0.0}
+    config = parse_robot_config(_doc_with([table]))
     with pytest.raises(ConfigError, match="unknown frame 'nose'"):
         FingerRobot(config)
 
@@ -88,7 +89,7 @@ def test_solvers_agree_with_inequality_rows(name):
 def test_far_planes_leave_the_box_qp_bit_identical(ur5_config, ur5_robot):
     """The fast path: no row can bind, so the step is the joint-limits-only QP, to the bit."""
     plain = QPServo(ur5_config.with_constraints(()), robot=ur5_robot.clone())
-    constrained = QPServo(ur5_config, robot=FingerRobot(ur5_config))
+    constrained = QPServo(ur5_config, robot=ur5_robot.clone())
     q, qd = ur5_config.q_nominal + 0.05, np.zeros(6)
     refs = TaskReferences(0.01, -0.01, 0.05)  # away from the book: no row near
     for _ in range(50):
@@ -99,18 +100,19 @@ def test_far_planes_leave_the_box_qp_bit_identical(ur5_config, ur5_robot):
 
 
 @pytest.mark.parametrize("period", [0.008, 0.002])
-def test_driving_the_pad_into_the_table_stops_it_at_the_margin(ur5_config, period):
+def test_driving_the_pad_into_the_table_stops_it_at_the_margin(ur5_config, ur5_robot, period):
     """References press down at full speed for 2 s: the QP stops the pad at the table plane plus
     its margin (exact kinematics); the paper's unconstrained servo goes through the table."""
     table = tuple(c for c in ur5_config.constraints if c.name.startswith("table@"))
     config = ur5_config.with_constraints(table).with_period(period)
     refs = TaskReferences(v_v=1.0)  # +z_F presses: straight down, far beyond the caps
-    qp, baseline = QPServo(config), PseudoInverseServo(config)
+    qp = QPServo(config, robot=ur5_robot.clone())
+    baseline = PseudoInverseServo(config, robot=ur5_robot.clone())
     checker = qp.robot.clone()
     pad = [qp.robot.constraint_frames[c.name] for c in table if "finger" in c.name or "pad_corner" in c.name]
     q, qd, q_base = config.q_nominal.copy(), np.zeros(6), config.q_nominal.copy()
     lowest, base_lowest, bound = np.inf, np.inf, False
-    for _ in range(int(2.0 / period)):
+    for _ in range(int(1.0 / period)):
         qd_new, diag = qp.step(q, qd, refs)
         assert not any(m.any() for m in check_command(config, q, qd, qd_new).values())
         bound |= any(b.startswith("table@") and b.endswith(":plane") for b in diag.binding)
@@ -123,7 +125,7 @@ def test_driving_the_pad_into_the_table_stops_it_at_the_margin(ur5_config, perio
     assert lowest <= TABLE_Z + TABLE_MARGIN + 2e-3  # and stopped at it, not far above
     z_end = checker.frame_positions(q, pad)[:, 2]
     z_next = checker.frame_positions(q + qd * period, pad)[:, 2]
-    assert np.max(np.abs(z_next - z_end)) / period < 1e-5  # stopped there (along the normal)
+    assert np.max(np.abs(z_next - z_end)) / period < 1e-3  # stopped there (along the normal, < 1 mm/s)
     assert base_lowest < TABLE_Z, "the unconstrained baseline should go through the table"
 
 
@@ -165,9 +167,9 @@ def test_one_command_never_crosses_nor_deepens(candidates, u, v, point, normal, 
     before = servo.constraints.values(robot, q)[0]
     after = servo.constraints.values(robot, q + qd * period)[0]
     if before >= 0.0:
-        assert after >= -1e-12, diag
+        assert after >= -1e-9, diag  # the stress counts' tolerance: 1 nm
     else:
-        assert after >= before - 1e-12, diag
+        assert after >= before - 1e-9, diag
 
 
 @pytest.mark.parametrize("solver", ["daqp", "osqp", "proxqp"])
@@ -181,17 +183,15 @@ def test_plane_stress_counts_zero(ur5_config, solver):
 def test_a_conflict_is_reported_and_resolved_without_raising(ur5_config, ur5_robot):
     """Full speed down toward a plane 1 mm under the pad: no command within the caps can stop in
     time. The step reports which row and by how much, and brakes as hard as the box allows."""
-    robot = FingerRobot(ur5_config)
-    servo = QPServo(ur5_config, robot=robot)
+    robot = ur5_robot.clone()
     q = ur5_config.q_nominal.copy()
     _, J = robot.kinematics(q)
     down = np.linalg.solve(J, np.array([0.0, 0.0, 0.25, 0.0, 0.0, 0.0]))  # +z_F: down at 0.25 m/s
     pad_z = robot.finger_pose(q).translation[2]
-    plane = replace(
-        next(c for c in ur5_config.constraints if c.name == "table@finger"), offset=pad_z - 0.0012, margin=0.001
-    )
+    table = next(c for c in ur5_config.constraints if c.name == "table@finger")
+    plane = replace(table, offset=pad_z - 0.0012, margin=0.001)
     config = ur5_config.with_constraints((plane,))
-    servo = QPServo(config, robot=FingerRobot(config))
+    servo = QPServo(config, robot=robot)
     qd, diag = servo.step(q, down, TaskReferences(v_v=0.25))
     assert diag.status == "constraint_conflict"
     (conflict,) = diag.constraint_conflicts

@@ -217,8 +217,14 @@ DEFAULT_DECELERATION = {"halfspace": 0.5, "tilt_cone": 2.0}
 def parse_constraints(
     doc: dict[str, Any], finger: FingerConfig, pad: PadConfig
 ) -> tuple[ConstraintConfig, ...]:
-    """The ``[[constraints]]`` tables of a parsed robot file ``doc``, validated; ``frame`` may be a list, and ``"pad_corners"``
-    expands to the pad's four corners (points in the finger frame)."""
+    """The ``[[constraints]]`` tables of a parsed robot file ``doc``, validated.
+
+    ``frame`` may be a list, and ``"pad_corners"`` expands to the pad's four corners (points in
+    the finger frame); one :class:`ConstraintConfig` per point, named ``<name>@<point>``.
+
+    Raises:
+        ConfigError: unknown kind or key, zero or non-finite normal, bad offset/margin/deceleration.
+    """
     tables = doc.get("constraints", [])
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
         raise ConfigError("constraints must be an array of tables: write each one as [[constraints]]")

@@ -258,7 +258,7 @@ class PlaneStressReport:
 
 
 def _plane_candidates(config: RobotConfig) -> RobotConfig:
-    """``config`` with one placeholder half-space per point of :data:`PLANE_POINTS` (named ``rand@<point>``)."""
+    """``config`` with one placeholder half-space per point of :data:`PLANE_POINTS` (``rand@<point>``)."""
     from qpflip.config import parse_constraints
 
     tables = [

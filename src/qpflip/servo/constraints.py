@@ -277,7 +277,8 @@ class ConstraintStack:
         if self._capped:
             near = t > 2.0 * self._speed
         t += self._a_dt
-        slack = self._K - np.einsum("ij,ij->i", self._L8, diff) - t * t
+        np.multiply(diff, self._L8, out=diff)
+        slack = self._K - diff.sum(axis=1) - t * t
         if self._capped:
             near |= slack < 0.0
         else:
@@ -289,6 +290,8 @@ class ConstraintStack:
         return self._update_near(robot, J_finger, q, lb, ub, box_abs, near)
 
     def _clear(self) -> None:
+        if not self.any_active:
+            return
         self.G[:] = 0.0
         self.h[:] = INACTIVE_H
         self.active[:] = False

@@ -46,7 +46,7 @@ from qpflip.errors import ShapeError
 from qpflip.servo.constraints import ConstraintConflict, ConstraintStack, make_constraint
 from qpflip.servo.limits import JointVelocityBox
 from qpflip.servo.robot import FingerRobot
-from qpflip.servo.solvers import INF, QPSolver, SolveResult, make_solver
+from qpflip.servo.solvers import QPSolver, SolveResult, make_solver
 from qpflip.servo.tasks import STOP, FingerTwistTask, RegularisationTask, Task, TaskReferences
 
 

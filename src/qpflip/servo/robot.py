@@ -172,7 +172,7 @@ class FingerRobot:
         return placement[:3, 3], placement[:3, :3]
 
     def frame_positions(self, q: np.ndarray, frame_ids: list[int]) -> np.ndarray:
-        """(k, 3) world positions of the frames ``frame_ids`` at ``q``: one forward pass (exact kinematics)."""
+        """(k, 3) world positions of the frames ``frame_ids`` at ``q`` (one forward pass, exact)."""
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, self._check_q(q))
         return np.array([pin.updateFramePlacement(model, data, fid).translation for fid in frame_ids])

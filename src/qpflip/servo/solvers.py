@@ -196,7 +196,10 @@ class OsqpSolver(QPSolver):
             import osqp
 
             self._rows_osqp = osqp.OSQP()
-            self._rows_osqp.setup(P=P, q=f, A=A, l=lo, u=up, **self._SETTINGS)
+            # Polished: the Cartesian rows' right-hand sides are braking bounds that a first-order
+            # tolerance would erode cycle after cycle; polishing solves the active set exactly.
+            settings = {**self._SETTINGS, "polishing": True, "eps_abs": 1e-9, "eps_rel": 1e-9}
+            self._rows_osqp.setup(P=P, q=f, A=A, l=lo, u=up, **settings)
             self._rows = m
         return self._result(self._rows_osqp, t0)
 

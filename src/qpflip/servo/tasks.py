@@ -100,7 +100,7 @@ class Task(ABC):
 
 
 class FingerTwistTask(Task):
-    """The six finger-twist rows ``W^(1/2) (J qd - xi*)`` (paper eq. 3-6; ``xi*``: :meth:`TaskReferences.twist`).
+    """The six finger-twist rows ``W^(1/2) (J qd - xi*)`` (paper eq. 3-6, :meth:`TaskReferences.twist`).
 
     Args:
         weights: (6,) row weights ``W`` (``[servo] task_weights``).
