@@ -256,7 +256,9 @@ class QPServo:
         box command closest to the rows (always feasible); the box point nearest rest if it fails."""
         m = stack.m
         if self._elastic_solver is None:
-            self._elastic_solver = make_solver(self.solver.name, NQ + m)
+            # daqp whatever the servo's solver: the weights span ~14 decades, which an active-set
+            # solver handles exactly and OSQP's ADMM did not (its 4000-iteration cap, then a crossing).
+            self._elastic_solver = make_solver("daqp", NQ + m)
             self._eH = np.zeros((NQ + m, NQ + m))
             self._ef = np.zeros(NQ + m)
             self._eG = np.zeros((m, NQ + m))
@@ -295,13 +297,19 @@ class QPServo:
         if result.ok:
             qd = np.maximum(result.x, lb)
             np.minimum(qd, ub, out=qd)
+            # A first-order solver's tolerance (OSQP, ProxQP) must not erode a braking row: a
+            # solution past a row by more than rounding goes to the elastic QP below.
+            if np.max(stack.G @ qd - stack.h) > 1e-9 * (1.0 + float(np.max(np.abs(stack.h)))):
+                result = SolveResult(result.x, False, result.solve_time, result.iterations)
+        if result.ok:
             if status is ServoStatus.OK:
                 if self.box.any_conflict:
                     status = ServoStatus.CONFLICT
                 elif conflicts:
                     status = ServoStatus.CONSTRAINT_CONFLICT
         else:
-            # The rows do not intersect within the box (or the solver failed): the elastic QP, the
+            # The rows do not intersect within the box (or the solver failed, or was past a row): the
+            # elastic QP, the
             # box command that violates them least (squared, weighted far above the tasks), then
             # the hardest allowed deceleration of every joint if that fails too.
             qd = self._elastic(stack, H, f, lb, ub)
