@@ -250,7 +250,7 @@ class PlaneStressReport:
                 f"worst clearance to margin (planes that started clear): {self.worst_clearance * 1e3:.4f} mm",
                 f"cycles with a binding plane: {self.binding_cycles}",
                 f"cycles with a plane in conflict (best effort along n): {self.constraint_conflict_cycles}",
-                f"cycles solved by the elastic QP (rows did not intersect, or past a row): {self.infeasible_cycles}",
+                f"cycles solved by the elastic QP (rows infeasible or missed): {self.infeasible_cycles}",
                 f"cycles with non-finite references (held still): {self.nonfinite_reference_cycles}",
                 f"solver failures (fell back to the safest command): {self.solver_failures}",
             ]
