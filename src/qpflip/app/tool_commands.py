@@ -63,15 +63,36 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_safety(args: argparse.Namespace) -> int:
     from qpflip.app.cli_args import load_robot
     from qpflip.app.progress import ProgressBar
-    from qpflip.app.stress import StressConfig, run_stress
+    from qpflip.app.stress import (
+        PlaneStressConfig,
+        PlaneStressReport,
+        StressConfig,
+        StressReport,
+        run_plane_stress,
+        run_stress,
+    )
 
     config = load_robot(args)
     if args.period is not None:
         config = config.with_period(args.period)
-    cfg = StressConfig(episodes=args.episodes, steps=args.steps, reference_scale=args.scale, seed=args.seed)
+    report: StressReport | PlaneStressReport
     bar = ProgressBar("safety", quiet=args.quiet)
-    report = run_stress(config, cfg, solver=args.solver, progress=bar)
+    if args.planes:
+        pcfg = PlaneStressConfig(
+            episodes=args.episodes,
+            steps=args.steps,
+            planes=args.planes,
+            reference_scale=args.scale,
+            seed=args.seed,
+        )
+        report = run_plane_stress(config, pcfg, solver=args.solver, progress=bar)
+    else:
+        cfg = StressConfig(
+            episodes=args.episodes, steps=args.steps, reference_scale=args.scale, seed=args.seed
+        )
+        report = run_stress(config, cfg, solver=args.solver, progress=bar)
     bar.close()
+    print(f"period {config.period * 1e3:g} ms, solver {args.solver or config.servo.solver}")
     print(report.summary())
     if report.total_violations:
         print(f"FAIL: {report.total_violations} violation(s)")
@@ -138,5 +159,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     safety.add_argument("--solver", default=None, help="QP solver (default: the robot file's)")
     safety.add_argument("--seed", type=SEED, default=0, help="random seed, an integer >= 0 (default 0)")
+    safety.add_argument(
+        "--planes",
+        type=number(minimum=0, integer=True),
+        default=0,
+        metavar="N",
+        help="stress Cartesian constraints instead: this many random half-spaces per episode on "
+        "random robot points, some starting on or past them (default 0: joint limits, with the "
+        "robot file's constraints)",
+    )
     add_quiet_option(safety)
     safety.set_defaults(func=_cmd_safety)
