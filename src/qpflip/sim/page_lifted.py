@@ -59,7 +59,18 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
     if sol is None:
         sol = _hold_restart(ph, st, cy, cz, psi)
         if sol is None:
-            return None
+            slid = _slip_hold(ph, st, pose, cy, cz, psi, None)
+            if slid is None:
+                return None
+            cl, st.s_c = slid
+            tail = tail_force(ph, st, st.s_c, cy, cz)
+            n, t = _pad_forces(cl, pose, tail)
+            st.stuck = False
+            if n <= 0.0:
+                return None
+            _keep(st, cl, psi)
+            st.f_tail, st.y_edge = tail[2], cy + length - st.s_c
+            return LiftResult(n, t, (cy, cz))
     cl = sol[0]
     cl.pad_moment = cl.moment  # held
     if cl.root_curvature < 0.0:  # the page would dip into the block at the spine: it lies on it
@@ -184,7 +195,14 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
         st.alpha, st.phi_t = ph.cantilever.nearest(_target(ph, st.s_c, cy, cz), rising=True)
         sol = held(ph, st.s_c, cy, cz, psi, (st.alpha, st.phi_t, st.s_c), iters=30)
     if sol is None or sol[0].root_curvature < 0.0:
-        return False
+        # No page held *stuck* at the pad's pose (at the tilt bound the supported regime may
+        # leave too little page between spine and pad for the pad's angle): the page slips
+        # on the pad, on the kinetic friction cone, to where it is held (docs sec. 5).
+        slid = _slip_hold(ph, st, pose, cy, cz, psi, hump)
+        if slid is None:
+            return False
+        sol = slid
+        st.s_c, st.stuck = slid[1], False
     _keep(st, sol[0], psi)
     # The tail was being dragged toward the spine with the page (supported regime): its
     # friction starts at the kinetic value if the page moved, else at rest.
@@ -192,6 +210,34 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
     st.f_tail = ph.tail_friction(st.s_c, ph.book.mu_paper_kinetic) if moving else 0.0
     st.y_edge = math.nan
     return True
+
+
+def _slip_hold(ph: PagePhysics, st: PageState, pose: PadPose, cy: float, cz: float, psi: float, hump):
+    """The held page slipping on the pad (the pad force on its kinetic cone, s_c free) when no
+    stuck equilibrium exists: either sense, from the hump's start and from the table's;
+    the first with the pad pressing and the page rising from the spine. (Clamped, s_c) or None."""
+    target = _target(ph, st.s_c, cy, cz)
+    if target is None:
+        return None
+    starts = []
+    span = st.s_c - 0.5 * ph.a
+    if hump is not None and hump.k > 0.0 and span > 0.0:
+        kk = math.sqrt(max(hump.force, 1e-12) * span * span / (16.0 * ph.b))
+        starts.append((kk * kk, hump.max_slope - math.pi, 0.25 * span))
+    starts.append((*ph.cantilever.nearest(target, rising=True), st.s_c))
+    tail = tail_force(ph, st, st.s_c, cy, cz)
+    (zy, zz), (yy, yz) = pose.z_axis, pose.y_axis
+    mu = ph.book.mu_finger_kinetic
+    for sign in (1.0, -1.0):
+        cone = math.atan2(zz + sign * mu * yz, zy + sign * mu * yy)
+        for guess in starts:
+            out = held(ph, st.s_c, cy, cz, psi, guess, cone=cone, tail=tail, iters=30)
+            if out is None or out[0].root_curvature < 0.0:
+                continue
+            n, t = _pad_forces(out[0], pose, tail_force(ph, st, out[1], cy, cz))
+            if n > 0.0 and t * sign > 0.0:
+                return out
+    return None
 
 
 def _contact_point(ph: PagePhysics, st: PageState, pose: PadPose) -> tuple[float, float]:
