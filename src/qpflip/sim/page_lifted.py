@@ -98,6 +98,15 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
         st.stuck = False
     else:
         st.stuck = True
+    if n <= 0.0 and st.stuck:
+        # Held stuck, the page would pull on the pad (a unilateral contact cannot): before
+        # declaring it lost, the pad slipping along the page on its friction cone (docs sec. 5).
+        slid = _slip_hold(ph, st, pose, cy, cz, psi, None)
+        if slid is not None:
+            cl, st.s_c = slid
+            tail = tail_force(ph, st, st.s_c, cy, cz)
+            n, t = _pad_forces(cl, pose, tail)
+            st.stuck = False
     if n <= 0.0:
         return None
     st.alpha, st.phi_t, st.s1, st.m_pad, st.theta_t = cl.a1, cl.p, cl.s1, cl.pad_moment, psi  # _keep
@@ -194,6 +203,11 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
         st.alpha, st.phi_t, st.s1 = 0.0, 0.5 * math.pi, st.s_c
         st.alpha, st.phi_t = ph.cantilever.nearest(_target(ph, st.s_c, cy, cz), rising=True)
         sol = held(ph, st.s_c, cy, cz, psi, (st.alpha, st.phi_t, st.s_c), iters=30)
+    if sol is not None and sol[0].root_curvature >= 0.0:
+        cy0, cz0 = cy, cz
+        n0 = _pad_forces(sol[0], pose, tail_force(ph, st, st.s_c, cy0, cz0))[0]
+        if n0 <= 0.0:  # held stuck it would pull on the pad: not admissible (unilateral)
+            sol = None
     if sol is None or sol[0].root_curvature < 0.0:
         # No page held *stuck* at the pad's pose (at the tilt bound the supported regime may
         # leave too little page between spine and pad for the pad's angle): the page slips
