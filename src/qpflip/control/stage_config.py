@@ -96,6 +96,9 @@ class StageConfig:
         shape_p_des_min: Lower bound on P_des in Shape Control [counts].
         shape_p_lead: In Shape Control P_des stays within this of the measured P_s [counts]
             (anti-windup: the increments of eq. 8 cannot run away from what the page carries).
+        up_p_lead: In Up, once armed, P_des stays at most this above the measured P_s [counts]:
+            a held page at its buckling plateau does not carry more, and each count of lead
+            pushes the pad (kp 1.6e-5 m/s per count: 100 counts -> 1.6 mm/s) toward the spine.
     Safety (every stage):
         p_max: Fault when P_s exceeds this [counts].
         contact_loss_timeout: Fault when contact is lost longer than this after first contact [s].
@@ -139,6 +142,7 @@ class StageConfig:
     shape_duration: float = 10.0
     shape_p_des_min: float = 300.0
     shape_p_lead: float = 300.0
+    up_p_lead: float = 100.0
     p_max: float = 15000.0
     contact_loss_timeout: float = 0.2
     press_timeout: float = 15.0

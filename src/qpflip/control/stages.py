@@ -297,8 +297,8 @@ class StageMachine:
         vals = {"mu": f.mu, "mu_filtered": y, "p_des": self._p_des}
         # Once separated, the held page carries what its shape allows (a buckling plateau), often
         # less than 3P_des: a reference far above it winds the force loop up and rolls the page
-        # over the spine. Anti-windup as in Shape Control: P_des leads P_s by <= shape_p_lead.
-        self._p_des = min(self._p_des, f.p_s + cfg.shape_p_lead)
+        # over the spine. Anti-windup: P_des leads P_s by <= up_p_lead.
+        self._p_des = min(self._p_des, f.p_s + cfg.up_p_lead)
         if self._mu_min.update(t, y):
             vals["mu_min"] = self._mu_min.trough
             self._enter(Stage.SHAPE, t, finger, "mu local minimum", vals)
@@ -381,6 +381,9 @@ class StageMachine:
             self._zero_armed = self._up_armed = False
         elif stage is Stage.SHAPE:
             self._v_t = 0.0
+            # The press loop's integral from Up (pushing the held page toward its plateau) would
+            # keep the pad moving toward the spine at Shape's bumpless P_des; start it afresh.
+            self._press_pid.reset()
             if math.isfinite(self._p_s_up):  # bumpless: start from the force the page carries
                 self._p_des = min(max(self._p_s_up, cfg.shape_p_des_min), self._p_des)
             reset = getattr(self.shape_controller, "reset", None)
