@@ -109,6 +109,7 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
             st.stuck = False
     if n <= 0.0:
         return None
+    st.psi_prev, st.m_prev = st.theta_t, st.m_pad
     st.alpha, st.phi_t, st.s1, st.m_pad, st.theta_t = cl.a1, cl.p, cl.s1, cl.pad_moment, psi  # _keep
     st.f_tail, st.y_edge = tail[2], cy + length - st.s_c
     return LiftResult(n, t, (cy, cz))
@@ -125,6 +126,7 @@ def _hold_restart(ph: PagePhysics, st: PageState, cy: float, cz: float, psi: flo
 
 
 def _keep(st: PageState, cl: Clamped, psi: float) -> None:
+    st.psi_prev, st.m_prev = st.theta_t, st.m_pad
     st.alpha, st.phi_t, st.s1, st.m_pad, st.theta_t = cl.a1, cl.p, cl.s1, cl.pad_moment, psi
 
 
@@ -223,6 +225,7 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
     moving = st.d > 0.0 and st.stuck
     st.f_tail = ph.tail_friction(st.s_c, ph.book.mu_paper_kinetic) if moving else 0.0
     st.y_edge = math.nan
+    st.psi_prev = math.nan  # no secant across the switch
     return True
 
 
@@ -290,6 +293,12 @@ def _rubber_tilt(ph: PagePhysics, st: PageState, theta: float) -> float:
     )
     k_r = (mp - mm) / (2.0 * h)
     k_p = 8.0 * ph.b / max(st.s_c, 1e-3)
+    # The page's moment can turn with its end angle much faster than the clamped end's 4 B / s
+    # (a curled page near a fold): the last two steps' secant, when larger, keeps the step from
+    # overshooting into a period-2 alternation of psi (a numerical artefact, not the page).
+    dpsi = st.theta_t - st.psi_prev
+    if abs(dpsi) > 1e-4:
+        k_p = max(k_p, abs((st.m_pad - st.m_prev) / dpsi))
     rel = rel0 + (st.m_pad - m0) / (max(k_r, 0.0) + k_p)
     return min(max(rel, -_REL_MAX), _REL_MAX)
 

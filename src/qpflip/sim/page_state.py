@@ -37,6 +37,8 @@ class PageState:
     alpha: float = 0.0  # lifted: F s1^2 / B of piece 1
     phi_t: float = 0.5 * math.pi  # lifted: angle force -> tangent at piece 1's tip [rad]
     theta_t: float = 0.0  # lifted: page tangent angle at the pad [rad]
+    psi_prev: float = math.nan  # lifted: theta_t of the step before (the rubber tilt's secant)
+    m_prev: float = 0.0  # lifted: m_pad of the step before
     s1: float = 0.0  # lifted: arc of piece 1 (spine -> zero-moment point) [m]
     m_pad: float = 0.0  # lifted: moment about the pad centre carried by the rubber [N m]
     f_tail: float = 0.0  # lifted: block friction on the tail's lying part, along +y_W [N]
