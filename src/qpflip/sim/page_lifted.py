@@ -299,8 +299,13 @@ def _rubber_tilt(ph: PagePhysics, st: PageState, theta: float) -> float:
     dpsi = st.theta_t - st.psi_prev
     if abs(dpsi) > 1e-4:
         k_p = max(k_p, abs((st.m_pad - st.m_prev) / dpsi))
-    rel = rel0 + (st.m_pad - m0) / (max(k_r, 0.0) + k_p)
-    return min(max(rel, -_REL_MAX), _REL_MAX)
+    step = (st.m_pad - m0) / (max(k_r, 0.0) + k_p)
+    # Where the rubber can hardly carry the page's moment (N a/2 near |M|, k_r -> 0) the
+    # linearised step can swing psi by tens of degrees into shapes without a held equilibrium;
+    # the page turns on the pad through the intermediate angles: at most _REL_STEP per step.
+    step = min(max(step, -_REL_STEP), _REL_STEP)
+    return min(max(rel0 + step, -_REL_MAX), _REL_MAX)
 
 
+_REL_STEP = 0.05  # largest change of the pad-vs-page tilt in one step [rad] (~3 deg)
 _REL_MAX = 0.6  # bound on the pad-vs-page tilt in the lifted regime [rad]
