@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from qpflip.errors import ConfigError, NonFiniteInputError, ShapeError
 CFG = StageConfig(
     p_des_0=1000.0,
     dp=150.0,
+    dp_fraction=1.0,  # the paper's constant dP
     ineffective_interval=0.1,
     slide_threshold=0.01,
     effective_rubbing="paper",  # these tests are the paper's literal rule
@@ -142,6 +144,7 @@ def test_trusted_pose_holds_the_arrays_as_given() -> None:
 TURN = StageConfig(
     p_des_0=1000.0,
     dp=150.0,
+    dp_fraction=1.0,  # the paper's constant dP
     ineffective_interval=0.1,
     slide_threshold=0.004,
     p_des_limit=5000.0,
@@ -206,3 +209,18 @@ def test_turning_rule_ignores_a_sliding_pad() -> None:
         if step.restart or step.over_limit:
             break
     assert step.restart and not a.effective
+
+
+def test_light_book_raises_by_a_fraction_of_p_des() -> None:
+    """dP is at most dp_fraction * P_des: 2.5 % of 1000 counts = 25 per interval, 75 from 3000 on."""
+    cfg = StageConfig(p_des_0=1000.0, dp=75.0, dp_fraction=0.025, ineffective_interval=0.1)
+    a = AdaptivePressForce(cfg)
+    a.begin_press()
+    a.begin_rub(0.0)
+    assert a.rub_step(0.1, 0.0, 0.0).raised == 1
+    assert a.p_des == pytest.approx(1025.0)
+    heavy = AdaptivePressForce(replace(cfg, p_des_0=4000.0))
+    heavy.begin_press()
+    heavy.begin_rub(0.0)
+    heavy.rub_step(0.1, 0.0, 0.0)
+    assert heavy.p_des == pytest.approx(4075.0)

@@ -47,6 +47,7 @@ TILT = PIDGains(kp=1e-3, out_min=-2.0, out_max=2.0, reverse=True)
 CFG = StageConfig(
     p_des_0=1000.0,
     dp=150.0,
+    dp_fraction=1.0,  # the paper's constant dP
     ineffective_interval=0.1,
     slide_threshold=1.45 * MM,
     v_t_rub=0.005,

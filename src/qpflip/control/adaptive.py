@@ -150,9 +150,10 @@ class AdaptivePressForce:
             return RubStep(became_effective=became)
         raised = 0
         while t >= self._next_raise:
-            if self.p_des + cfg.dp > cfg.p_des_limit:
+            dp = min(cfg.dp, cfg.dp_fraction * self.p_des)  # a light book: smaller steps
+            if self.p_des + dp > cfg.p_des_limit:
                 return RubStep(raised=raised, over_limit=True)
-            self.p_des += cfg.dp
+            self.p_des += dp
             self._next_raise += cfg.ineffective_interval
             raised += 1
         return RubStep(raised=raised, restart=slide >= cfg.slide_threshold)

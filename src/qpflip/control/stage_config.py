@@ -48,6 +48,9 @@ class StageConfig:
     Adaptive press force (sec. III-D):
         p_des_0: Initial press force 0P_des [counts].
         dp: Increment of P_des per ineffective interval [counts].
+        dp_fraction: ... at most this fraction of P_des (below 3000 counts with the defaults):
+            a trial raises P_des by ~4 increments before its counter trips, and 4 x 75 counts
+            are 15-20 % of a 1500-2000-count book, the resolution of the found 1P_des.
         ineffective_interval: Length of one rubbing interval judged effective or not [s]
             (the paper's "servo cycle"; a time so the behaviour does not depend on 125/500 Hz).
         effective_rubbing: How rubbing is judged effective. "paper": the paper's literal rule,
@@ -111,6 +114,7 @@ class StageConfig:
 
     p_des_0: float = 1000.0
     dp: float = 75.0
+    dp_fraction: float = 0.025
     ineffective_interval: float = 0.2
     effective_rubbing: str = "turning"
     delta_alpha_c: float = math.radians(2.0)
