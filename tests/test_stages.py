@@ -582,3 +582,34 @@ def test_infeasible_book_ends_early_with_the_limit_fault_under_the_default_rule(
     m, outs = run(Rig(x_crit=5000.0), StageMachine(cfg))  # needs more than the limit
     assert_stopped(m, outs, Stage.RUB, "would exceed p_des_limit=2000.0")
     assert outs[-1].trial < cfg.max_rub_trials and outs[-1].t < 20.0
+
+
+def test_rub_ends_when_the_press_force_collapses_at_separation() -> None:
+    """mu jumps from the rub's grip to the held page's value without ever reading 0, but P_s
+    collapses (the block reaction is gone): once rubbing is effective, P_s <= ratio x P_des
+    held for mu_zero_hold ends Rub into Up with 1P_des := P_des."""
+
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if rig.y_sep is not None and rig.last is not None and rig.last.stage is Stage.RUB:
+            p = 0.3 * rig.last.p_des  # the held page carries a fraction of P_des
+            return TactileFeatures.from_sums(t, p / 2, p / 2, 0.5 * p, THRESHOLD)  # mu = 0.5
+        return f
+
+    m, outs = run(Rig(x_crit=1000.0, tamper=tamper))
+    rub_end = next(e for e in m.events if e.from_stage is Stage.RUB and e.to_stage is Stage.UP)
+    assert rub_end.reason == "press force collapsed (page separated)"
+    assert rub_end.values["mu"] > 0.4  # mu never reached 0
+    assert m.adaptive.p_des_1 == rub_end.values["p_des"]
+
+
+def test_no_collapse_transition_before_rubbing_is_effective() -> None:
+    """A low P_s while the pad still slides (not effective) is no separation: Rub goes on."""
+
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if rig.last is not None and rig.last.stage is Stage.RUB and rig.y_sep is None and rig.beta == 0.0:
+            p = 0.3 * rig.last.p_des
+            return TactileFeatures.from_sums(t, p / 2, p / 2, f.mu * p, THRESHOLD)
+        return f
+
+    m, _ = run(Rig(x_crit=1500.0, tamper=tamper), t_end=3.0)
+    assert not any(e.reason.startswith("press force collapsed") for e in m.events)

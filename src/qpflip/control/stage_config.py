@@ -77,6 +77,10 @@ class StageConfig:
     Transitions on mu (sec. III-C), on |mu| so the shear sign convention does not matter:
         mu_zero_eps: |mu| <= eps counts as "mu = 0".
         mu_zero_hold: ... for this long without a break [s] (rejects noise crossings).
+        rub_collapse_ratio: Rub (once effective) also ends when P_s <= this x P_des for
+            mu_zero_hold: the press force collapsed because the page left the block (the block
+            reaction under the pad is gone, the held page carries a fraction of P_des), and
+            mu may have jumped past 0 (from +0.02 to +0.5 in one cycle) without being seen there.
         up_mu_tau: Time constant of the EMA low-pass on |mu| in Up [s].
         up_min_margin: A local minimum needs a fall of this much from the running maximum, then
             a rise of this much above the running minimum.
@@ -132,6 +136,7 @@ class StageConfig:
     press_settle_time: float = 0.3
     mu_zero_eps: float = 0.02
     mu_zero_hold: float = 0.05
+    rub_collapse_ratio: float = 0.5
     up_mu_tau: float = 0.05
     up_min_margin: float = 0.02
     up_min_window: float = 0.05

@@ -13,7 +13,8 @@ and choices are in docs/control_logic.md):
 - Rub -> Return -> Press (restart, :mod:`qpflip.control.adaptive`; Return lifts off and goes back to
   where the rub started, unless ``return_to_start`` is off: then Rub -> Press directly) or, once
   rubbing is effective, Rub -> Up when
-  |mu| <= mu_zero_eps held for mu_zero_hold (1P_des := P_des).
+  |mu| <= mu_zero_eps held for mu_zero_hold, or P_s <= rub_collapse_ratio x P_des held as
+  long (the page left the block; 1P_des := P_des).
 - Up (P_des := k 1P_des) -> Shape: local minimum of the EMA-filtered (signed) mu, or |mu| in
   the zero band once armed (after up_zero_arm_time, or after |mu| left the band). Shape starts
   from the force the page carries (P_des := min(filtered P_s, 3P_des)).
@@ -113,6 +114,7 @@ class StageMachine:
         self._lifted_since = math.nan
         self._settled = HoldTimer(cfg.press_settle_time)
         self._mu_zero = HoldTimer(cfg.mu_zero_hold)
+        self._collapsed = HoldTimer(cfg.mu_zero_hold)
         self._mu_ema = Ema(cfg.up_mu_tau)
         self._p_s_ema = Ema(cfg.up_mu_tau)
         self._p_s_up = math.nan
@@ -235,6 +237,11 @@ class StageMachine:
             self._enter(to, t, finger, "ineffective-rubbing counter tripped", vals)
         elif self._mu_zero.update(t, a.effective and f.contact and self._mu_at_zero(f.mu)):
             self._enter(Stage.UP, t, finger, "mu reached 0", {"mu": f.mu, **vals})
+        elif self._collapsed.update(
+            t, a.effective and f.contact and f.p_s <= cfg.rub_collapse_ratio * self._p_des
+        ):
+            vals = {"mu": f.mu, "p_s": f.p_s, **vals}
+            self._enter(Stage.UP, t, finger, "press force collapsed (page separated)", vals)
 
     def _mu_at_zero(self, mu: float) -> bool:
         """Rub's "mu = 0": mu has come down to the zero band *or through it*.
@@ -354,6 +361,7 @@ class StageMachine:
             self._stage_rot, self._stage_pos = finger.rotation, finger.position
             self._stage_cols = _ref_columns(finger.rotation)
         self._mu_zero.reset()
+        self._collapsed.reset()
         cfg, a = self.config, self.adaptive
         if stage is Stage.PRESS:
             self._trial_rot = finger.rotation
