@@ -107,9 +107,15 @@ class StageMachine:
         self._t0 = self._last_contact = math.nan
         self._touched = False
         self._p_des, self._v_t = self.adaptive.p_des, 0.0
-        self._trial_rot = self._stage_rot = self._stage_pos = None
-        self._trial_cols = self._stage_cols = None  # (z, y) columns of those references
-        self._rub_start_pos = self._rub_start_rot = None
+        self._trial_rot: np.ndarray | None = None
+        self._stage_rot: np.ndarray | None = None
+        self._stage_pos: np.ndarray | None = None
+        # (z, y) columns of those references
+        self._trial_cols: tuple[np.ndarray, np.ndarray] | None = None
+        self._stage_cols: tuple[np.ndarray, np.ndarray] | None = None
+        self._rub_start_pos: np.ndarray | None = None
+        self._rub_start_rot: np.ndarray | None = None
+        self._rub_mu_sense = 0.0
         self._return_refs = STOP
         self._lifted_since = math.nan
         self._settled = HoldTimer(cfg.press_settle_time)
@@ -199,6 +205,8 @@ class StageMachine:
         ``a @ b`` (same values), for about half the call overhead.
         """
         y = finger.rotation[:, 1]
+        assert self._trial_cols is not None and self._stage_cols is not None
+        assert self._stage_pos is not None  # set by the first _enter
         (t2, t1), (s2, s1) = self._trial_cols, self._stage_cols
         self._alpha = math.atan2(float(t2.dot(y)), float(t1.dot(y)))
         self._d_alpha = math.atan2(float(s2.dot(y)), float(s1.dot(y)))
@@ -262,6 +270,7 @@ class StageMachine:
             self._lifted_since = math.nan if f.contact else t
         lifting = f.contact or t - self._lifted_since < cfg.lift_time
         y_f = finger.rotation[:, 1]  # y_F in the world
+        assert self._rub_start_pos is not None and self._rub_start_rot is not None  # Rub set them
         along = float(y_f.dot(self._rub_start_pos - finger.position))  # distance left along y_F
         angle = rotation_about_x(self._rub_start_rot, finger.rotation)  # turned since the rub start
         if lifting:
@@ -364,6 +373,7 @@ class StageMachine:
         self._collapsed.reset()
         cfg, a = self.config, self.adaptive
         if stage is Stage.PRESS:
+            assert finger is not None  # Press is entered with the finger pose
             self._trial_rot = finger.rotation
             self._trial_cols = _ref_columns(finger.rotation)
             self._p_des, self._v_t = a.begin_press(), 0.0

@@ -168,6 +168,7 @@ class PageModel:
             rec = self._supported(pose)
         if st.mode is Mode.LIFTED:
             rec = self._lifted(pose)
+        assert rec is not None  # every mode produced its record above
         st.y_prev, st.z_prev = pose.y, pose.z
         self._last = rec
         return rec

@@ -191,7 +191,8 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
     The page keeps the supported regime's end angle psi = -phi at the pad (the rubber held the
     segment there) and its end moment: the lifted page starts as the hump it was."""
     cy, cz = _contact_point(ph, st, pose)
-    if _target(ph, st.s_c, cy, cz) is None:
+    target = _target(ph, st.s_c, cy, cz)
+    if target is None:
         return False
     psi = pose.theta - st.rel
     sol = None
@@ -203,7 +204,7 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
         sol = held(ph, st.s_c, cy, cz, psi, (kk * kk, hump.max_slope - math.pi, 0.25 * span), iters=30)
     if sol is None:
         st.alpha, st.phi_t, st.s1 = 0.0, 0.5 * math.pi, st.s_c
-        st.alpha, st.phi_t = ph.cantilever.nearest(_target(ph, st.s_c, cy, cz), rising=True)
+        st.alpha, st.phi_t = ph.cantilever.nearest(target, rising=True)
         sol = held(ph, st.s_c, cy, cz, psi, (st.alpha, st.phi_t, st.s_c), iters=30)
     if sol is not None and sol[0].root_curvature >= 0.0:
         cy0, cz0 = cy, cz
