@@ -48,6 +48,9 @@ class StageConfig:
     Adaptive press force (sec. III-D):
         p_des_0: Initial press force 0P_des [counts].
         dp: Increment of P_des per ineffective interval [counts].
+        dp_fraction: ... at most this fraction of P_des (below 3000 counts with the defaults):
+            a trial raises P_des by ~4 increments before its counter trips, and 4 x 75 counts
+            are 15-20 % of a 1500-2000-count book, the resolution of the found 1P_des.
         ineffective_interval: Length of one rubbing interval judged effective or not [s]
             (the paper's "servo cycle"; a time so the behaviour does not depend on 125/500 Hz).
         effective_rubbing: How rubbing is judged effective. "paper": the paper's literal rule,
@@ -74,6 +77,10 @@ class StageConfig:
     Transitions on mu (sec. III-C), on |mu| so the shear sign convention does not matter:
         mu_zero_eps: |mu| <= eps counts as "mu = 0".
         mu_zero_hold: ... for this long without a break [s] (rejects noise crossings).
+        rub_collapse_ratio: Rub (once effective) also ends when P_s <= this x P_des for
+            mu_zero_hold: the press force collapsed because the page left the block (the block
+            reaction under the pad is gone, the held page carries a fraction of P_des), and
+            mu may have jumped past 0 (from +0.02 to +0.5 in one cycle) without being seen there.
         up_mu_tau: Time constant of the EMA low-pass on |mu| in Up [s].
         up_min_margin: A local minimum needs a fall of this much from the running maximum, then
             a rise of this much above the running minimum.
@@ -96,6 +103,9 @@ class StageConfig:
         shape_p_des_min: Lower bound on P_des in Shape Control [counts].
         shape_p_lead: In Shape Control P_des stays within this of the measured P_s [counts]
             (anti-windup: the increments of eq. 8 cannot run away from what the page carries).
+        up_p_lead: In Up, once armed, P_des stays at most this above the measured P_s [counts]:
+            a held page at its buckling plateau does not carry more, and each count of lead
+            pushes the pad (kp 1.6e-5 m/s per count: 100 counts -> 1.6 mm/s) toward the spine.
     Safety (every stage):
         p_max: Fault when P_s exceeds this [counts].
         contact_loss_timeout: Fault when contact is lost longer than this after first contact [s].
@@ -108,6 +118,7 @@ class StageConfig:
 
     p_des_0: float = 1000.0
     dp: float = 75.0
+    dp_fraction: float = 0.025
     ineffective_interval: float = 0.2
     effective_rubbing: str = "turning"
     delta_alpha_c: float = math.radians(2.0)
@@ -125,6 +136,7 @@ class StageConfig:
     press_settle_time: float = 0.3
     mu_zero_eps: float = 0.02
     mu_zero_hold: float = 0.05
+    rub_collapse_ratio: float = 0.5
     up_mu_tau: float = 0.05
     up_min_margin: float = 0.02
     up_min_window: float = 0.05
@@ -139,6 +151,7 @@ class StageConfig:
     shape_duration: float = 10.0
     shape_p_des_min: float = 300.0
     shape_p_lead: float = 300.0
+    up_p_lead: float = 100.0
     p_max: float = 15000.0
     contact_loss_timeout: float = 0.2
     press_timeout: float = 15.0

@@ -13,7 +13,8 @@ and choices are in docs/control_logic.md):
 - Rub -> Return -> Press (restart, :mod:`qpflip.control.adaptive`; Return lifts off and goes back to
   where the rub started, unless ``return_to_start`` is off: then Rub -> Press directly) or, once
   rubbing is effective, Rub -> Up when
-  |mu| <= mu_zero_eps held for mu_zero_hold (1P_des := P_des).
+  |mu| <= mu_zero_eps held for mu_zero_hold, or P_s <= rub_collapse_ratio x P_des held as
+  long (the page left the block; 1P_des := P_des).
 - Up (P_des := k 1P_des) -> Shape: local minimum of the EMA-filtered (signed) mu, or |mu| in
   the zero band once armed (after up_zero_arm_time, or after |mu| left the band). Shape starts
   from the force the page carries (P_des := min(filtered P_s, 3P_des)).
@@ -106,13 +107,20 @@ class StageMachine:
         self._t0 = self._last_contact = math.nan
         self._touched = False
         self._p_des, self._v_t = self.adaptive.p_des, 0.0
-        self._trial_rot = self._stage_rot = self._stage_pos = None
-        self._trial_cols = self._stage_cols = None  # (z, y) columns of those references
-        self._rub_start_pos = self._rub_start_rot = None
+        self._trial_rot: np.ndarray | None = None
+        self._stage_rot: np.ndarray | None = None
+        self._stage_pos: np.ndarray | None = None
+        # (z, y) columns of those references
+        self._trial_cols: tuple[np.ndarray, np.ndarray] | None = None
+        self._stage_cols: tuple[np.ndarray, np.ndarray] | None = None
+        self._rub_start_pos: np.ndarray | None = None
+        self._rub_start_rot: np.ndarray | None = None
+        self._rub_mu_sense = 0.0
         self._return_refs = STOP
         self._lifted_since = math.nan
         self._settled = HoldTimer(cfg.press_settle_time)
         self._mu_zero = HoldTimer(cfg.mu_zero_hold)
+        self._collapsed = HoldTimer(cfg.mu_zero_hold)
         self._mu_ema = Ema(cfg.up_mu_tau)
         self._p_s_ema = Ema(cfg.up_mu_tau)
         self._p_s_up = math.nan
@@ -197,6 +205,8 @@ class StageMachine:
         ``a @ b`` (same values), for about half the call overhead.
         """
         y = finger.rotation[:, 1]
+        assert self._trial_cols is not None and self._stage_cols is not None
+        assert self._stage_pos is not None  # set by the first _enter
         (t2, t1), (s2, s1) = self._trial_cols, self._stage_cols
         self._alpha = math.atan2(float(t2.dot(y)), float(t1.dot(y)))
         self._d_alpha = math.atan2(float(s2.dot(y)), float(s1.dot(y)))
@@ -235,6 +245,11 @@ class StageMachine:
             self._enter(to, t, finger, "ineffective-rubbing counter tripped", vals)
         elif self._mu_zero.update(t, a.effective and f.contact and self._mu_at_zero(f.mu)):
             self._enter(Stage.UP, t, finger, "mu reached 0", {"mu": f.mu, **vals})
+        elif self._collapsed.update(
+            t, a.effective and f.contact and f.p_s <= cfg.rub_collapse_ratio * self._p_des
+        ):
+            vals = {"mu": f.mu, "p_s": f.p_s, **vals}
+            self._enter(Stage.UP, t, finger, "press force collapsed (page separated)", vals)
 
     def _mu_at_zero(self, mu: float) -> bool:
         """Rub's "mu = 0": mu has come down to the zero band *or through it*.
@@ -255,6 +270,7 @@ class StageMachine:
             self._lifted_since = math.nan if f.contact else t
         lifting = f.contact or t - self._lifted_since < cfg.lift_time
         y_f = finger.rotation[:, 1]  # y_F in the world
+        assert self._rub_start_pos is not None and self._rub_start_rot is not None  # Rub set them
         along = float(y_f.dot(self._rub_start_pos - finger.position))  # distance left along y_F
         angle = rotation_about_x(self._rub_start_rot, finger.rotation)  # turned since the rub start
         if lifting:
@@ -297,8 +313,8 @@ class StageMachine:
         vals = {"mu": f.mu, "mu_filtered": y, "p_des": self._p_des}
         # Once separated, the held page carries what its shape allows (a buckling plateau), often
         # less than 3P_des: a reference far above it winds the force loop up and rolls the page
-        # over the spine. Anti-windup as in Shape Control: P_des leads P_s by <= shape_p_lead.
-        self._p_des = min(self._p_des, f.p_s + cfg.shape_p_lead)
+        # over the spine. Anti-windup: P_des leads P_s by <= up_p_lead.
+        self._p_des = min(self._p_des, f.p_s + cfg.up_p_lead)
         if self._mu_min.update(t, y):
             vals["mu_min"] = self._mu_min.trough
             self._enter(Stage.SHAPE, t, finger, "mu local minimum", vals)
@@ -354,8 +370,10 @@ class StageMachine:
             self._stage_rot, self._stage_pos = finger.rotation, finger.position
             self._stage_cols = _ref_columns(finger.rotation)
         self._mu_zero.reset()
+        self._collapsed.reset()
         cfg, a = self.config, self.adaptive
         if stage is Stage.PRESS:
+            assert finger is not None  # Press is entered with the finger pose
             self._trial_rot = finger.rotation
             self._trial_cols = _ref_columns(finger.rotation)
             self._p_des, self._v_t = a.begin_press(), 0.0
@@ -381,6 +399,9 @@ class StageMachine:
             self._zero_armed = self._up_armed = False
         elif stage is Stage.SHAPE:
             self._v_t = 0.0
+            # The press loop's integral from Up (pushing the held page toward its plateau) would
+            # keep the pad moving toward the spine at Shape's bumpless P_des; start it afresh.
+            self._press_pid.reset()
             if math.isfinite(self._p_s_up):  # bumpless: start from the force the page carries
                 self._p_des = min(max(self._p_s_up, cfg.shape_p_des_min), self._p_des)
             reset = getattr(self.shape_controller, "reset", None)

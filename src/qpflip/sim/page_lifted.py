@@ -59,7 +59,18 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
     if sol is None:
         sol = _hold_restart(ph, st, cy, cz, psi)
         if sol is None:
-            return None
+            slid = _slip_hold(ph, st, pose, cy, cz, psi, None)
+            if slid is None:
+                return None
+            cl, st.s_c = slid
+            tail = tail_force(ph, st, st.s_c, cy, cz)
+            n, t = _pad_forces(cl, pose, tail)
+            st.stuck = False
+            if n <= 0.0:
+                return None
+            _keep(st, cl, psi)
+            st.f_tail, st.y_edge = tail[2], cy + length - st.s_c
+            return LiftResult(n, t, (cy, cz))
     cl = sol[0]
     cl.pad_moment = cl.moment  # held
     if cl.root_curvature < 0.0:  # the page would dip into the block at the spine: it lies on it
@@ -87,8 +98,18 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
         st.stuck = False
     else:
         st.stuck = True
+    if n <= 0.0 and st.stuck:
+        # Held stuck, the page would pull on the pad (a unilateral contact cannot): before
+        # declaring it lost, the pad slipping along the page on its friction cone (docs sec. 5).
+        slid = _slip_hold(ph, st, pose, cy, cz, psi, None)
+        if slid is not None:
+            cl, st.s_c = slid
+            tail = tail_force(ph, st, st.s_c, cy, cz)
+            n, t = _pad_forces(cl, pose, tail)
+            st.stuck = False
     if n <= 0.0:
         return None
+    st.psi_prev, st.m_prev = st.theta_t, st.m_pad
     st.alpha, st.phi_t, st.s1, st.m_pad, st.theta_t = cl.a1, cl.p, cl.s1, cl.pad_moment, psi  # _keep
     st.f_tail, st.y_edge = tail[2], cy + length - st.s_c
     return LiftResult(n, t, (cy, cz))
@@ -105,6 +126,7 @@ def _hold_restart(ph: PagePhysics, st: PageState, cy: float, cz: float, psi: flo
 
 
 def _keep(st: PageState, cl: Clamped, psi: float) -> None:
+    st.psi_prev, st.m_prev = st.theta_t, st.m_pad
     st.alpha, st.phi_t, st.s1, st.m_pad, st.theta_t = cl.a1, cl.p, cl.s1, cl.pad_moment, psi
 
 
@@ -169,7 +191,8 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
     The page keeps the supported regime's end angle psi = -phi at the pad (the rubber held the
     segment there) and its end moment: the lifted page starts as the hump it was."""
     cy, cz = _contact_point(ph, st, pose)
-    if _target(ph, st.s_c, cy, cz) is None:
+    target = _target(ph, st.s_c, cy, cz)
+    if target is None:
         return False
     psi = pose.theta - st.rel
     sol = None
@@ -181,17 +204,58 @@ def enter(ph: PagePhysics, st: PageState, pose: PadPose, hump=None) -> bool:
         sol = held(ph, st.s_c, cy, cz, psi, (kk * kk, hump.max_slope - math.pi, 0.25 * span), iters=30)
     if sol is None:
         st.alpha, st.phi_t, st.s1 = 0.0, 0.5 * math.pi, st.s_c
-        st.alpha, st.phi_t = ph.cantilever.nearest(_target(ph, st.s_c, cy, cz), rising=True)
+        st.alpha, st.phi_t = ph.cantilever.nearest(target, rising=True)
         sol = held(ph, st.s_c, cy, cz, psi, (st.alpha, st.phi_t, st.s_c), iters=30)
+    if sol is not None and sol[0].root_curvature >= 0.0:
+        cy0, cz0 = cy, cz
+        n0 = _pad_forces(sol[0], pose, tail_force(ph, st, st.s_c, cy0, cz0))[0]
+        if n0 <= 0.0:  # held stuck it would pull on the pad: not admissible (unilateral)
+            sol = None
     if sol is None or sol[0].root_curvature < 0.0:
-        return False
+        # No page held *stuck* at the pad's pose (at the tilt bound the supported regime may
+        # leave too little page between spine and pad for the pad's angle): the page slips
+        # on the pad, on the kinetic friction cone, to where it is held (docs sec. 5).
+        slid = _slip_hold(ph, st, pose, cy, cz, psi, hump)
+        if slid is None:
+            return False
+        sol = slid
+        st.s_c, st.stuck = slid[1], False
     _keep(st, sol[0], psi)
     # The tail was being dragged toward the spine with the page (supported regime): its
     # friction starts at the kinetic value if the page moved, else at rest.
     moving = st.d > 0.0 and st.stuck
     st.f_tail = ph.tail_friction(st.s_c, ph.book.mu_paper_kinetic) if moving else 0.0
     st.y_edge = math.nan
+    st.psi_prev = math.nan  # no secant across the switch
     return True
+
+
+def _slip_hold(ph: PagePhysics, st: PageState, pose: PadPose, cy: float, cz: float, psi: float, hump):
+    """The held page slipping on the pad (the pad force on its kinetic cone, s_c free) when no
+    stuck equilibrium exists: either sense, from the hump's start and from the table's;
+    the first with the pad pressing and the page rising from the spine. (Clamped, s_c) or None."""
+    target = _target(ph, st.s_c, cy, cz)
+    if target is None:
+        return None
+    starts = []
+    span = st.s_c - 0.5 * ph.a
+    if hump is not None and hump.k > 0.0 and span > 0.0:
+        kk = math.sqrt(max(hump.force, 1e-12) * span * span / (16.0 * ph.b))
+        starts.append((kk * kk, hump.max_slope - math.pi, 0.25 * span))
+    starts.append((*ph.cantilever.nearest(target, rising=True), st.s_c))
+    tail = tail_force(ph, st, st.s_c, cy, cz)
+    (zy, zz), (yy, yz) = pose.z_axis, pose.y_axis
+    mu = ph.book.mu_finger_kinetic
+    for sign in (1.0, -1.0):
+        cone = math.atan2(zz + sign * mu * yz, zy + sign * mu * yy)
+        for guess in starts:
+            out = held(ph, st.s_c, cy, cz, psi, guess, cone=cone, tail=tail, iters=30)
+            if out is None or out[0].root_curvature < 0.0:
+                continue
+            n, t = _pad_forces(out[0], pose, tail_force(ph, st, out[1], cy, cz))
+            if n > 0.0 and t * sign > 0.0:
+                return out
+    return None
 
 
 def _contact_point(ph: PagePhysics, st: PageState, pose: PadPose) -> tuple[float, float]:
@@ -230,8 +294,19 @@ def _rubber_tilt(ph: PagePhysics, st: PageState, theta: float) -> float:
     )
     k_r = (mp - mm) / (2.0 * h)
     k_p = 8.0 * ph.b / max(st.s_c, 1e-3)
-    rel = rel0 + (st.m_pad - m0) / (max(k_r, 0.0) + k_p)
-    return min(max(rel, -_REL_MAX), _REL_MAX)
+    # The page's moment can turn with its end angle much faster than the clamped end's 4 B / s
+    # (a curled page near a fold): the last two steps' secant, when larger, keeps the step from
+    # overshooting into a period-2 alternation of psi (a numerical artefact, not the page).
+    dpsi = st.theta_t - st.psi_prev
+    if abs(dpsi) > 1e-4:
+        k_p = max(k_p, abs((st.m_pad - st.m_prev) / dpsi))
+    step = (st.m_pad - m0) / (max(k_r, 0.0) + k_p)
+    # Where the rubber can hardly carry the page's moment (N a/2 near |M|, k_r -> 0) the
+    # linearised step can swing psi by tens of degrees into shapes without a held equilibrium;
+    # the page turns on the pad through the intermediate angles: at most _REL_STEP per step.
+    step = min(max(step, -_REL_STEP), _REL_STEP)
+    return min(max(rel0 + step, -_REL_MAX), _REL_MAX)
 
 
+_REL_STEP = 0.05  # largest change of the pad-vs-page tilt in one step [rad] (~3 deg)
 _REL_MAX = 0.6  # bound on the pad-vs-page tilt in the lifted regime [rad]
