@@ -249,7 +249,16 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the server process."""
     args = sys.argv[1:] if argv is None else argv
     config = FakeURConfig.from_dict(json.loads(args[0]) if args else {})
-    server = FakeURServer(config)
+    return serve(FakeURServer(config), config)
+
+
+def serve(server: FakeURServer, config: FakeURConfig) -> int:
+    """Bind ``server``'s ports, announce readiness (or the port error) as one JSON line on stdout
+    for the parent process, then run it until told to stop.
+
+    Returns:
+        0 after a clean stop, ``EXIT_PORTS_IN_USE`` when a port could not be bound.
+    """
     try:
         server.listen()
     except OSError as e:

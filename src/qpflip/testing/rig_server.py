@@ -12,14 +12,13 @@ camera stand-in), and ``world`` (a state summary).
 from __future__ import annotations
 
 import json
-import os
 import sys
 
 from qpflip.backends.sim import SimConfig
 from qpflip.config import load_robot_config
 from qpflip.sim.books import get_book
 from qpflip.testing.fake_ur_config import FakeURConfig
-from qpflip.testing.fake_ur_server import EXIT_PORTS_IN_USE, FakeURServer
+from qpflip.testing.fake_ur_server import FakeURServer, serve
 from qpflip.testing.rig_world import RigWorld
 
 
@@ -59,21 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     spec = json.loads(args[1])
     robot = load_robot_config(spec.get("robot"))
     world = RigWorld(robot, get_book(spec["book"]), SimConfig(seed=int(spec.get("seed", 0))))
-    server = RigServer(config, world)
-    try:
-        server.listen()
-    except OSError as e:
-        os.write(
-            sys.stdout.fileno(),
-            json.dumps({"ready": False, "error": "ports_in_use", "message": str(e)}).encode() + b"\n",
-        )
-        return EXIT_PORTS_IN_USE
-    os.write(
-        sys.stdout.fileno(),
-        json.dumps({"ready": True, "pid": os.getpid(), "frequency": config.frequency}).encode() + b"\n",
-    )
-    server.run()
-    return 0
+    return serve(RigServer(config, world), config)
 
 
 if __name__ == "__main__":
