@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from qpflip.backends.base import Observation
 from qpflip.config import NQ, RobotConfig
@@ -174,23 +175,33 @@ class SimBackend:
     def pad_pose(self) -> PadPose:
         """The pad's in-plane pose in the book frame W, from the sim's joint state.
 
-        The sim's own forward kinematics of ``q`` (never the controller's), then the change to W
-        on plain floats: only the (y, z) rows of ``R_W_base @ (p - origin)`` and the two entries
-        of ``R_W_base @ R`` that :meth:`PadPose.from_frame` reads (theta = atan2(R[1, 2], -R[2, 2])).
-        Same formula as ``PadPose.from_frame(R_wb @ (p - origin), R_wb @ R)``; the 3-term sums
-        are not fused as in BLAS, so a value may differ from that form in the last bit.
+        The sim's own forward kinematics of ``q`` (never the controller's; the Pinocchio calls
+        of :meth:`FingerRobot.finger_frame`, with one ``tolist`` of the placement), then the
+        change to W on plain floats: only the (y, z) rows of ``R_W_base @ (p - origin)`` and the
+        two entries of ``R_W_base @ R`` that :meth:`PadPose.from_frame` reads
+        (theta = atan2(R[1, 2], -R[2, 2])). Same formula as
+        ``PadPose.from_frame(R_wb @ (p - origin), R_wb @ R)``; the 3-term sums are not fused as
+        in BLAS, so a value may differ from that form in the last bit.
         """
-        position, rotation = self._kin.finger_frame(self.q)
-        x, y, z = position.tolist()
-        (_, _, r0), (_, _, r1), (_, _, r2) = rotation.tolist()  # z_F in the base frame
+        q, kin = self.q, self._kin
+        if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (NQ,):  # the sim's own q
+            pin.forwardKinematics(kin.model, kin.data, q)
+            (_, _, r0, x), (_, _, r1, y), (_, _, r2, z), _ = pin.updateFramePlacement(
+                kin.model, kin.data, kin.finger_id
+            ).homogeneous.tolist()  # z_F (column 2) and the position (column 3) in the base frame
+        else:  # anything else (set from outside): through the checked call
+            position, rotation = kin.finger_frame(q)
+            x, y, z = position.tolist()
+            (_, _, r0), (_, _, r1), (_, _, r2) = rotation.tolist()
         ox, oy, oz = self._origin_l
         dx, dy, dz = x - ox, y - oy, z - oz
         (a0, a1, a2), (b0, b1, b2) = self._w_rows
-        return PadPose(
-            a0 * dx + a1 * dy + a2 * dz,
-            b0 * dx + b1 * dy + b2 * dz,
-            math.atan2(a0 * r0 + a1 * r1 + a2 * r2, -(b0 * r0 + b1 * r1 + b2 * r2)),
-        )
+        py = a0 * dx + a1 * dy + a2 * dz
+        pz = b0 * dx + b1 * dy + b2 * dz
+        theta = math.atan2(a0 * r0 + a1 * r1 + a2 * r2, -(b0 * r0 + b1 * r1 + b2 * r2))
+        if math.isfinite(py) and math.isfinite(pz) and math.isfinite(theta):
+            return PadPose.trusted(py, pz, theta)
+        return PadPose(py, pz, theta)  # raises NonFiniteInputError
 
     def finger_silhouette(self, width: float = 0.02) -> np.ndarray:
         """(4, 2) polygon (y, z) in W of the stick seen from the camera (occludes markers)."""

@@ -174,7 +174,26 @@ class TactileFeatures:
         """Complete the record from the half sums (eq. 2); mu is NaN below the threshold."""
         p_s = p_l + p_r
         contact = p_s >= contact_threshold
-        return cls(t, p_l, p_r, p_s, p_l - p_r, t_s, t_s / p_s if contact else math.nan, contact)
+        if cls is not TactileFeatures:  # a subclass: its own constructor
+            return cls(t, p_l, p_r, p_s, p_l - p_r, t_s, t_s / p_s if contact else math.nan, contact)
+        # The frozen dataclass's __init__ sets each field through object.__setattr__ (~2.5 us per
+        # record, built every cycle); the slots' own setters write the same fields in half that.
+        f = _new_object(cls)
+        _set_t(f, t)
+        _set_p_l(f, p_l)
+        _set_p_r(f, p_r)
+        _set_p_s(f, p_s)
+        _set_p_dif(f, p_l - p_r)
+        _set_t_s(f, t_s)
+        _set_mu(f, t_s / p_s if contact else math.nan)
+        _set_contact(f, contact)
+        return f
+
+
+_new_object = object.__new__
+(_set_t, _set_p_l, _set_p_r, _set_p_s, _set_p_dif, _set_t_s, _set_mu, _set_contact) = (
+    getattr(TactileFeatures, name).__set__ for name in TactileFeatures.__slots__
+)
 
 
 class TactileProcessor:

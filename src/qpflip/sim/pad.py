@@ -87,6 +87,17 @@ class PadPose:
         if not (math.isfinite(self.y) and math.isfinite(self.z) and math.isfinite(self.theta)):
             raise NonFiniteInputError(f"pad pose must be finite, got {self}")
 
+    @classmethod
+    def trusted(cls, y: float, z: float, theta: float) -> PadPose:
+        """A pose from three floats the caller has already checked finite, without checking them
+        again (the simulated rig's per-cycle pose; the frozen dataclass's own constructor costs
+        about twice as much). Anything else goes through the checked constructor."""
+        pose = _new_object(cls)
+        _set_y(pose, y)
+        _set_z(pose, z)
+        _set_theta(pose, theta)
+        return pose
+
     @property
     def z_axis(self) -> tuple[float, float]:
         """z_F in world (y, z): (sin theta, -cos theta)."""
@@ -108,3 +119,7 @@ class PadPose:
         if p.shape != (3,) or r.shape != (3, 3):
             raise ShapeError(f"need position (3,) and rotation (3, 3), got {p.shape}, {r.shape}")
         return cls(float(p[1]), float(p[2]), math.atan2(float(r[1, 2]), float(-r[2, 2])))
+
+
+_new_object = object.__new__
+_set_y, _set_z, _set_theta = (getattr(PadPose, name).__set__ for name in ("y", "z", "theta"))

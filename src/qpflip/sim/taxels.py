@@ -89,10 +89,8 @@ class TaxelModel:
         self._noise_next = 0
         self._noise_lo = self._noise_hi = 0.0  # extremes of the current noise block
         self._offsets_lo, self._offsets_hi = float(self.offsets.min()), float(self.offsets.max())
-        # The held frame's buffer (rewritten by each sample, handed out only as copies), and the
-        # force counts per taxel as four identical rows of (x, y, z) x 4 columns (server index
-        # 4*row + col; x stays 0, and offset + 0.0 is the offset).
-        self._work = np.empty((16, 3))
+        # The force counts per taxel as four identical rows of (x, y, z) x 4 columns (server
+        # index 4*row + col; x stays 0, and offset + 0.0 is the offset).
         self._counts = np.zeros((16, 3))
         self._count_rows = self._counts.reshape(4, 12)
         self.reset()
@@ -101,8 +99,10 @@ class TaxelModel:
         """Forget the held frame; the next :meth:`read` samples."""
         self._next = -math.inf
         self._held = np.rint(self.offsets).clip(0, 65535)
+        self._held.flags.writeable = False
         self._held_finite = bool(np.isfinite(self._held).all())
         self.sample_time = math.nan
+        self._frame: TactileFrame | None = None  # the held sample's frame, built once per sample
 
     def forces(
         self, normal: float, tangential: float, penetration: float, relative_tilt: float
@@ -118,7 +118,26 @@ class TaxelModel:
     def column_shares(self, penetration: float, relative_tilt: float) -> list[float]:
         """Fractions of the pad force on columns 0..3 (0 = leftmost, at -y_F)."""
         s, kb, e = math.sin(relative_tilt), self.pad.kb, self._edges
-        loads = [winkler.interval(penetration, s, e[j], e[j + 1], kb) for j in range(4)]
+        # winkler.interval for the four columns, inlined (the same operations in the same order;
+        # its max / min written as the comparisons they make: first argument kept on ties and NaN).
+        loads = [0.0, 0.0, 0.0, 0.0]
+        u_c = penetration
+        if abs(s) < 1e-15:
+            c = 0.0 if 0.0 > u_c else u_c  # max(u_c, 0.0)
+            for j in range(4):
+                loads[j] = kb * (e[j + 1] - e[j]) * c
+        else:
+            z0 = -u_c / s
+            two_s = 2.0 * s
+            for j in range(4):
+                lo, hi = e[j], e[j + 1]
+                if s > 0.0:
+                    lo = z0 if z0 > lo else lo  # max(lo, z0)
+                else:
+                    hi = z0 if z0 < hi else hi  # min(hi, z0)
+                if hi <= lo:
+                    continue
+                loads[j] = kb * ((u_c + s * hi) ** 2 - (u_c + s * lo) ** 2) / two_s
         total = loads[0] + loads[1] + loads[2] + loads[3]
         if total <= 0.0:
             return [0.25, 0.25, 0.25, 0.25]
@@ -195,22 +214,37 @@ class TaxelModel:
     def read(self, t: float, contact) -> np.ndarray:
         """The frame the sensor shows at time ``t``: resampled every 1 / rate_hz, else held."""
         if t >= self._next:
-            self._held, self._held_finite = self._sample(contact, self._work)
-            self.sample_time = t
-            period = 1.0 / self.config.rate_hz
-            self._next = (t if self._next == -math.inf else self._next) + period
-            if self._next <= t:  # a long gap: restart the sample clock
-                self._next = t + period
+            self._resample(t, contact)
         return self._held.copy()
 
+    def _resample(self, t: float, contact) -> None:
+        # Each sample gets its own (read-only) array: the held frame's array is shared by the
+        # TactileFrame :meth:`frame` hands out until the next sample, never rewritten.
+        raw, self._held_finite = self._sample(contact, np.empty((16, 3)))
+        raw.flags.writeable = False
+        self._held = raw
+        self._frame = None
+        self.sample_time = t
+        period = 1.0 / self.config.rate_hz
+        self._next = (t if self._next == -math.inf else self._next) + period
+        if self._next <= t:  # a long gap: restart the sample clock
+            self._next = t + period
+
     def frame(self, t: float, contact) -> TactileFrame:
-        """:meth:`read` wrapped as a :class:`~qpflip.control.tactile.TactileFrame` stamped with its
-        sample time.
+        """The frame :meth:`read` shows, as a :class:`~qpflip.control.tactile.TactileFrame`
+        stamped with its sample time. Between samples the same (immutable) frame object is
+        returned again; its ``raw`` array is read-only.
 
         Raises:
             NonFiniteInputError: the frame or its time is not finite (checked constructor).
         """
-        raw = self.read(t, contact)
-        if self._held_finite and math.isfinite(self.sample_time):
-            return TactileFrame.trusted(self.sample_time, raw)  # (16, 3) finite float counts
-        return TactileFrame(self.sample_time, raw)
+        if t >= self._next:
+            self._resample(t, contact)
+        frame = self._frame
+        if frame is None:
+            if self._held_finite and math.isfinite(self.sample_time):
+                frame = TactileFrame.trusted(self.sample_time, self._held)  # (16, 3) finite counts
+            else:
+                frame = TactileFrame(self.sample_time, self._held)
+            self._frame = frame
+        return frame
