@@ -133,12 +133,23 @@ class SimBackend:
 
     def read(self) -> Observation:
         """The state at the start of this cycle."""
-        self._check_usable()
-        return Observation(self.t, self.q.copy(), self.qd.copy(), self._tactile, self._image, self._image_t)
+        if self.closed or self.fault is not None:
+            self._check_usable()
+        # Observation(t, q, qd, tactile, image, image_t) through its slots: the frozen
+        # dataclass's __init__ (one object.__setattr__ per field) costs twice as much per cycle.
+        obs = _new_object(Observation)
+        _set_t(obs, self.t)
+        _set_q(obs, self.q.copy())
+        _set_qd(obs, self.qd.copy())
+        _set_tactile(obs, self._tactile)
+        _set_image(obs, self._image)
+        _set_image_t(obs, self._image_t)
+        return obs
 
     def command(self, qd: np.ndarray) -> None:
         """Hold ``qd`` [rad/s] over one period and advance the world."""
-        self._check_usable()
+        if self.closed or self.fault is not None:
+            self._check_usable()
         qd = np.asarray(qd, dtype=float)
         if qd.shape != (NQ,):
             raise ShapeError(f"qd must have shape ({NQ},), got {qd.shape}")
@@ -235,7 +246,8 @@ class SimBackend:
         self.q = q_next
         self.contact = self.page.step(self.pad_pose(), dt)
         self._tactile = self.taxels.frame(self.t, self.contact)
-        self._sample_camera()
+        if self.camera is not None:
+            self._sample_camera()
 
     def _sample_camera(self) -> None:
         # Frames are rendered (~20 ms each) only while the page is off the block: the controller
@@ -260,3 +272,11 @@ class SimBackend:
             raise BackendError("the simulated backend is closed")
         if self.fault is not None:
             raise self.fault
+
+
+_new_object = object.__new__
+if Observation.__slots__ != ("t", "q", "qd", "tactile", "image", "image_t"):  # read() sets each one
+    raise TypeError(f"SimBackend.read builds Observation field by field: update it for {Observation.__slots__}")
+_set_t, _set_q, _set_qd, _set_tactile, _set_image, _set_image_t = (
+    getattr(Observation, name).__set__ for name in ("t", "q", "qd", "tactile", "image", "image_t")
+)

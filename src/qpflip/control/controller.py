@@ -316,22 +316,29 @@ class Controller:
         ``t``), with no per-cycle dict; ``tests/test_controller_log.py`` checks the order.
         """
         theta = x_c = None
-        measured = getattr(shape, "features", None)
-        if measured is not None and getattr(measured, "ok", False):
-            theta, x_c = measured.theta_deg, measured.x_c_px
-        tactile: tuple[Any, ...]
-        stage: tuple[Any, ...]
-        servo: tuple[Any, ...]
-        if features is not None:
-            tactile = (features.p_s, features.p_dif, features.t_s, features.mu, int(features.contact))
+        if shape is not None:
+            measured = getattr(shape, "features", None)
+            if measured is not None and getattr(measured, "ok", False):
+                theta, x_c = measured.theta_deg, measured.x_c_px
+        if diag is not None:
+            names = diag.binding
+            # "i:name" for each binding entry, or None when none binds (the usual cycle)
+            binding = ";".join([f"{i}:{b}" for i, b in enumerate(names) if b]) if any(names) else None
+            servo: tuple[Any, ...] = (diag.solve_time * 1e6, diag.step_time * 1e6, diag.status, binding)
         else:
-            tactile = _NO_TACTILE
+            servo = _NO_SERVO
+        x, y, z = position.tolist() if position is not None else _NO_FINGER
         if out is not None:
             refs = out.refs
-            stage = (
-                (out.stage.value,)
-                + tactile
-                + (
+            events = ";".join([e.reason for e in out.events]) or None if out.events else None
+            if features is not None:
+                scalars: tuple[Any, ...] = (
+                    out.stage.value,
+                    features.p_s,
+                    features.p_dif,
+                    features.t_s,
+                    features.mu,
+                    int(features.contact),
                     out.p_des,
                     out.alpha,
                     out.delta_alpha,
@@ -340,24 +347,31 @@ class Controller:
                     refs.v_v,
                     refs.omega_x,
                     out.trial,
+                    x,
+                    y,
+                    z,
+                    theta,
+                    x_c,
+                    *servo,
+                    events,
                 )
+            else:
+                scalars = (
+                    (out.stage.value,)
+                    + _NO_TACTILE
+                    + (out.p_des, out.alpha, out.delta_alpha, out.slide, refs.v_t, refs.v_v, refs.omega_x, out.trial)
+                    + (x, y, z, theta, x_c)
+                    + servo
+                    + (events,)
+                )
+        else:
+            tactile = (
+                (features.p_s, features.p_dif, features.t_s, features.mu, int(features.contact))
+                if features is not None
+                else _NO_TACTILE
             )
-            events = ";".join([e.reason for e in out.events]) or None if out.events else None
-        else:
-            stage = ("stopping",) + tactile + _NO_STAGE
-            events = None
-        finger = tuple(position.tolist()) if position is not None else _NO_FINGER
-        if diag is not None:
-            binding = ";".join([f"{i}:{b}" for i, b in enumerate(diag.binding) if b]) or None
-            servo = (diag.solve_time * 1e6, diag.step_time * 1e6, diag.status, binding)
-        else:
-            servo = _NO_SERVO
-        self.log.append_row(
-            obs.t,
-            np.asarray(obs.q, dtype=float),
-            np.asarray(qd, dtype=float),
-            stage + finger + (theta, x_c) + servo + (events,),
-        )
+            scalars = ("stopping",) + tactile + _NO_STAGE + (x, y, z, theta, x_c) + servo + (None,)
+        self.log.append_row(obs.t, np.asarray(obs.q, dtype=float), np.asarray(qd, dtype=float), scalars)
 
 
 _NO_TACTILE = (None,) * 5

@@ -132,6 +132,8 @@ class PageModel:
         self.book = book
         self.config = config or PageConfig()
         self._ph = PagePhysics(book, self.config.pad, self.config.z_top, hump_table(), cantilever_table())
+        # The flat page's shape record is the same every free step: one (read-only) instance.
+        self._free_shape = PageShape("free", self._ph.z_top, book.length)
         self.reset()
 
     def reset(self) -> None:
@@ -232,7 +234,7 @@ class PageModel:
         if st.mode is Mode.SUPPORTED:
             k = ph.hump.state(st.d, st.s_c - 0.5 * ph.a, ph.b).k if st.d > 0.0 else 0.0
             return PageShape("supported", ph.z_top, self.book.length, ph.a, st.s_c, self._y, k, st.d, st.phi)
-        return PageShape("free", ph.z_top, self.book.length)
+        return self._free_shape
 
     def _record(
         self,

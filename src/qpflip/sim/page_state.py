@@ -105,9 +105,14 @@ class PagePhysics:
         reach = abs(s_pad) * 0.5 * a * cos_pad + abs(s_block) * 0.5 * a
         if depth + reach <= 0.0:
             return 0.0, 0.0, 0.0
-        ratio = max(ratio, 1e-3)
-        n = guess if guess > 0.0 else max(depth, 1e-6) / (cos_pad / self.k_pad + ratio / self.k_block)
-        tol = 1e-9 * max(abs(depth), 1e-6)
+        # max(x, c) written as the comparison it makes (x kept on ties and NaN): c if c > x else x
+        ratio = 1e-3 if 1e-3 > ratio else ratio
+        if guess > 0.0:
+            n = guess
+        else:
+            n = (1e-6 if 1e-6 > depth else depth) / (cos_pad / self.k_pad + ratio / self.k_block)
+        tol = abs(depth)
+        tol = 1e-9 * (1e-6 if 1e-6 > tol else tol)
         # winkler.compression and _dcomp inlined for both layers (the same operations): the
         # Newton loop runs a few times per call, several calls per step.
         sr, sb = abs(s_pad), abs(s_block)
@@ -137,7 +142,9 @@ class PagePhysics:
             if abs(err) < tol:
                 break
             slope = cos_pad * d_r + ratio * d_b
-            n = max(n - err / slope, 0.5 * n)
+            x = n - err / slope
+            h = 0.5 * n
+            n = h if h > x else x  # max(x, h)
         return n, u_r, u_b
 
 

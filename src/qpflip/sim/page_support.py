@@ -59,31 +59,34 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
     recomputed once with the new tilt (and T moved along its branch) so that the pair is
     consistent within the step.
     """
-    phi_p = -pose.theta
+    # :func:`_normal` and :func:`_hump` inlined (the same calls with the same arguments): the
+    # pad's depth below the block top, its angle and sin / cos of its tilt are taken once.
+    theta = pose.theta
+    phi_p = -theta
     c_p, s_p = math.cos(phi_p), math.sin(phi_p)  # once per step (each helper took them again)
-    n, u_b = _normal(ph, st.phi, pose, c_p, st.n)
+    depth = ph.z_top - pose.z
+    normal_force = ph.normal_force
+    phi0 = st.phi
+    n, _, u_b = normal_force(depth, math.sin(theta + phi0), math.sin(phi0), math.cos(phi0), c_p, st.n)
     if n <= 0.0:
         return None
     t, dt_dn = _tangential(ph, st, pose, n, c_p, s_p)
-    hump = _hump(ph, st)
-    m_h, p_h = (hump.moment, hump.force) if st.d > _EPS else (0.0, 0.0)
-    normal_at = None
-    if st.d > _EPS:
-        # A turning segment presses its raised heel into the rubber: at the given pad pose N
-        # grows with the tilt. Holding N at its last value would bound the rubber's moment by
-        # N a/2 and report a spurious tipping (docs sec. 4.3). Solve with N(phi), V(phi).
-        def normal_at(x: float) -> tuple[float, float]:
-            nx = _normal(ph, x, pose, c_p, n)[0]
-            return nx, nx * c_p - t * s_p
-
-    phi = _tilt(ph, st, pose, n, n * c_p - t * s_p, m_h, p_h, normal_at)
+    dragged = st.d > _EPS
+    hump = ph.hump.state(st.d, st.s_c - 0.5 * ph.a, ph.b)
+    m_h, p_h = (hump.moment, hump.force) if dragged else (0.0, 0.0)
+    # Once dragged, a turning segment presses its raised heel into the rubber: at the given pad
+    # pose N grows with the tilt. Holding N at its last value would bound the rubber's moment by
+    # N a/2 and report a spurious tipping (docs sec. 4.3): the balance is solved with N(phi),
+    # V(phi) (``follow``).
+    phi = _tilt(ph, st, pose, n, n * c_p - t * s_p, m_h, p_h, dragged, depth, c_p, s_p, t)
     if phi is not None:
-        n2, u_b = _normal(ph, phi, pose, c_p, n)
+        n2, _, u_b2 = normal_force(depth, math.sin(theta + phi), math.sin(phi), math.cos(phi), c_p, n)
         if n2 > 0.0:
             t += dt_dn * (n2 - n)
             n = n2
+        u_b = u_b2
     v = n * c_p - t * s_p  # block reaction V = N cos(phi_p) - T sin(phi_p) (vertical balance)
-    separated = st.d > _EPS and (v <= 0.0 or phi is None)
+    separated = dragged and (v <= 0.0 or phi is None)
     return SupportResult(n, t, v, hump, st.phi if phi is None else phi, separated, ph.z_top - u_b)
 
 
@@ -118,29 +121,41 @@ def _tangential(
     the drag force's slope while the page moves; +-mu_fk while the pad slides).
     """
     bk, kt = ph.book, ph.kt
-    (yy, yz) = pose.y_axis
+    theta = pose.theta
+    yy, yz = -math.cos(theta), -math.sin(theta)  # pose.y_axis
     du = 0.0 if math.isnan(st.y_prev) else (pose.y - st.y_prev) * yy + (pose.z - st.z_prev) * yz
-    span = st.s_c - 0.5 * ph.a
+    s_c = st.s_c
+    span = s_c - 0.5 * ph.a
     xi = st.xi + du
     mu_s, mu_k = bk.mu_paper_static, bk.mu_paper_kinetic
+    q = ph.q
+    rest = ph.length - s_c - 0.5 * ph.a  # PagePhysics.tail_friction's max(..., 0.0), once
+    rest = 0.0 if 0.0 > rest else rest
+    hump_state, b = ph.hump.state, ph.b
 
     def push(p: float, mu: float, sign: float) -> float:
-        return _push(p, sign * mu, sign * ph.tail_friction(st.s_c, mu), n, c, s)
+        # _push(p, sign mu, sign tail_friction(s_c, mu), n, c, s), inlined: the same operations
+        m = sign * mu
+        den = c + m * s
+        return (p + sign * (mu * q * rest) + m * n * c - n * s) / (1e-3 if 1e-3 > den else den)
 
     cap = (bk.mu_finger_static if st.stuck else bk.mu_finger_kinetic) * n
     slope, d0 = 0.0, st.d
-    p0 = ph.hump.state(d0, span, ph.b).force if d0 > _EPS else 0.0
+    p0 = hump_state(d0, span, b).force if d0 > _EPS else 0.0
     start = push(p0 if d0 > _EPS else ph.euler_load(span), mu_s, 1.0)  # a flat page must buckle
     d = d0
     if kt * xi > start and start <= cap:
         for _ in range(2):  # the page slides until the shear equals the kinetic drag
-            p = ph.hump.state(d, span, ph.b).force if d > _EPS else p0
-            d = max(d0, d0 + xi - push(p, mu_k, 1.0) / kt)
+            p = hump_state(d, span, b).force if d > _EPS else p0
+            x = d0 + xi - push(p, mu_k, 1.0) / kt
+            d = x if x > d0 else d0  # max(d0, x)
         slope = (mu_k * c - s) / (c + mu_k * s)
     elif d0 > _EPS and kt * xi < push(p0, mu_s, -1.0):
         for _ in range(2):  # the hump pushes the page back toward the free edge
-            p = ph.hump.state(d, span, ph.b).force if d > _EPS else 0.0
-            d = min(d0, max(d0 + xi - push(p, mu_k, -1.0) / kt, 0.0))
+            p = hump_state(d, span, b).force if d > _EPS else 0.0
+            x = d0 + xi - push(p, mu_k, -1.0) / kt
+            x = 0.0 if 0.0 > x else x  # max(x, 0.0)
+            d = x if x < d0 else d0  # min(d0, x)
         slope = (-mu_k * c - s) / (c - mu_k * s)
     xi -= d - d0
     t = kt * xi
@@ -164,7 +179,11 @@ def _tilt(
     v: float,
     m_hump: float,
     p_hump: float,
-    normal_at=None,
+    follow: bool = False,
+    depth: float = 0.0,
+    c_p: float = 1.0,
+    s_p: float = 0.0,
+    t: float = 0.0,
 ) -> float | None:
     """Heel-up tilt phi of the page segment from its moment balance about the pad centre:
 
@@ -173,27 +192,36 @@ def _tilt(
     the hump's end moment and its thrust P at the raised heel tipping the segment, the block
     (under it) and the rubber (above it) resisting. Decreasing in phi once the block has
     lifted off at the heel; bracketed secant from the last phi. None when no phi in
-    [-1.3, 1.3] rad balances it (the segment tips over its toe). ``normal_at(phi)``, when
-    given, returns (N, V) at the tilt phi for the fixed pad pose (the rubber's force follows
-    the tilt); otherwise N and V are held at ``n``, ``v``.
+    [-1.3, 1.3] rad balances it (the segment tips over its toe). With ``follow`` the rubber's
+    force follows the tilt for the fixed pad pose: N(phi) from the pad's ``depth`` below the
+    block top (started from ``n``) and V(phi) = N(phi) c_p - t s_p (``c_p, s_p`` = cos, sin of
+    the pad's heel-up tilt, ``t`` the tangential force); otherwise N and V are held at ``n``, ``v``.
     """
     a, kb_s, kb_r = ph.a, ph.kb_block, ph.kb_pad
     lever = 0.5 * a * p_hump
+    theta = pose.theta
+    moment = winkler.moment
+    normal_force = ph.normal_force
+    sin, cos = math.sin, math.cos
 
     def g(phi: float) -> float:
-        nn, vv = (n, v) if normal_at is None else normal_at(phi)
-        return (
-            m_hump
-            + lever * math.sin(phi)
-            + winkler.moment(vv, -phi, a, kb_s)
-            - winkler.moment(nn, math.sin(pose.theta + phi), a, kb_r)
-        )
+        if follow:
+            nn = normal_force(depth, sin(theta + phi), sin(phi), cos(phi), c_p, n)[0]
+            vv = nn * c_p - t * s_p
+        else:
+            nn, vv = n, v
+        return m_hump + lever * sin(phi) + moment(vv, -phi, a, kb_s) - moment(nn, sin(theta + phi), a, kb_r)
 
     lo, hi = -1.3, 1.3
-    tol = 1e-9 * max(m_hump, v * a, n * a, 1e-12)
-    x0 = min(max(st.phi, lo), hi)
+    tol = v * a
+    tol = 1e-9 * max(m_hump, tol, n * a, 1e-12)
+    x0 = st.phi
+    x0 = lo if lo > x0 else x0  # min(max(st.phi, lo), hi)
+    x0 = hi if hi < x0 else x0
     g0 = g(x0)
-    x1 = min(max(x0 + g0 * 12.0 / ((kb_s + kb_r) * a**3), lo), hi)  # full-contact Newton step
+    x1 = x0 + g0 * 12.0 / ((kb_s + kb_r) * a**3)  # full-contact Newton step
+    x1 = lo if lo > x1 else x1
+    x1 = hi if hi < x1 else x1
     for _ in range(40):
         g1 = g(x1)
         if abs(g1) < tol:
