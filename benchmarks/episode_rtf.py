@@ -13,15 +13,22 @@ them: loading the robot model, and building the page model's elastica tables
 (``qpflip.sim.elastica``, cached for the life of the process; a single ``qpflip sim`` run pays
 them once, on top of its episode).
 
+CPU time as well as wall time: on a loaded machine the wall time of a cycle includes the time
+the process waited for a core (a preempted cycle shows as ~8-20 ms). The CPU columns count only
+the time this thread ran: the episode's process CPU time (real-time factor, CPU time), each
+cycle's thread CPU time, and that minus the QP servo's step in the cycle ("without servo": the
+page model, the pad, the sim's kinematics, the tactile features, the stage machine, the guard,
+the log row and the cycle's own wiring).
+
 ``--baseline-path`` times another checkout of the package (its ``src`` folder, e.g. the code
 before a change) in the same run: each round runs the books once with this checkout's code and
 once with the other's, each in a fresh subprocess (``PYTHONPATH`` set to that ``src``), the
 order alternating between rounds (A B, B A, A B, ...), so that both see the same machine load
 (this machine's speed drifts up to 2x within minutes). The table gives every round's figures and
-the ratio of each pair (after / before for the real-time factor, before / after for times),
-then the medians over the rounds. ``--components`` adds, per book, the mean time per cycle of
-the page model step, the pad frame, the sim's pad pose (forward kinematics) and the servo step
-(wrapped calls: a few tenths of a microsecond each are added to the cycle). Nothing is asserted.
+the ratio of each pair (> 1: the after-code is faster), then the medians over the rounds.
+``--components`` adds the median CPU time per call of the page model step, the pad frame and
+the sim's pad pose (forward kinematics) (wrapped calls: each wrapper adds about a microsecond
+to the cycle, in both codes). Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -58,27 +65,50 @@ def _worker(books: list[str], duration: float, components: bool) -> dict:
     t0 = time.perf_counter()
     cantilever_table(), hump_table()  # process-wide caches the first episode would otherwise build
     tables = time.perf_counter() - t0
-    cycle_ns: list[int] = []
+    cycle_ns: list[int] = []  # wall time of each cycle
+    cycle_cpu_ns: list[int] = []  # this thread's CPU time in each cycle (the time it ran)
+    rest_cpu_ns: list[int] = []  # ... minus the QP servo's step(s) inside that cycle
+    servo_in_cycle = [0]
     parts: dict[str, list[int]] = {}
     patched: list[tuple[type, str, object]] = []
 
-    def wrap(cls: type, name: str, key: str, record: list[int]) -> None:
+    def wrap(cls: type, name: str, record: list[int] | None) -> None:
         original = getattr(cls, name)
 
         def timed(*args, **kwargs):
-            t = time.perf_counter_ns()
+            c = time.thread_time_ns()
             try:
                 return original(*args, **kwargs)
             finally:
-                record.append(time.perf_counter_ns() - t)
+                e = time.thread_time_ns() - c
+                if record is not None:
+                    record.append(e)
+                else:
+                    servo_in_cycle[0] += e
 
         patched.append((cls, name, original))
         setattr(cls, name, timed)
 
-    wrap(Controller, "_cycle", "cycle", cycle_ns)  # instrument the cycle for this script only
+    original_cycle = Controller._cycle
+
+    def timed_cycle(self, obs, processor):
+        servo_in_cycle[0] = 0
+        t, c = time.perf_counter_ns(), time.thread_time_ns()
+        try:
+            return original_cycle(self, obs, processor)
+        finally:
+            e = time.thread_time_ns() - c
+            cycle_ns.append(time.perf_counter_ns() - t)
+            cycle_cpu_ns.append(e)
+            rest_cpu_ns.append(e - servo_in_cycle[0])
+
+    patched.append((Controller, "_cycle", original_cycle))
+    Controller._cycle = timed_cycle  # instrument the cycle for this script only
+    from qpflip.servo.qp import QPServo
+
+    wrap(QPServo, "step", None)
     if components:
         from qpflip.backends.sim import SimBackend
-        from qpflip.servo.qp import QPServo
         from qpflip.sim.page import PageModel
         from qpflip.sim.taxels import TaxelModel
 
@@ -86,38 +116,45 @@ def _worker(books: list[str], duration: float, components: bool) -> dict:
             (PageModel, "step", "page_step"),
             (TaxelModel, "frame", "pad_frame"),
             (SimBackend, "pad_pose", "pad_pose"),
-            (QPServo, "step", "servo_step"),
         ):
             parts[key] = []
-            wrap(cls, name, key, parts[key])
+            wrap(cls, name, parts[key])
     rows = []
     try:
         for b in books:
-            cycle_ns.clear()
-            for v in parts.values():
+            for v in (cycle_ns, cycle_cpu_ns, rest_cpu_ns, *parts.values()):
                 v.clear()
-            t_ep = time.perf_counter()
+            t_ep, cpu_ep = time.perf_counter(), time.process_time()
             ep = run_sim_episode(
                 b, robot=robot, kinematics=kin, controller_config=ControllerConfig(max_duration=duration)
             )
             _ = ep.log.rows  # the per-cycle log rows (built during the run, or after it): count them
             wall = time.perf_counter() - t_ep
+            cpu = time.process_time() - cpu_ep
             s = ep.summary
             c = np.array(cycle_ns) * 1e-3  # [us]
+            cc = np.array(cycle_cpu_ns) * 1e-3
+            rest = np.array(rest_cpu_ns) * 1e-3
             row = {
                 "book": ep.book.name,
                 "outcome": s["outcome"],
                 "sim_s": s["duration_s"],
                 "wall_s": wall,
                 "rtf": s["duration_s"] / wall,
+                "cpu_s": cpu,
+                "rtf_cpu": s["duration_s"] / cpu,
                 "cycles": len(c),
                 "median_us": float(np.median(c)),
                 "p99_us": float(np.percentile(c, 99)),
                 "max_us": float(c.max()),
                 "over_8ms": int((c > robot.period * 1e6).sum()),
+                "cpu_median_us": float(np.median(cc)),
+                "cpu_p99_us": float(np.percentile(cc, 99)),
+                "rest_median_us": float(np.median(rest)),
+                "rest_mean_us": float(np.mean(rest)),
             }
             for key, v in parts.items():
-                row[key + "_us"] = float(np.sum(v)) * 1e-3 / max(len(c), 1)  # mean per control cycle
+                row[key + "_us"] = float(np.median(np.array(v))) * 1e-3  # median per call, CPU time
             rows.append(row)
     finally:
         for cls, name, original in reversed(patched):
@@ -146,33 +183,39 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _cells(r: dict, components: bool) -> list[str]:
-    cells = [
-        r["outcome"],
-        f"{r['sim_s']:.1f}",
-        f"{r['wall_s']:.2f}",
-        f"{r['rtf']:.1f}x",
-        f"{r['median_us']:.0f}",
-        f"{r['p99_us']:.0f}",
-        f"{r['max_us']:.0f}",
-        str(r["over_8ms"]),
-    ]
-    if components:
-        cells += [f"{r[k]:.1f}" for k in ("page_step_us", "pad_frame_us", "pad_pose_us", "servo_step_us")]
-    return cells
-
-
-_HEADER = [
-    "outcome",
-    "sim s",
-    "wall s",
-    "real-time factor",
-    "cycle median us",
-    "cycle p99 us",
-    "cycle max us",
-    "cycles > 8 ms",
+# (key, column title, format, larger is better) of each figure in the tables
+_FIGURES = [
+    ("wall_s", "wall s", "{:.2f}", False),
+    ("rtf", "real-time factor", "{:.1f}x", True),
+    ("median_us", "cycle median us", "{:.0f}", False),
+    ("p99_us", "cycle p99 us", "{:.0f}", False),
+    ("max_us", "cycle max us", "{:.0f}", False),
+    ("over_8ms", "cycles > 8 ms", "{:d}", False),
+    ("rtf_cpu", "real-time factor, CPU time", "{:.1f}x", True),
+    ("cpu_median_us", "cycle CPU median us", "{:.0f}", False),
+    ("cpu_p99_us", "cycle CPU p99 us", "{:.0f}", False),
+    ("rest_median_us", "cycle CPU without servo, median us", "{:.1f}", False),
+    ("rest_mean_us", "cycle CPU without servo, mean us", "{:.1f}", False),
 ]
-_PARTS = ["page step us/cycle", "pad frame us/cycle", "pad pose us/cycle", "servo step us/cycle"]
+_PARTS = [
+    ("page_step_us", "page step, median us", "{:.1f}", False),
+    ("pad_frame_us", "pad frame, median us", "{:.1f}", False),
+    ("pad_pose_us", "pad pose, median us", "{:.1f}", False),
+]
+
+
+def _figures(components: bool) -> list[tuple[str, str, str, bool]]:
+    return _FIGURES + (_PARTS if components else [])
+
+
+def _cells(r: dict, components: bool) -> list[str]:
+    return [r["outcome"], f"{r['sim_s']:.1f}"] + [fmt.format(r[k]) for k, _, fmt, _ in _figures(components)]
+
+
+def _ratio(before: float, after: float, larger_is_better: bool) -> str:
+    """after / before for a rate, before / after for a time: > 1 means the after-code is faster."""
+    num, den = (after, before) if larger_is_better else (before, after)
+    return f"{num / den:.2f}" if den else ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -190,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker:
         print(json.dumps(_worker(books, args.duration, args.components)))
         return 0
-    header = _HEADER + (_PARTS if args.components else [])
+    figures = _figures(args.components)
+    header = ["outcome", "sim s"] + [title for _, title, _, _ in figures]
     if args.baseline_path is None:
         res = _worker(books, args.duration, args.components)
         print(
@@ -212,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"Whole simulated episodes at {1 / runs[0][1]['period_s']:.0f} Hz, no camera: before = {before_src}, "
         f"after = {_OWN_SRC}; {args.rounds} rounds, each a fresh process per code, order alternating "
-        f"(round 1: after first)\n"
+        f"(round 1: after first). Ratios: > 1 = the after-code is faster.\n"
     )
     for k, (b, a) in enumerate(runs, 1):
         print(
@@ -221,68 +265,44 @@ def main(argv: list[str] | None = None) -> int:
         )
     print()
     rows = []
-    for i, book in enumerate(books):
+    for i in range(len(books)):
         for k, (b, a) in enumerate(runs, 1):
             rb, ra = b["rows"][i], a["rows"][i]
             rows.append([f"{rb['book']} r{k}", "before", *_cells(rb, args.components)])
             rows.append([f"{ra['book']} r{k}", "after", *_cells(ra, args.components)])
+            same = "same" if (ra["outcome"], ra["sim_s"]) == (rb["outcome"], rb["sim_s"]) else "DIFFERENT"
             rows.append(
-                [
-                    f"{ra['book']} r{k}",
-                    "ratio",
-                    "same" if ra["outcome"] == rb["outcome"] else "DIFFERENT",
-                    "",
-                    f"{rb['wall_s'] / ra['wall_s']:.2f}",
-                    f"{ra['rtf'] / rb['rtf']:.2f}",
-                    f"{rb['median_us'] / ra['median_us']:.2f}",
-                    f"{rb['p99_us'] / ra['p99_us']:.2f}",
-                    f"{rb['max_us'] / ra['max_us']:.2f}",
-                    "",
-                    *(
-                        [f"{rb[k2] / ra[k2]:.2f}" for k2 in ("page_step_us", "pad_frame_us", "pad_pose_us", "servo_step_us")]
-                        if args.components
-                        else []
-                    ),
-                ]
+                [f"{ra['book']} r{k}", "ratio", same, ""]
+                + [_ratio(rb[key], ra[key], better) if key != "over_8ms" else "" for key, _, _, better in figures]
             )
     print(_table(["book, round", "code", *header], rows))
-    print("\nMedians over the rounds (ratio = median of the per-round ratios):\n")
+    print("\nMedians over the rounds (max and sum for the worst cycle and the overruns; ratio = median of the")
+    print("per-round ratios):\n")
     summary = []
-    for i, book in enumerate(books):
+    for i in range(len(books)):
         name = runs[0][0]["rows"][i]["book"]
         for which, idx in (("before", 0), ("after", 1)):
             rs = [run[idx]["rows"][i] for run in runs]
-            summary.append(
-                [
-                    name,
-                    which,
-                    f"{statistics.median(r['rtf'] for r in rs):.1f}x",
-                    f"{statistics.median(r['median_us'] for r in rs):.0f}",
-                    f"{statistics.median(r['p99_us'] for r in rs):.0f}",
-                    f"{max(r['max_us'] for r in rs):.0f}",
-                    str(sum(r["over_8ms"] for r in rs)),
-                ]
-            )
-        ratio_rtf = statistics.median(run[1]["rows"][i]["rtf"] / run[0]["rows"][i]["rtf"] for run in runs)
-        ratio_med = statistics.median(
-            run[0]["rows"][i]["median_us"] / run[1]["rows"][i]["median_us"] for run in runs
-        )
-        ratio_p99 = statistics.median(run[0]["rows"][i]["p99_us"] / run[1]["rows"][i]["p99_us"] for run in runs)
-        summary.append([name, "ratio", f"{ratio_rtf:.2f}", f"{ratio_med:.2f}", f"{ratio_p99:.2f}", "", ""])
-    print(
-        _table(
-            [
-                "book",
-                "code",
-                "real-time factor (median)",
-                "cycle median us (median)",
-                "cycle p99 us (median)",
-                "cycle max us (max)",
-                "cycles > 8 ms (sum)",
-            ],
-            summary,
-        )
-    )
+            cells = []
+            for key, _, fmt, _ in figures:
+                values = [r[key] for r in rs]
+                v = max(values) if key == "max_us" else sum(values) if key == "over_8ms" else statistics.median(values)
+                cells.append(fmt.format(v) if key != "over_8ms" else str(v))
+            summary.append([name, which, *cells])
+        ratios = []
+        for key, _, _, better in figures:
+            if key in ("max_us", "over_8ms"):
+                ratios.append("")
+                continue
+            per_round = [
+                (run[1]["rows"][i][key] / run[0]["rows"][i][key])
+                if better
+                else (run[0]["rows"][i][key] / run[1]["rows"][i][key])
+                for run in runs
+            ]
+            ratios.append(f"{statistics.median(per_round):.2f}")
+        summary.append([name, "ratio", *ratios])
+    print(_table(["book", "code", *[title for _, title, _, _ in figures]], summary))
     return 0
 
 
