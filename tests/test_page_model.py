@@ -369,3 +369,29 @@ def test_separation_keeps_the_contact_point_and_the_page_angle(n: int) -> None:
     jump = math.dist(c.contact_point, prev.contact_point)
     assert jump < 1e-3
     assert abs(c.page_angle - prev.page_angle) < math.radians(3.0)
+
+
+def test_unrolled_held_page_newtons_match_the_reference_bit_for_bit() -> None:
+    """The hot-path Newtons of the lifted page (fixed arc, and sliding on the friction cone) are
+    written out on locals for speed; they must give exactly the reference's results (same
+    operations in the same order), converged or not, for random starts and targets."""
+    from qpflip.sim import page_clamped
+
+    ph = PageModel(get_book(3))._ph
+    rng = np.random.default_rng(0)
+    converged = 0
+    for _ in range(600):
+        s = rng.uniform(0.05, 0.2)
+        angle, reach = rng.uniform(0.05, 1.2), rng.uniform(0.6, 0.98) * s
+        cy, cz = reach * math.cos(angle), ph.z_top + reach * math.sin(angle)
+        psi = rng.uniform(-1.5, 2.5)
+        guess = (rng.uniform(0.0, 30.0), rng.uniform(-3.0, 3.0), rng.uniform(0.3, 1.5) * s)
+        cone = rng.uniform(-3.0, 3.0)
+        tail = (rng.normal(0.0, 0.01), rng.normal(-0.01, 0.01), 0.0)
+        fast = page_clamped.clamped(ph, s, cy, cz, psi, guess, cone=cone, tail=tail, iters=30)
+        ref = page_clamped._clamped_reference(ph, s, cy, cz, psi, guess, cone=cone, tail=tail, iters=30)
+        assert repr(fast) == repr(ref)
+        fixed = page_clamped.clamped_fixed(ph, s, cy, cz, psi, guess, 30)
+        assert repr(fixed) == repr(page_clamped._clamped_reference(ph, s, cy, cz, psi, guess, iters=30))
+        converged += fast is not None
+    assert converged >= 20  # the comparison covers converged solutions, not only failures

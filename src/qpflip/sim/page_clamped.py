@@ -70,6 +70,23 @@ def clamped(
     """
     if cone is None:
         return clamped_fixed(ph, s, cy, cz, psi, guess, iters)
+    return _clamped_cone(ph, s, cy, cz, psi, guess, cone, tail, iters)
+
+
+def _clamped_reference(
+    ph: PagePhysics,
+    s: float,
+    cy: float,
+    cz: float,
+    psi: float,
+    guess: tuple[float, float, float],
+    cone: float | None = None,
+    tail: tuple[float, float, float] | None = None,
+    iters: int = 14,
+):
+    """The general Newton as first written (two :func:`_signed` look-ups, residual and Jacobian
+    as lists, :func:`_solve`): the reference :func:`_clamped_cone` and :func:`clamped_fixed`
+    reproduce operation for operation (``tests/test_page_model.py`` compares them)."""
     table = ph.cantilever
     amax = float(table.alpha[-1])
     hz = cz - ph.z_top
@@ -221,6 +238,176 @@ def clamped_fixed(
         if not s_ok:
             return None
     return None
+
+
+def _clamped_cone(
+    ph: PagePhysics,
+    s: float,
+    cy: float,
+    cz: float,
+    psi: float,
+    guess: tuple[float, float, float],
+    cone: float,
+    tail: tuple[float, float, float] | None,
+    iters: int,
+):
+    """:func:`clamped` with ``cone`` (the pad slides; the contact's arc s is the fourth unknown):
+    the same operations in the same order as :func:`_clamped_reference`, written out on locals
+    -- both pieces from one :meth:`~qpflip.sim.elastica.CantileverTable.lookup_pair` (the values
+    of two :func:`_signed` look-ups), ``_wrap`` and the step bounds inline (min / max as the
+    comparisons they make: first argument kept on ties and NaN), the 4x4 system by
+    :func:`_solve4` (:func:`_solve` unrolled)."""
+    table = ph.cantilever
+    pair = table.lookup_pair
+    amax = table.alpha_top
+    hz = cz - ph.z_top
+    c, sn = math.cos(psi), math.sin(psi)
+    a1, p, s1 = guess
+    b = ph.b
+    length = ph.length
+    cross = 0.0 if tail is None else tail[0] * math.sin(cone) - tail[1] * math.cos(cone)
+    pi = math.pi
+    asin = math.asin
+    for _ in range(iters):
+        e = s1 - s
+        q = e / s1
+        a2 = a1 * q * q
+        (y1, z1, t1, y1a, y1p, z1a, z1p, t1a, t1p, y2, z2, t2, y2a, y2p, z2a, z2p, t2a, t2p) = pair(a1, a2, p)
+        ry, rz = c * y2 - sn * z2, sn * y2 + c * z2
+        r0 = s1 * y1 - cy - e * ry
+        r1 = s1 * z1 - hz - e * rz
+        x = t1 - psi - t2
+        r2 = x - _TWO_PI * round(x / _TWO_PI)
+        f = a1 * b / (s1 * s1)
+        if f > 0.0:
+            x = cross / f
+            x = -1.0 if -1.0 > x else x  # min(max(cross / f, -1.0), 1.0)
+            x = 1.0 if 1.0 < x else x
+            target = cone - asin(x)
+        else:
+            target = cone - 0.0
+        x = t1 - p - target
+        r3 = x - _TWO_PI * round(x / _TWO_PI)
+        if abs(r0) + abs(r1) < 2e-7 and abs(r2) < 2e-6 and abs(r3) < 2e-6:
+            k1, k2 = table.root_curvature_pair(a1, a2, p)
+            # curvature at the pad: k2 / |e| along piece 2, whose arc runs back for e < 0
+            moment = b * k2 / e if abs(e) > 1e-9 else 0.0
+            return Clamped(a1, p, s1, t1, k1, a1 * b / (s1 * s1), t1 - p, moment), s
+        rya, rza = c * y2a - sn * z2a, sn * y2a + c * z2a
+        ryp, rzp = c * y2p - sn * z2p, sn * y2p + c * z2p
+        d_a = q * q  # d a2 / d a1
+        d_s1 = 2.0 * a1 * e * s / s1**3  # d a2 / d s1
+        d_s = -2.0 * a1 * e / (s1 * s1)  # d a2 / d s
+        step = _solve4(
+            s1 * y1a - e * rya * d_a,
+            s1 * y1p - e * ryp,
+            y1 - ry - e * rya * d_s1,
+            ry - e * rya * d_s,
+            r0,
+            s1 * z1a - e * rza * d_a,
+            s1 * z1p - e * rzp,
+            z1 - rz - e * rza * d_s1,
+            rz - e * rza * d_s,
+            r1,
+            t1a - t2a * d_a,
+            t1p - t2p,
+            -t2a * d_s1,
+            -t2a * d_s,
+            r2,
+            t1a,
+            t1p - 1.0,
+            0.0,
+            0.0,
+            r3,
+        )
+        if step is None:
+            return None
+        da, dp, ds1, ds = step
+        # k = min(1.0, 8 / max(|da|, 1e-12), 0.3 / max(|dp|, 1e-12), 0.1 s / max(|ds1|, 1e-12),
+        #         0.1 s / max(|ds|, 1e-12))
+        k = 1.0
+        x = abs(da)
+        x = 8.0 / (1e-12 if 1e-12 > x else x)
+        if x < k:
+            k = x
+        x = abs(dp)
+        x = 0.3 / (1e-12 if 1e-12 > x else x)
+        if x < k:
+            k = x
+        x = abs(ds1)
+        x = 0.1 * s / (1e-12 if 1e-12 > x else x)
+        if x < k:
+            k = x
+        x = abs(ds)
+        x = 0.1 * s / (1e-12 if 1e-12 > x else x)
+        if x < k:
+            k = x
+        x = a1 - k * da  # a1 = min(max(x, 0.0), amax)
+        x = 0.0 if 0.0 > x else x
+        a1 = amax if amax < x else x
+        x = p - k * dp  # p = min(max(x, -pi), pi)
+        x = -pi if -pi > x else x
+        p = pi if pi < x else x
+        x = s1 - k * ds1  # s1 = max(x, 0.02 s)
+        s_min = 0.02 * s
+        s1 = s_min if s_min > x else x
+        s = s - k * ds
+        if not 0.0 < s < length:
+            return None
+    return None
+
+
+def _solve4(
+    a00: float,
+    a01: float,
+    a02: float,
+    a03: float,
+    b0: float,
+    a10: float,
+    a11: float,
+    a12: float,
+    a13: float,
+    b1: float,
+    a20: float,
+    a21: float,
+    a22: float,
+    a23: float,
+    b2: float,
+    a30: float,
+    a31: float,
+    a32: float,
+    a33: float,
+    b3: float,
+):
+    """:func:`_solve` for a 4x4 system given row by row (each row's 4 entries, then its right-hand
+    side): the same partial pivoting (the first row of largest |entry|), eliminations (skipped
+    for a zero factor) and back substitution (``sum`` of the products), on lists of the rows."""
+    a = [[a00, a01, a02, a03, b0], [a10, a11, a12, a13, b1], [a20, a21, a22, a23, b2], [a30, a31, a32, a33, b3]]
+    for i in range(4):
+        piv, best = i, abs(a[i][i])
+        for j in range(i + 1, 4):
+            x = abs(a[j][i])
+            if x > best:  # max(range(i, 4), key=|a[j][i]|): the first of the largest
+                piv, best = j, x
+        if abs(a[piv][i]) < 1e-14:
+            return None
+        a[i], a[piv] = a[piv], a[i]
+        ri = a[i]
+        pivot = ri[i]
+        for j in range(i + 1, 4):
+            rj = a[j]
+            f = rj[i] / pivot
+            if f:
+                for k in range(i, 5):
+                    rj[k] -= f * ri[k]
+    x3 = (a[3][4] - sum([])) / a[3][3]
+    r = a[2]
+    x2 = (r[4] - sum([r[3] * x3])) / r[2]
+    r = a[1]
+    x1 = (r[4] - sum([r[2] * x2, r[3] * x3])) / r[1]
+    r = a[0]
+    x0 = (r[4] - sum([r[1] * x1, r[2] * x2, r[3] * x3])) / r[0]
+    return x0, x1, x2, x3
 
 
 def _solve(m, r):
