@@ -192,6 +192,7 @@ class CantileverTable:
         self._da = float(self.alpha[1] - self.alpha[0])
         self._dp = float(self.phi[1] - self.phi[0])
         self._na, self._np = len(self.alpha), len(self.phi)
+        self._top_a, self._top_p = self._na - 1.000001, self._np - 1.000001  # last cell's fractional index
         # (y, z, theta) per node as nested lists: fast scalar bilinear look-ups.
         self._nodes = np.stack([y, z, th, kappa], axis=-1).tolist()
         self.alpha_top = float(self.alpha[-1])  # the grid's last alpha as a float (per-step clamp)
@@ -242,12 +243,18 @@ class CantileverTable:
         cell table; the same values as :meth:`lookup` (mirror: negations, exact)."""
         da, dp = self._da, self._dp
         mirror = not phi_t >= 0.0  # as the callers' mirror test (p >= 0.0: direct)
-        fp = min(max((-phi_t if mirror else phi_t) / dp, 0.0), self._np - 1.000001)
+        # min(max(x, 0.0), top) as the comparisons it makes (x kept on ties and NaN)
+        fp = (-phi_t if mirror else phi_t) / dp
+        fp = 0.0 if 0.0 > fp else fp
+        top = self._top_p
+        fp = top if top < fp else fp
         j = int(fp)
         v = fp - j
-        top = self._na - 1.000001
+        top = self._top_a
         cells = self._cells
-        fa = min(max(a1 / da, 0.0), top)
+        fa = a1 / da
+        fa = 0.0 if 0.0 > fa else fa
+        fa = top if top < fa else fa
         i = int(fa)
         u = fa - i
         (y0, z0, t0, _, ya, za, ta, _, yp, zp, tp, _, wy, wz, wt, _) = cells[i][j]
@@ -258,7 +265,9 @@ class CantileverTable:
         y1a, y1p = (ya + v * wy) / da, (yp + u * wy) / dp
         z1a, z1p = (za + v * wz) / da, (zp + u * wz) / dp
         t1a, t1p = (ta + v * wt) / da, (tp + u * wt) / dp
-        fa = min(max(a2 / da, 0.0), top)
+        fa = a2 / da
+        fa = 0.0 if 0.0 > fa else fa
+        fa = top if top < fa else fa
         i = int(fa)
         u = fa - i
         (y0, z0, t0, _, ya, za, ta, _, yp, zp, tp, _, wy, wz, wt, _) = cells[i][j]
@@ -296,16 +305,23 @@ class CantileverTable:
         """:meth:`root_curvature_at` at (a1, phi_t) and (a2, phi_t), mirrored (negated) for
         phi_t < 0; the same values (differences from the cell table)."""
         mirror = not phi_t >= 0.0
-        fp = min(max((-phi_t if mirror else phi_t) / self._dp, 0.0), self._np - 1.000001)
+        fp = (-phi_t if mirror else phi_t) / self._dp  # min(max(x, 0.0), top), as in lookup_pair
+        fp = 0.0 if 0.0 > fp else fp
+        top = self._top_p
+        fp = top if top < fp else fp
         j = int(fp)
         v = fp - j
-        da, top, cells = self._da, self._na - 1.000001, self._cells
-        fa = min(max(a1 / da, 0.0), top)
+        da, top, cells = self._da, self._top_a, self._cells
+        fa = a1 / da
+        fa = 0.0 if 0.0 > fa else fa
+        fa = top if top < fa else fa
         i = int(fa)
         u = fa - i
         c = cells[i][j]
         k1 = c[3] + u * c[7] + v * c[11] + u * v * c[15]
-        fa = min(max(a2 / da, 0.0), top)
+        fa = a2 / da
+        fa = 0.0 if 0.0 > fa else fa
+        fa = top if top < fa else fa
         i = int(fa)
         u = fa - i
         c = cells[i][j]

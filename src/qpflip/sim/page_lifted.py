@@ -51,7 +51,8 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
     if over_block and cz < ph.z_top - land_tolerance:
         return LiftResult(st.n, st.t, (cy, cz), landed=True)
     s_c = st.s_c
-    ty, tz = cy / s_c, max(cz - ph.z_top, 0.0) / s_c  # _target(...) is None, inlined
+    tz = cz - ph.z_top
+    ty, tz = cy / s_c, (0.0 if 0.0 > tz else tz) / s_c  # _target(...) is None, inlined
     if ty * ty + tz * tz >= 0.998:
         return None  # the pad is beyond the page's reach: it would have to stretch the page
     psi = theta - _rubber_tilt(ph, st, theta)
@@ -171,14 +172,23 @@ def tail_force(
     on its free edge (l := L_t). The block carries q (L_t - l/2); its Coulomb friction on the
     lying part is elasto-plastic in the free edge's displacement (pre-sliding 0.1 mm).
     """
-    q, rest = ph.q, max(ph.length - s_c, 0.0)
-    h = max(cz - ph.z_top, 0.0)
-    lifted = min((24.0 * ph.b * h / q) ** 0.25, rest) if h > 0.0 else 0.0
+    # min / max written as the comparisons they make (first argument kept on ties and NaN)
+    q, rest = ph.q, ph.length - s_c
+    rest = 0.0 if 0.0 > rest else rest  # max(L - s_c, 0.0)
+    h = cz - ph.z_top
+    h = 0.0 if 0.0 > h else h  # max(cz - z_top, 0.0)
+    if h > 0.0:
+        lifted = (24.0 * ph.b * h / q) ** 0.25
+        lifted = rest if rest < lifted else lifted  # min(l, rest)
+    else:
+        lifted = 0.0
     cap = ph.book.mu_paper_kinetic * q * (rest - 0.5 * lifted)
     f = st.f_tail
     if not math.isnan(st.y_edge):
         f -= (cy + rest - st.y_edge) * cap / _TAIL_SLIP
-    f = min(max(f, -cap), cap)
+    lo = -cap
+    f = lo if lo > f else f  # min(max(f, -cap), cap)
+    f = cap if cap < f else f
     return f, -0.5 * q * lifted, f
 
 
@@ -293,19 +303,25 @@ def _rubber_tilt(ph: PagePhysics, st: PageState, theta: float) -> float:
         st.n, math.sin(rel0), math.sin(rel0 + h), math.sin(rel0 - h), ph.a, ph.kb_pad
     )
     k_r = (mp - mm) / (2.0 * h)
-    k_p = 8.0 * ph.b / max(st.s_c, 1e-3)
+    # (min / max below written as the comparisons they make: first argument kept on ties and NaN)
+    s_c = st.s_c
+    k_p = 8.0 * ph.b / (1e-3 if 1e-3 > s_c else s_c)  # 8 B / max(s_c, 1e-3)
     # The page's moment can turn with its end angle much faster than the clamped end's 4 B / s
     # (a curled page near a fold): the last two steps' secant, when larger, keeps the step from
     # overshooting into a period-2 alternation of psi (a numerical artefact, not the page).
     dpsi = st.theta_t - st.psi_prev
     if abs(dpsi) > 1e-4:
-        k_p = max(k_p, abs((st.m_pad - st.m_prev) / dpsi))
-    step = (st.m_pad - m0) / (max(k_r, 0.0) + k_p)
+        x = abs((st.m_pad - st.m_prev) / dpsi)
+        k_p = x if x > k_p else k_p  # max(k_p, x)
+    step = (st.m_pad - m0) / ((0.0 if 0.0 > k_r else k_r) + k_p)  # max(k_r, 0.0)
     # Where the rubber can hardly carry the page's moment (N a/2 near |M|, k_r -> 0) the
     # linearised step can swing psi by tens of degrees into shapes without a held equilibrium;
     # the page turns on the pad through the intermediate angles: at most _REL_STEP per step.
-    step = min(max(step, -_REL_STEP), _REL_STEP)
-    return min(max(rel0 + step, -_REL_MAX), _REL_MAX)
+    step = -_REL_STEP if -_REL_STEP > step else step  # min(max(step, -R), R)
+    step = _REL_STEP if _REL_STEP < step else step
+    rel = rel0 + step
+    rel = -_REL_MAX if -_REL_MAX > rel else rel  # min(max(rel, -M), M)
+    return _REL_MAX if _REL_MAX < rel else rel
 
 
 _REL_STEP = 0.05  # largest change of the pad-vs-page tilt in one step [rad] (~3 deg)
