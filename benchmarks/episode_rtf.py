@@ -238,8 +238,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.baseline_path is None:
         res = _worker(books, args.duration, args.components)
         print(
-            f"Whole simulated episodes at {1 / res['period_s']:.0f} Hz, {res['package']} (once per process, "
-            f"not in the rows: model load {res['model_load_s']:.2f} s, elastica tables {res['tables_s']:.2f} s)\n"
+            f"Whole simulated episodes at {1 / res['period_s']:.0f} Hz, {res['package']} (once per "
+            f"process, not in the rows: model load {res['model_load_s']:.2f} s, elastica tables "
+            f"{res['tables_s']:.2f} s)\n"
         )
         print(_table(["book", *header], [[r["book"], *_cells(r, args.components)] for r in res["rows"]]))
         return 0
@@ -273,10 +274,15 @@ def main(argv: list[str] | None = None) -> int:
             same = "same" if (ra["outcome"], ra["sim_s"]) == (rb["outcome"], rb["sim_s"]) else "DIFFERENT"
             rows.append(
                 [f"{ra['book']} r{k}", "ratio", same, ""]
-                + [_ratio(rb[key], ra[key], better) if key != "over_8ms" else "" for key, _, _, better in figures]
+                + [
+                    _ratio(rb[key], ra[key], better) if key != "over_8ms" else ""
+                    for key, _, _, better in figures
+                ]
             )
     print(_table(["book, round", "code", *header], rows))
-    print("\nMedians over the rounds (max and sum for the worst cycle and the overruns; ratio = median of the")
+    print(
+        "\nMedians over the rounds (max and sum for the worst cycle and the overruns; ratio = median of the"
+    )
     print("per-round ratios):\n")
     summary = []
     for i in range(len(books)):
@@ -286,7 +292,13 @@ def main(argv: list[str] | None = None) -> int:
             cells = []
             for key, _, fmt, _ in figures:
                 values = [r[key] for r in rs]
-                v = max(values) if key == "max_us" else sum(values) if key == "over_8ms" else statistics.median(values)
+                v = (
+                    max(values)
+                    if key == "max_us"
+                    else sum(values)
+                    if key == "over_8ms"
+                    else statistics.median(values)
+                )
                 cells.append(fmt.format(v) if key != "over_8ms" else str(v))
             summary.append([name, which, *cells])
         ratios = []

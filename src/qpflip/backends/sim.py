@@ -276,7 +276,9 @@ class SimBackend:
 
 _new_object = object.__new__
 if Observation.__slots__ != ("t", "q", "qd", "tactile", "image", "image_t"):  # read() sets each one
-    raise TypeError(f"SimBackend.read builds Observation field by field: update it for {Observation.__slots__}")
+    raise TypeError(
+        f"SimBackend.read builds Observation field by field: update it for {Observation.__slots__}"
+    )
 _set_t, _set_q, _set_qd, _set_tactile, _set_image, _set_image_t = (
     getattr(Observation, name).__set__ for name in ("t", "q", "qd", "tactile", "image", "image_t")
 )

@@ -359,7 +359,16 @@ class Controller:
                 scalars = (
                     (out.stage.value,)
                     + _NO_TACTILE
-                    + (out.p_des, out.alpha, out.delta_alpha, out.slide, refs.v_t, refs.v_v, refs.omega_x, out.trial)
+                    + (
+                        out.p_des,
+                        out.alpha,
+                        out.delta_alpha,
+                        out.slide,
+                        refs.v_t,
+                        refs.v_v,
+                        refs.omega_x,
+                        out.trial,
+                    )
                     + (x, y, z, theta, x_c)
                     + servo
                     + (events,)

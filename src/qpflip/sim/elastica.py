@@ -245,7 +245,7 @@ class CantileverTable:
         mirror = not phi_t >= 0.0  # as the callers' mirror test (p >= 0.0: direct)
         # min(max(x, 0.0), top) as the comparisons it makes (x kept on ties and NaN)
         fp = (-phi_t if mirror else phi_t) / dp
-        fp = 0.0 if 0.0 > fp else fp
+        fp = 0.0 if fp < 0.0 else fp
         top = self._top_p
         fp = top if top < fp else fp
         j = int(fp)
@@ -253,7 +253,7 @@ class CantileverTable:
         top = self._top_a
         cells = self._cells
         fa = a1 / da
-        fa = 0.0 if 0.0 > fa else fa
+        fa = 0.0 if fa < 0.0 else fa
         fa = top if top < fa else fa
         i = int(fa)
         u = fa - i
@@ -266,7 +266,7 @@ class CantileverTable:
         z1a, z1p = (za + v * wz) / da, (zp + u * wz) / dp
         t1a, t1p = (ta + v * wt) / da, (tp + u * wt) / dp
         fa = a2 / da
-        fa = 0.0 if 0.0 > fa else fa
+        fa = 0.0 if fa < 0.0 else fa
         fa = top if top < fa else fa
         i = int(fa)
         u = fa - i
@@ -306,21 +306,21 @@ class CantileverTable:
         phi_t < 0; the same values (differences from the cell table)."""
         mirror = not phi_t >= 0.0
         fp = (-phi_t if mirror else phi_t) / self._dp  # min(max(x, 0.0), top), as in lookup_pair
-        fp = 0.0 if 0.0 > fp else fp
+        fp = 0.0 if fp < 0.0 else fp
         top = self._top_p
         fp = top if top < fp else fp
         j = int(fp)
         v = fp - j
         da, top, cells = self._da, self._top_a, self._cells
         fa = a1 / da
-        fa = 0.0 if 0.0 > fa else fa
+        fa = 0.0 if fa < 0.0 else fa
         fa = top if top < fa else fa
         i = int(fa)
         u = fa - i
         c = cells[i][j]
         k1 = c[3] + u * c[7] + v * c[11] + u * v * c[15]
         fa = a2 / da
-        fa = 0.0 if 0.0 > fa else fa
+        fa = 0.0 if fa < 0.0 else fa
         fa = top if top < fa else fa
         i = int(fa)
         u = fa - i

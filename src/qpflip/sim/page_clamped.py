@@ -281,8 +281,8 @@ def _clamped_cone(
         f = a1 * b / (s1 * s1)
         if f > 0.0:
             x = cross / f
-            x = -1.0 if -1.0 > x else x  # min(max(cross / f, -1.0), 1.0)
-            x = 1.0 if 1.0 < x else x
+            x = -1.0 if x < -1.0 else x  # min(max(cross / f, -1.0), 1.0)
+            x = 1.0 if x > 1.0 else x
             target = cone - asin(x)
         else:
             target = cone - 0.0
@@ -327,23 +327,23 @@ def _clamped_cone(
         #         0.1 s / max(|ds|, 1e-12))
         k = 1.0
         x = abs(da)
-        x = 8.0 / (1e-12 if 1e-12 > x else x)
+        x = 8.0 / (1e-12 if x < 1e-12 else x)
         if x < k:
             k = x
         x = abs(dp)
-        x = 0.3 / (1e-12 if 1e-12 > x else x)
+        x = 0.3 / (1e-12 if x < 1e-12 else x)
         if x < k:
             k = x
         x = abs(ds1)
-        x = 0.1 * s / (1e-12 if 1e-12 > x else x)
+        x = 0.1 * s / (1e-12 if x < 1e-12 else x)
         if x < k:
             k = x
         x = abs(ds)
-        x = 0.1 * s / (1e-12 if 1e-12 > x else x)
+        x = 0.1 * s / (1e-12 if x < 1e-12 else x)
         if x < k:
             k = x
         x = a1 - k * da  # a1 = min(max(x, 0.0), amax)
-        x = 0.0 if 0.0 > x else x
+        x = 0.0 if x < 0.0 else x
         a1 = amax if amax < x else x
         x = p - k * dp  # p = min(max(x, -pi), pi)
         x = -pi if -pi > x else x
@@ -382,7 +382,12 @@ def _solve4(
     """:func:`_solve` for a 4x4 system given row by row (each row's 4 entries, then its right-hand
     side): the same partial pivoting (the first row of largest |entry|), eliminations (skipped
     for a zero factor) and back substitution (``sum`` of the products), on lists of the rows."""
-    a = [[a00, a01, a02, a03, b0], [a10, a11, a12, a13, b1], [a20, a21, a22, a23, b2], [a30, a31, a32, a33, b3]]
+    a = [
+        [a00, a01, a02, a03, b0],
+        [a10, a11, a12, a13, b1],
+        [a20, a21, a22, a23, b2],
+        [a30, a31, a32, a33, b3],
+    ]
     for i in range(4):
         piv, best = i, abs(a[i][i])
         for j in range(i + 1, 4):

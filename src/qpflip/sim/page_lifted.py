@@ -52,7 +52,7 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose, land_tolerance: float) -
         return LiftResult(st.n, st.t, (cy, cz), landed=True)
     s_c = st.s_c
     tz = cz - ph.z_top
-    ty, tz = cy / s_c, (0.0 if 0.0 > tz else tz) / s_c  # _target(...) is None, inlined
+    ty, tz = cy / s_c, (0.0 if tz < 0.0 else tz) / s_c  # _target(...) is None, inlined
     if ty * ty + tz * tz >= 0.998:
         return None  # the pad is beyond the page's reach: it would have to stretch the page
     psi = theta - _rubber_tilt(ph, st, theta)
@@ -174,9 +174,9 @@ def tail_force(
     """
     # min / max written as the comparisons they make (first argument kept on ties and NaN)
     q, rest = ph.q, ph.length - s_c
-    rest = 0.0 if 0.0 > rest else rest  # max(L - s_c, 0.0)
+    rest = 0.0 if rest < 0.0 else rest  # max(L - s_c, 0.0)
     h = cz - ph.z_top
-    h = 0.0 if 0.0 > h else h  # max(cz - z_top, 0.0)
+    h = 0.0 if h < 0.0 else h  # max(cz - z_top, 0.0)
     if h > 0.0:
         lifted = (24.0 * ph.b * h / q) ** 0.25
         lifted = rest if rest < lifted else lifted  # min(l, rest)
@@ -305,7 +305,7 @@ def _rubber_tilt(ph: PagePhysics, st: PageState, theta: float) -> float:
     k_r = (mp - mm) / (2.0 * h)
     # (min / max below written as the comparisons they make: first argument kept on ties and NaN)
     s_c = st.s_c
-    k_p = 8.0 * ph.b / (1e-3 if 1e-3 > s_c else s_c)  # 8 B / max(s_c, 1e-3)
+    k_p = 8.0 * ph.b / (1e-3 if s_c < 1e-3 else s_c)  # 8 B / max(s_c, 1e-3)
     # The page's moment can turn with its end angle much faster than the clamped end's 4 B / s
     # (a curled page near a fold): the last two steps' secant, when larger, keeps the step from
     # overshooting into a period-2 alternation of psi (a numerical artefact, not the page).
@@ -313,15 +313,15 @@ def _rubber_tilt(ph: PagePhysics, st: PageState, theta: float) -> float:
     if abs(dpsi) > 1e-4:
         x = abs((st.m_pad - st.m_prev) / dpsi)
         k_p = x if x > k_p else k_p  # max(k_p, x)
-    step = (st.m_pad - m0) / ((0.0 if 0.0 > k_r else k_r) + k_p)  # max(k_r, 0.0)
+    step = (st.m_pad - m0) / ((0.0 if k_r < 0.0 else k_r) + k_p)  # max(k_r, 0.0)
     # Where the rubber can hardly carry the page's moment (N a/2 near |M|, k_r -> 0) the
     # linearised step can swing psi by tens of degrees into shapes without a held equilibrium;
     # the page turns on the pad through the intermediate angles: at most _REL_STEP per step.
-    step = -_REL_STEP if -_REL_STEP > step else step  # min(max(step, -R), R)
-    step = _REL_STEP if _REL_STEP < step else step
+    step = -_REL_STEP if step < -_REL_STEP else step  # min(max(step, -R), R)
+    step = _REL_STEP if step > _REL_STEP else step
     rel = rel0 + step
-    rel = -_REL_MAX if -_REL_MAX > rel else rel  # min(max(rel, -M), M)
-    return _REL_MAX if _REL_MAX < rel else rel
+    rel = -_REL_MAX if rel < -_REL_MAX else rel  # min(max(rel, -M), M)
+    return _REL_MAX if rel > _REL_MAX else rel
 
 
 _REL_STEP = 0.05  # largest change of the pad-vs-page tilt in one step [rad] (~3 deg)

@@ -106,13 +106,13 @@ class PagePhysics:
         if depth + reach <= 0.0:
             return 0.0, 0.0, 0.0
         # max(x, c) written as the comparison it makes (x kept on ties and NaN): c if c > x else x
-        ratio = 1e-3 if 1e-3 > ratio else ratio
+        ratio = 1e-3 if ratio < 1e-3 else ratio
         if guess > 0.0:
             n = guess
         else:
-            n = (1e-6 if 1e-6 > depth else depth) / (cos_pad / self.k_pad + ratio / self.k_block)
+            n = (1e-6 if depth < 1e-6 else depth) / (cos_pad / self.k_pad + ratio / self.k_block)
         tol = abs(depth)
-        tol = 1e-9 * (1e-6 if 1e-6 > tol else tol)
+        tol = 1e-9 * (1e-6 if tol < 1e-6 else tol)
         # winkler.compression and _dcomp inlined for both layers (the same operations): the
         # Newton loop runs a few times per call, several calls per step.
         sr, sb = abs(s_pad), abs(s_block)

@@ -130,14 +130,14 @@ def _tangential(
     mu_s, mu_k = bk.mu_paper_static, bk.mu_paper_kinetic
     q = ph.q
     rest = ph.length - s_c - 0.5 * ph.a  # PagePhysics.tail_friction's max(..., 0.0), once
-    rest = 0.0 if 0.0 > rest else rest
+    rest = 0.0 if rest < 0.0 else rest
     hump_state, b = ph.hump.state, ph.b
 
     def push(p: float, mu: float, sign: float) -> float:
         # _push(p, sign mu, sign tail_friction(s_c, mu), n, c, s), inlined: the same operations
         m = sign * mu
         den = c + m * s
-        return (p + sign * (mu * q * rest) + m * n * c - n * s) / (1e-3 if 1e-3 > den else den)
+        return (p + sign * (mu * q * rest) + m * n * c - n * s) / (1e-3 if den < 1e-3 else den)
 
     cap = (bk.mu_finger_static if st.stuck else bk.mu_finger_kinetic) * n
     slope, d0 = 0.0, st.d
@@ -154,7 +154,7 @@ def _tangential(
         for _ in range(2):  # the hump pushes the page back toward the free edge
             p = hump_state(d, span, b).force if d > _EPS else 0.0
             x = d0 + xi - push(p, mu_k, -1.0) / kt
-            x = 0.0 if 0.0 > x else x  # max(x, 0.0)
+            x = 0.0 if x < 0.0 else x  # max(x, 0.0)
             d = x if x < d0 else d0  # min(d0, x)
         slope = (-mu_k * c - s) / (c - mu_k * s)
     xi -= d - d0

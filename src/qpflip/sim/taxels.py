@@ -21,7 +21,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpflip.errors import ConfigError, NonFiniteInputError
-from qpflip.sim import winkler
 from qpflip.sim.pad import PadGeometry
 from qpflip.tactile_frame import REST_COUNT, TactileFrame
 
@@ -123,7 +122,7 @@ class TaxelModel:
         loads = [0.0, 0.0, 0.0, 0.0]
         u_c = penetration
         if abs(s) < 1e-15:
-            c = 0.0 if 0.0 > u_c else u_c  # max(u_c, 0.0)
+            c = 0.0 if u_c < 0.0 else u_c  # max(u_c, 0.0)
             for j in range(4):
                 loads[j] = kb * (e[j + 1] - e[j]) * c
         else:
