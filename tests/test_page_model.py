@@ -395,3 +395,10 @@ def test_unrolled_held_page_newtons_match_the_reference_bit_for_bit() -> None:
         assert repr(fixed) == repr(page_clamped._clamped_reference(ph, s, cy, cz, psi, guess, iters=30))
         converged += fast is not None
     assert converged >= 20  # the comparison covers converged solutions, not only failures
+
+
+def test_trusted_pad_pose_is_the_frozen_pose_of_its_values() -> None:
+    pose = PadPose.trusted(0.1, 0.03, 0.2)
+    assert pose == PadPose(0.1, 0.03, 0.2) and pose.z_axis == PadPose(0.1, 0.03, 0.2).z_axis
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        pose.y = 0.0  # type: ignore[misc]

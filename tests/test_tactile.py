@@ -215,3 +215,13 @@ def test_sums_match_eq2_for_any_pressure_image(normals: list[float]) -> None:
     assert f.p_r == pytest.approx(p[8:].sum(), abs=1e-6)
     assert f.p_s == pytest.approx(f.p_l + f.p_r)
     assert f.p_dif == pytest.approx(f.p_l - f.p_r)
+
+
+def test_features_from_sums_is_the_frozen_record_of_its_values() -> None:
+    import dataclasses
+
+    f = TactileFeatures.from_sums(0.5, 300.0, 100.0, 40.0, contact_threshold=200.0)
+    assert f == TactileFeatures(0.5, 300.0, 100.0, 400.0, 200.0, 40.0, 0.1, True)
+    assert math.isnan(TactileFeatures.from_sums(0.5, 50.0, 20.0, 4.0, contact_threshold=200.0).mu)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        f.p_s = 0.0  # type: ignore[misc]

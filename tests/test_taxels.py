@@ -121,6 +121,21 @@ def test_frames_are_held_between_samples_at_the_sensor_rate() -> None:
     assert m.frame(0.017, Contact(n=0.4)).t == pytest.approx(0.016)
 
 
+def test_a_held_frame_is_one_immutable_frame_per_sample() -> None:
+    m = TaxelModel(PAD, rng=np.random.default_rng(0))
+    first = m.frame(0.0, Contact(n=0.2))
+    held = m.frame(0.008, Contact(n=0.4))  # the same sample: the same frame object
+    assert held is first
+    with pytest.raises(ValueError):
+        held.raw[0, 2] = 0.0  # read-only: no consumer can change what the next cycle sees
+    fresh = m.frame(0.016, Contact(n=0.4))
+    assert fresh is not first and fresh.t == 0.016
+    assert np.array_equal(fresh.raw, m.read(0.017, Contact(n=0.4)))  # read() shows the held sample
+    copy = m.read(0.018, Contact(n=0.4))
+    copy[0, 2] = 0.0  # read() hands out a writable copy: the held frame is unchanged
+    assert fresh.raw[0, 2] != 0.0 and m.frame(0.019, Contact(n=0.4)) is fresh
+
+
 def test_counts_are_clipped_to_16_bits() -> None:
     raw = quiet().sample(Contact(n=1e3))
     assert raw.max() == 65535.0
