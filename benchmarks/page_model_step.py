@@ -1,4 +1,4 @@
-"""Timing of PageModel.step and TaxelModel.read along a full Press-Rub-Up episode.
+"""Timing of PageModel.step and TaxelModel.read / frame along a full Press-Rub-Up episode.
 
 Run: python benchmarks/page_model_step.py [book]. Replays the poses of one harness episode
 through a fresh model and reports median / p99 / max per call and per regime (never asserted
@@ -26,15 +26,19 @@ def main(book_id: int = 1) -> None:
     dt = loop.config.dt
     model = PageModel(book)
     taxels = TaxelModel(model.config.pad, rng=np.random.default_rng(1))
-    step_us, read_us, modes = [], [], []
+    framed = TaxelModel(model.config.pad, rng=np.random.default_rng(1))  # the sim's per-cycle call
+    step_us, read_us, frame_us, modes = [], [], [], []
     for i, pose in enumerate(poses):
         t0 = time.perf_counter()
         state = model.step(pose, dt)
         t1 = time.perf_counter()
         taxels.read(i * dt, state)
         t2 = time.perf_counter()
+        framed.frame(i * dt, state)
+        t3 = time.perf_counter()
         step_us.append((t1 - t0) * 1e6)
         read_us.append((t2 - t1) * 1e6)
+        frame_us.append((t3 - t2) * 1e6)
         modes.append(state.mode)
     curve_us = []
     for _ in range(200):
@@ -52,6 +56,7 @@ def main(book_id: int = 1) -> None:
         if (modes == mode).any():
             print(row.format(f"  {mode} ({(modes == mode).sum()})", *_stats(step[modes == mode])))
     print(row.format("TaxelModel.read", *_stats(read)))
+    print(row.format("TaxelModel.frame", *_stats(np.array(frame_us))))
     print(row.format("ContactState.curve", *_stats(np.array(curve_us))))
     budget = step + read
     print(

@@ -78,9 +78,13 @@ def step(ph: PagePhysics, st: PageState, pose: PadPose) -> SupportResult | None:
     # pose N grows with the tilt. Holding N at its last value would bound the rubber's moment by
     # N a/2 and report a spurious tipping (docs sec. 4.3): the balance is solved with N(phi),
     # V(phi) (``follow``).
-    phi = _tilt(ph, st, pose, n, n * c_p - t * s_p, m_h, p_h, dragged, depth, c_p, s_p, t)
+    at_phi: list = [None, None]  # the tilt's last N(phi) solve: (phi, normal_force result)
+    phi = _tilt(ph, st, pose, n, n * c_p - t * s_p, m_h, p_h, dragged, depth, c_p, s_p, t, at_phi)
     if phi is not None:
-        n2, _, u_b2 = normal_force(depth, math.sin(theta + phi), math.sin(phi), math.cos(phi), c_p, n)
+        if at_phi[0] is phi:  # the balance's last evaluation was this very phi: the same solve
+            n2, _, u_b2 = at_phi[1]
+        else:
+            n2, _, u_b2 = normal_force(depth, math.sin(theta + phi), math.sin(phi), math.cos(phi), c_p, n)
         if n2 > 0.0:
             t += dt_dn * (n2 - n)
             n = n2
@@ -184,6 +188,7 @@ def _tilt(
     c_p: float = 1.0,
     s_p: float = 0.0,
     t: float = 0.0,
+    solved: list | None = None,
 ) -> float | None:
     """Heel-up tilt phi of the page segment from its moment balance about the pad centre:
 
@@ -196,6 +201,8 @@ def _tilt(
     force follows the tilt for the fixed pad pose: N(phi) from the pad's ``depth`` below the
     block top (started from ``n``) and V(phi) = N(phi) c_p - t s_p (``c_p, s_p`` = cos, sin of
     the pad's heel-up tilt, ``t`` the tangential force); otherwise N and V are held at ``n``, ``v``.
+    ``solved``, when given, receives ``[phi, normal_force(...)]`` of the last N(phi) solve (the
+    caller reuses it when the returned tilt is that very phi instead of solving again).
     """
     a, kb_s, kb_r = ph.a, ph.kb_block, ph.kb_pad
     lever = 0.5 * a * p_hump
@@ -206,7 +213,10 @@ def _tilt(
 
     def g(phi: float) -> float:
         if follow:
-            nn = normal_force(depth, sin(theta + phi), sin(phi), cos(phi), c_p, n)[0]
+            res = normal_force(depth, sin(theta + phi), sin(phi), cos(phi), c_p, n)
+            if solved is not None:
+                solved[0], solved[1] = phi, res
+            nn = res[0]
             vv = nn * c_p - t * s_p
         else:
             nn, vv = n, v
