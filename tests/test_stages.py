@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 from qpflip.control.pid import PIDGains
 from qpflip.control.stages import EventKind, FingerPose, Stage, StageConfig, StageMachine, StageOutput
 from qpflip.control.tactile import TactileFeatures
+from qpflip.errors import ConfigError
 from qpflip.errors import NonFiniteInputError, SensorError
 from qpflip.servo.tasks import STOP
 
@@ -58,6 +59,9 @@ CFG = StageConfig(
     rub_timeout=2.0,
     up_timeout=3.0,
     tilt_gains=TILT,
+    # The scripted plant's mu after separation is a script, not a friction law (DIP reaches 0.5
+    # against MU_SLIDE = 0.3 sliding), so the grip guard is off here and tested on its own below.
+    grip_guard=False,
     return_to_start=False,  # the paper's literal restart (Return has its own test below)
     up_zero_arm_time=1.0,  # these profiles hold mu = 0 for 0.2 s after separation, then rise
     # a press loop that stays unsaturated on this scripted plant (the default is tuned for the sim)
@@ -613,3 +617,117 @@ def test_no_collapse_transition_before_rubbing_is_effective() -> None:
 
     m, _ = run(Rig(x_crit=1500.0, tamper=tamper), t_end=3.0)
     assert not any(e.reason.startswith("press force collapsed") for e in m.events)
+
+
+# -- the grip guard (docs/control_logic.md sec. 8, round 4) ---------------------------------
+
+
+def slip_at(mu_held: float) -> Tamper:
+    """In Shape Control the held page pulls with |mu| = mu_held (T_s = mu_held P_s)."""
+
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if rig.last is None or rig.last.stage is not Stage.SHAPE or not f.contact:
+            return f
+        return TactileFeatures.from_sums(t, f.p_l, f.p_r, mu_held * f.p_s, THRESHOLD)
+
+    return tamper
+
+
+def test_grip_guard_measures_the_slip_friction_of_ineffective_rubbing() -> None:
+    m, outs = run(Rig(x_crit=1600.0, profile=TO_ZERO), StageMachine(replace(CFG, grip_guard=True)))
+    assert outs[-1].stage is Stage.DONE and outs[-1].trial >= 2  # some rubbing slid first
+    assert 0.97 * MU_SLIDE <= m.mu_slip <= MU_SLIDE  # the low-passed sliding mu (tau 50 ms)
+
+
+@pytest.mark.parametrize("mu_held", [0.1, 0.29])
+def test_grip_guard_presses_harder_only_when_the_page_pulls_near_the_slip_limit(mu_held: float) -> None:
+    cfg = replace(CFG, grip_guard=True, grip_margin=0.8, shape_duration=0.5)
+    p_s: list[float] = []
+
+    def both(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        return record(p_s)(t, rig, slip_at(mu_held)(t, rig, f))
+
+    m, outs = run(Rig(x_crit=1600.0, profile=TO_ZERO, tamper=both), StageMachine(cfg))
+    assert outs[-1].stage is Stage.DONE
+    held = [(o, ps) for o, ps in zip(outs, p_s) if o.stage is Stage.SHAPE and not o.events][1:]
+    p_1 = outs[-1].p_des_1
+    floor = [min(mu_held * ps / (cfg.grip_margin * m.mu_slip), p_1) for _, ps in held]
+    assert all(o.p_des >= fl - 1e-9 and o.p_des <= p_1 + 1e-9 for (o, _), fl in zip(held, floor))
+    if mu_held < cfg.grip_margin * m.mu_slip:  # inside the margin: P_des as without the guard
+        assert all(o.p_des == held[0][0].p_des for o, _ in held)
+    else:  # at the edge of the cone: P_des rises above 3P_des, up to 1P_des and no further
+        assert max(o.p_des for o, _ in held) == pytest.approx(p_1)
+
+
+def test_grip_guard_is_inactive_before_any_slip_and_when_off() -> None:
+    on = StageMachine(replace(CFG, grip_guard=True))
+    assert math.isnan(on.mu_slip)
+    m_off, outs_off = run(Rig(x_crit=1600.0, profile=TO_ZERO, tamper=slip_at(0.29)), StageMachine(CFG))
+    shape = [o for o in outs_off if o.stage is Stage.SHAPE and not o.events]
+    assert shape and all(o.p_des == outs_off[-1].p_des_3 for o in shape)
+
+
+def test_grip_margin_is_a_fraction() -> None:
+    with pytest.raises(ConfigError, match="grip_margin"):
+        StageConfig(grip_margin=1.5)
+
+
+# -- the over-force reflex (docs/control_logic.md sec. 8, round 4) --------------------------
+
+
+def force_in(stage: Stage, p_s: float) -> Tamper:
+    """After a cycle of ``stage`` the pad reads P_s = p_s (balanced, no shear); the times it
+    did are kept in ``tamper.times``."""
+
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if rig.last is not None and rig.last.stage is stage:
+            tamper.times.add(t)  # type: ignore[attr-defined]
+            return TactileFeatures.from_sums(t, p_s / 2, p_s / 2, 0.0, THRESHOLD)
+        return f
+
+    tamper.times = set()  # type: ignore[attr-defined]
+    return tamper
+
+
+@pytest.mark.parametrize("stage", [Stage.PRESS, Stage.RUB, Stage.UP, Stage.SHAPE])
+@pytest.mark.parametrize("ratio", [0.5, 0.85])
+def test_over_force_reflex_backs_off_at_its_speed_above_its_threshold(stage: Stage, ratio: float) -> None:
+    cfg = replace(CFG, reflex_ratio=ratio, shape_duration=0.5)
+    above = ratio * cfg.p_max + 10.0
+    for p_s, reflex in ((above, True), (above - 20.0, False)):
+        tamper = force_in(stage, p_s)
+        m, outs = run(Rig(x_crit=1000.0, tamper=tamper), StageMachine(cfg), t_end=3.0)
+        rows = [o for o in outs if o.t in tamper.times and not o.stop and o.stage is not Stage.RETURN]
+        assert len(rows) >= 5
+        if reflex:
+            assert all(o.refs.v_v <= -cfg.reflex_speed for o in rows)
+        else:  # just below the threshold the press PID alone decides, within its clamp
+            clamp = -cfg.up_retreat_speed if stage is Stage.UP else cfg.press_gains.out_min
+            assert all(o.refs.v_v >= clamp for o in rows)
+            assert min(o.refs.v_v for o in rows) < 0.0  # and it does back off
+
+
+def test_over_force_reflex_off_and_its_settings_checked() -> None:
+    cfg = replace(CFG, reflex_ratio=1.0)
+    tamper = force_in(Stage.RUB, 14990.0)
+    m, outs = run(Rig(x_crit=1000.0, tamper=tamper), StageMachine(cfg), t_end=0.5)
+    rows = [o for o in outs if o.t in tamper.times and o.stage is Stage.RUB]
+    assert rows and min(o.refs.v_v for o in rows) >= cfg.press_gains.out_min
+    with pytest.raises(ConfigError, match="reflex_ratio"):
+        StageConfig(reflex_ratio=1.2)
+
+
+@pytest.mark.parametrize("stage", [Stage.PRESS, Stage.RUB, Stage.UP, Stage.SHAPE])
+def test_up_backs_off_at_up_retreat_speed_the_other_stages_at_the_press_clamp(stage: Stage) -> None:
+    cfg = replace(CFG, reflex_ratio=1.0, shape_duration=0.5)
+    tamper = force_in(stage, 9000.0)  # far above every P_des of the run, below the reflex
+    m, outs = run(Rig(x_crit=1000.0, tamper=tamper), StageMachine(cfg), t_end=3.0)
+    rows = [o for o in outs if o.t in tamper.times and not o.stop and o.stage is stage]
+    assert len(rows) >= 5
+    fastest = min(o.refs.v_v for o in rows)
+    if stage is Stage.UP:
+        assert fastest == pytest.approx(-cfg.up_retreat_speed)
+    elif stage is Stage.SHAPE:  # P_des follows P_s within shape_p_lead: a smaller error
+        assert cfg.press_gains.out_min <= fastest < 0.0
+    else:
+        assert fastest == pytest.approx(cfg.press_gains.out_min)

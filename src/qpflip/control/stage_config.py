@@ -103,11 +103,27 @@ class StageConfig:
         shape_p_des_min: Lower bound on P_des in Shape Control [counts].
         shape_p_lead: In Shape Control P_des stays within this of the measured P_s [counts]
             (anti-windup: the increments of eq. 8 cannot run away from what the page carries).
+        up_retreat_speed: In Up the press loop may back off at up to this speed [m/s] (its
+            lower output clamp; the other stages keep press_gains' own): P_des has just halved
+            (3P_des = k_up 1P_des) while the page, released, turns up into the pad, so P_s rises
+            in the first 0.2-0.4 s of Up on heavy pages (docs/control_logic.md sec. 8, round 4).
         up_p_lead: In Up, once armed, P_des stays at most this above the measured P_s [counts]:
             a held page at its buckling plateau does not carry more, and each count of lead
             pushes the pad (kp 1.6e-5 m/s per count: 100 counts -> 1.6 mm/s) toward the spine.
+    Grip (Up and Shape Control, docs/control_logic.md sec. 8, round 4):
+        grip_guard: Keep the held page's tangential load inside the pad's friction cone: in Up
+            and Shape P_des >= |T_s| / (grip_margin * mu_slip), mu_slip being the largest
+            low-passed |mu| measured while the pad slid over the page in ineffective rubbing
+            (the finger-page kinetic friction, a sensor reading), capped at 1P_des.
+            Inactive until a slip has been measured. Off: the paper's Up/Shape as they are.
+        grip_margin: Fraction of mu_slip the tangential load may use before the guard presses
+            harder (the grip-force safety margin of slip-reflex controllers).
     Safety (every stage):
         p_max: Fault when P_s exceeds this [counts].
+        reflex_ratio: Over-force reflex: while P_s > reflex_ratio * p_max, V_v is at most
+            -reflex_speed (the pad backs off at that speed, whatever the press PID asks);
+            1.0 turns it off (docs/control_logic.md sec. 8, round 4).
+        reflex_speed: The reflex's normal velocity away from the page [m/s].
         contact_loss_timeout: Fault when contact is lost longer than this after first contact [s].
         press_timeout, rub_timeout, up_timeout: Fault when one stage lasts longer [s]
             (press_timeout includes the approach before first contact).
@@ -151,8 +167,13 @@ class StageConfig:
     shape_duration: float = 10.0
     shape_p_des_min: float = 300.0
     shape_p_lead: float = 300.0
+    up_retreat_speed: float = 0.015
     up_p_lead: float = 100.0
+    grip_guard: bool = True
+    grip_margin: float = 0.85
     p_max: float = 15000.0
+    reflex_ratio: float = 0.85
+    reflex_speed: float = 0.015
     contact_loss_timeout: float = 0.2
     press_timeout: float = 15.0
     rub_timeout: float = 10.0
@@ -177,6 +198,10 @@ class StageConfig:
                 f"need p_des_0 < p_des_limit < p_max, got {self.p_des_0}, {self.p_des_limit}, "
                 f"{self.p_max} counts"
             )
+        if not self.reflex_ratio <= 1.0:
+            raise ConfigError(f"reflex_ratio must be in (0, 1] (1 turns the reflex off), got {self.reflex_ratio}")
+        if not self.grip_margin <= 1.0:
+            raise ConfigError(f"grip_margin must be in (0, 1] (a fraction of mu_slip), got {self.grip_margin}")
         if not self.k_up <= 1.0:
             raise ConfigError(f"k_up must be in (0, 1] (3P_des <= 1P_des), got {self.k_up}")
         if not self.shape_p_des_min < self.p_des_limit:

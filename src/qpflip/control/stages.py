@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -76,8 +77,11 @@ class StageMachine:
         self.shape_controller = shape_controller
         self.adaptive = AdaptivePressForce(self.config)
         self._press_pid = PID(self.config.press_gains)
+        gains = self.config.press_gains
+        self._up_press_gains = replace(gains, out_min=min(gains.out_min, -self.config.up_retreat_speed))
         self._tilt_pid = PID(self.config.tilt_gains)
         cfg = self.config
+        self._reflex_above = cfg.reflex_ratio * cfg.p_max if cfg.reflex_ratio < 1.0 else math.inf
         self._timeouts = {
             Stage.PRESS: cfg.press_timeout,
             Stage.RUB: cfg.rub_timeout,
@@ -127,6 +131,8 @@ class StageMachine:
         self._mu_min = LocalMinimum(cfg.up_min_margin, cfg.up_min_window)
         self._zero_armed = self._up_armed = False
         self._t_up_armed = math.nan
+        self._slip_ema = Ema(cfg.up_mu_tau)
+        self.mu_slip = math.nan  # largest low-passed |mu| of ineffective rubbing (the pad sliding)
         self._alpha = self._d_alpha = self._slide = 0.0
         self._shape_in: Any | None = None
 
@@ -169,6 +175,8 @@ class StageMachine:
         else:
             if f.contact:
                 v_v = self._press_pid.update(self._p_des, f.p_s, dt)
+                if f.p_s > self._reflex_above:  # over-force reflex: back off fast, then PID
+                    v_v = min(v_v, -self.config.reflex_speed)
                 omega_x = self._tilt_pid.update(0.0, f.p_dif, dt)
             else:  # approach (or regain) the page; both loops start afresh on contact
                 self._press_pid.reset()
@@ -224,6 +232,10 @@ class StageMachine:
         if self._rub_mu_sense == 0.0 and math.isfinite(f.mu) and abs(f.mu) >= RUB_MU_SENSE:
             self._rub_mu_sense = math.copysign(1.0, f.mu)  # the rub's friction: the first grip
         step = a.rub_step(t, self._d_alpha, self._slide)
+        if not a.effective and f.contact and math.isfinite(f.mu):  # the pad slides over the page
+            slip = self._slip_ema.update(t, abs(f.mu))
+            if not slip <= self.mu_slip:  # also when mu_slip is still NaN
+                self.mu_slip = slip
         vals = {
             "delta_alpha": self._d_alpha,
             "slide": self._slide,
@@ -314,7 +326,7 @@ class StageMachine:
         # Once separated, the held page carries what its shape allows (a buckling plateau), often
         # less than 3P_des: a reference far above it winds the force loop up and rolls the page
         # over the spine. Anti-windup: P_des leads P_s by <= up_p_lead.
-        self._p_des = min(self._p_des, f.p_s + cfg.up_p_lead)
+        self._p_des = max(min(self._p_des, f.p_s + cfg.up_p_lead), self._grip_floor(f))
         if self._mu_min.update(t, y):
             vals["mu_min"] = self._mu_min.trough
             self._enter(Stage.SHAPE, t, finger, "mu local minimum", vals)
@@ -333,9 +345,23 @@ class StageMachine:
             self._v_t = min(max(v_t, -cfg.shape_v_t_max), cfg.shape_v_t_max)
         if f.contact:  # with or without a hook: a held P_des the page cannot carry winds up too
             p_des = min(max(self._p_des, f.p_s - cfg.shape_p_lead), f.p_s + cfg.shape_p_lead)
-            self._p_des = min(max(p_des, cfg.shape_p_des_min), cfg.p_des_limit)
+            p_des = max(p_des, cfg.shape_p_des_min, self._grip_floor(f))
+            self._p_des = min(p_des, cfg.p_des_limit)
         if t - self._t0 >= cfg.shape_duration:
             self._enter(Stage.DONE, t, finger, "shape control time elapsed", {"p_des": self._p_des})
+
+    def _grip_floor(self, f: TactileFeatures) -> float:
+        """The press force that keeps |T_s| within grip_margin of the measured slip friction.
+
+        ``|T_s| / (grip_margin * mu_slip)``, capped at 1P_des (the force the page carried in Rub:
+        a pad that keeps sliding is never pressed beyond it); 0 with the guard off, before any
+        slip was measured, or without a finite T_s (docs/control_logic.md sec. 8).
+        """
+        cfg = self.config
+        if not (cfg.grip_guard and self.mu_slip > 0.0 and math.isfinite(f.t_s)):
+            return 0.0
+        cap = self.adaptive.p_des_1
+        return min(abs(f.t_s) / (cfg.grip_margin * self.mu_slip), cap if cap > 0.0 else 0.0)
 
     # -- transitions ------------------------------------------------------------------------
 
@@ -372,6 +398,8 @@ class StageMachine:
         self._mu_zero.reset()
         self._collapsed.reset()
         cfg, a = self.config, self.adaptive
+        # Up backs off faster than the other stages press or retreat (up_retreat_speed)
+        self._press_pid.gains = self._up_press_gains if stage is Stage.UP else cfg.press_gains
         if stage is Stage.PRESS:
             assert finger is not None  # Press is entered with the finger pose
             self._trial_rot = finger.rotation
@@ -380,6 +408,7 @@ class StageMachine:
             self._settled.reset()
         elif stage is Stage.RUB:
             a.begin_rub(t)
+            self._slip_ema = Ema(cfg.up_mu_tau)  # each trial's sliding measured afresh
             self._rub_mu_sense = 0.0
             self._v_t = cfg.v_t_rub
             if self._rub_start_pos is None and finger is not None:  # where trial 1's rub began
