@@ -15,6 +15,7 @@ marker centres and how much of each marker is visible, so detectors can be teste
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -25,6 +26,37 @@ from qpflip.sim.camera_config import CameraConfig, FrameClock, ImagingConfig, Ma
 
 _SHIFT = 4  # fractional bits for sub-pixel cv2 drawing
 _SCALE = float(1 << _SHIFT)
+
+_POOL_SIZE = 1 << 21
+"""Samples in the sensor-noise pool (float32 standard normals, ~8 MB; see :func:`_normal_pool`)."""
+_POOL_SEED = 15
+"""Seed of the pool: fixed, so that a frame's noise is a function of the caller's generator alone."""
+_NOISE_BANDS = 8
+"""Bands of rows per frame, each taking its noise from the pool at its own random offset."""
+
+
+@functools.cache
+def _normal_pool() -> np.ndarray:
+    """The read-only pool of ``_POOL_SIZE`` i.i.d. float32 standard normals behind the sensor noise.
+
+    Built once per process (~0.05-0.1 s) from a fixed seed, like the elastica tables: drawing
+    640 x 480 x 3 fresh normals cost ~15 ms a frame, while an offset into the pool costs nothing.
+    """
+    pool = np.random.default_rng(_POOL_SEED).standard_normal(_POOL_SIZE, dtype=np.float32)
+    pool.flags.writeable = False
+    return pool
+
+
+@functools.lru_cache(maxsize=8)
+def _rounded_pool(sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pool scaled by ``sigma`` and rounded, split into its positive and negative parts as
+    uint8 (each saturated at 255): ``clip(v + k) = (v +sat k+) -sat k-`` for a uint8 ``v``."""
+    scaled = _normal_pool() * np.float32(sigma)
+    up = cv2.add(scaled, 0.0, dtype=cv2.CV_8U).reshape(-1)  # round half to even, then saturate
+    down = cv2.add(-scaled, 0.0, dtype=cv2.CV_8U).reshape(-1)
+    up.flags.writeable = False
+    down.flags.writeable = False
+    return up, down
 
 
 def _as_yz(points: np.ndarray, name: str, min_len: int) -> np.ndarray:
@@ -72,6 +104,14 @@ def _disc_coverage(
     return slice(cy0, cy1), slice(cx0, cx1), cov, total
 
 
+def _overlap(x0: np.ndarray, y0: np.ndarray, size: int) -> bool:
+    """Whether any two ``size`` x ``size`` squares with corners (x0, y0) [px] share a pixel."""
+    dx = np.abs(x0[:, None] - x0[None, :])
+    dy = np.abs(y0[:, None] - y0[None, :])
+    clash = (dx < size) & (dy < size)
+    return bool(clash.sum() > len(x0))  # the diagonal always clashes
+
+
 def _fixed(px: np.ndarray) -> np.ndarray:
     """Pixel coordinates to cv2's fixed-point int32 points for sub-pixel drawing."""
     return np.round(px * _SCALE).astype(np.int32).reshape(-1, 1, 2)
@@ -109,6 +149,11 @@ class SyntheticCamera:
         self._rot = _look_at(self._pos, np.asarray(c.target_m, float), np.asarray(c.up, float))
         self.clock = FrameClock(c.fps)
         self._background = self._render_background()
+        rows = max(1, min(-(-c.height // _NOISE_BANDS), _POOL_SIZE // (4 * 3 * c.width)))
+        self._bands = [(r, min(r + rows, c.height)) for r in range(0, c.height, rows)]
+        self._band_len = rows * c.width * 3
+        if self._band_len > _POOL_SIZE // 4:
+            raise ConfigError(f"CameraConfig width {c.width} px is too large for the noise pool")
 
     def project(self, points_w: np.ndarray) -> np.ndarray:
         """Project (N, 3) world points [m] to (N, 2) pixels (x, y)."""
@@ -179,26 +224,85 @@ class SyntheticCamera:
         """
         c, im = self.config, imaging or self.imaging
         edge = _as_yz(edge_yz, "edge_yz", 2)
+        finger = None if finger_yz is None else _as_yz(finger_yz, "finger_yz", 3)
         img = self._background.copy()
         cv2.polylines(
             img, [_fixed(self.project_yz(edge))], False, c.edge_bgr, c.edge_thickness_px, cv2.LINE_AA, _SHIFT
         )
-        colour = np.asarray(c.marker_bgr, np.float32)
-        for centre, r in zip(*self._markers(edge)):
+        self._draw_markers(img, edge)
+        if finger is not None:
+            cv2.fillPoly(img, [_fixed(self.project_yz(finger))], c.finger_bgr, cv2.LINE_AA, _SHIFT)
+        if im.blur_sigma_px > 0.0:
+            img = cv2.GaussianBlur(img, (0, 0), im.blur_sigma_px)
+        gain = im.gain * (1.0 + im.flicker_amplitude * math.sin(2.0 * math.pi * im.flicker_hz * t))
+        return self._expose(img, gain, im.offset, im.noise_sigma, rng)
+
+    def _draw_markers(self, img: np.ndarray, edge: np.ndarray) -> None:
+        """Composite the anti-aliased marker discs into ``img`` (in place).
+
+        All discs in one set of array operations on equal square patches (each the largest
+        disc's patch of :func:`_disc_coverage`; the extra pixels have zero coverage and keep
+        their value exactly) when the patches lie inside the frame and do not overlap; else
+        one disc after the other. Both give the same pixels.
+        """
+        colour = np.asarray(self.config.marker_bgr, np.float32)
+        px, radii = self._markers(edge)
+        x0 = np.floor(px[:, 0] - radii - 2).astype(np.intp)
+        y0 = np.floor(px[:, 1] - radii - 2).astype(np.intp)
+        x1 = np.ceil(px[:, 0] + radii + 2).astype(np.intp) + 1
+        y1 = np.ceil(px[:, 1] + radii + 2).astype(np.intp) + 1
+        size = int(max((x1 - x0).max(), (y1 - y0).max()))
+        h, w = img.shape[:2]
+        if x0.min() >= 0 and y0.min() >= 0 and x0.max() + size <= w and y0.max() + size <= h:
+            if not _overlap(x0, y0, size):
+                steps = np.arange(size, dtype=np.float32)
+                dist = np.hypot(
+                    (x0[:, None] + steps)[:, None, :] - px[:, 0, None, None],
+                    (y0[:, None] + steps)[:, :, None] - px[:, 1, None, None],
+                )
+                a = np.clip((radii + 0.5)[:, None, None] - dist, 0.0, 1.0)[..., None]
+                boxes = [(slice(y, y + size), slice(x, x + size)) for x, y in zip(x0.tolist(), y0.tolist())]
+                patch = np.stack([img[b] for b in boxes]).astype(np.float32)
+                blended = np.round(patch * (1.0 - a) + colour * a).astype(np.uint8)
+                for b, values in zip(boxes, blended):
+                    img[b] = values
+                return
+        for centre, r in zip(px, radii):
             ys, xs, cov, _ = _disc_coverage(centre, r, img.shape[:2])
             patch = img[ys, xs].astype(np.float32)
             a = cov[..., None]
             img[ys, xs] = np.round(patch * (1.0 - a) + colour * a).astype(np.uint8)
-        if finger_yz is not None:
-            poly = _fixed(self.project_yz(_as_yz(finger_yz, "finger_yz", 3)))
-            cv2.fillPoly(img, [poly], c.finger_bgr, cv2.LINE_AA, _SHIFT)
-        if im.blur_sigma_px > 0.0:
-            img = cv2.GaussianBlur(img, (0, 0), im.blur_sigma_px)
-        gain = im.gain * (1.0 + im.flicker_amplitude * math.sin(2.0 * math.pi * im.flicker_hz * t))
-        out = img.astype(np.float32) * np.float32(gain) + np.float32(im.offset)
-        if im.noise_sigma > 0.0:
-            out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(im.noise_sigma)
-        return np.clip(out, 0.0, 255.0, out=out).round().astype(np.uint8)
+
+    def _expose(
+        self, img: np.ndarray, gain: float, offset: float, sigma: float, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Lighting ``gain img + offset``, sensor noise, rounding and clipping to uint8.
+
+        ``img`` is this frame's own (blurred) buffer and may be overwritten. The noise of each band
+        of rows is a run of the shared pool (:func:`_normal_pool`) at an offset drawn from ``rng``.
+        """
+        identity = gain == 1.0 and offset == 0.0
+        if sigma <= 0.0:
+            if identity:
+                return img
+            lut = np.arange(256, dtype=np.float32) * np.float32(gain) + np.float32(offset)
+            return cv2.LUT(img, np.clip(lut, 0.0, 255.0).round().astype(np.uint8))
+        starts = rng.integers(0, _POOL_SIZE - self._band_len + 1, size=len(self._bands))
+        if identity:  # out = clip(img + round(sigma n)): two saturating uint8 passes, exact
+            up, down = _rounded_pool(float(sigma))
+            for (r0, r1), o in zip(self._bands, starts):
+                band = img[r0:r1]
+                n = band.size
+                cv2.add(band, up[o : o + n].reshape(band.shape), dst=band)
+                cv2.subtract(band, down[o : o + n].reshape(band.shape), dst=band)
+            return img
+        lut = np.arange(256, dtype=np.float32) * np.float32(gain) + np.float32(offset)
+        out = cv2.LUT(img, lut)
+        pool = _normal_pool()
+        for (r0, r1), o in zip(self._bands, starts):
+            band = out[r0:r1]
+            cv2.scaleAdd(pool[o : o + band.size].reshape(band.shape), float(sigma), band, dst=band)
+        return cv2.add(out, 0.0, dtype=cv2.CV_8U)  # round half to even, saturate: as np.clip + round
 
     def _finger_mask(self, finger_yz: np.ndarray | None) -> np.ndarray | None:
         if finger_yz is None:
