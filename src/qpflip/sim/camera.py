@@ -42,7 +42,8 @@ def _normal_pool() -> np.ndarray:
     Built once per process (~0.05-0.1 s) from a fixed seed, like the elastica tables: drawing
     640 x 480 x 3 fresh normals cost ~15 ms a frame, while an offset into the pool costs nothing.
     """
-    pool = np.random.default_rng(_POOL_SEED).standard_normal(_POOL_SIZE, dtype=np.float32)
+    pool = np.random.default_rng(_POOL_SEED).standard_normal(_POOL_SIZE)
+    pool = ((pool - pool.mean()) / pool.std()).astype(np.float32)  # the sample's moments exact
     pool.flags.writeable = False
     return pool
 

@@ -1,0 +1,226 @@
+"""Time one 640x480 synthetic-camera frame: the renderer before issue 15 vs the current one.
+
+Run: ``python benchmarks/camera_frame.py [--frames 300] [--episode] [--json]``. Nothing is asserted.
+
+Frames. Two sets of render inputs (page edge, finger silhouette, time), rendered by both:
+
+- ``shape``: the inputs of every frame the simulator rendered in Shape Control of Table II row 1
+  (book 1, ``shape_camera_config()``, the held arch with the finger in front), recorded from one
+  closed-loop run with the current renderer (~10 s, not timed);
+- ``arcs``: the wide default camera (``CameraConfig()``) with a 0.22 m edge sweeping through bent
+  arcs and a finger in front of a third of them (as ``benchmarks/vision_frame.py``).
+
+Each set is timed with the default imaging (noise sigma 2, blur 0.7 px, no flicker: what the
+simulator uses) and with flickering light (``flicker_amplitude=0.2``: the float lighting path).
+Per frame the reference (``benchmarks/camera_reference.py``: the code of commit c385c44) and the
+current ``SyntheticCamera.render`` run alternately (A B A B ...) on the same inputs, each with
+its own seeded generator, ``perf_counter_ns`` around each call, the garbage collector paused.
+The one-time cost of the current renderer (building the process-wide noise pool) is measured
+first and reported apart.
+
+``--episode``: Shape Control's real-time factor with the camera on. Table II row 1 runs end to end
+(tare, Press, Rub, Up, 20 s of Shape Control), once with the reference renderer patched in and
+once with the current one, alternated ``--repeat`` times; from the controller's progress calls
+(one per cycle) the wall time spent in the Shape Control stage is set against its simulated time.
+Also given: the time inside ``render`` and the whole episode's wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from camera_reference import ReferenceCamera  # noqa: E402
+
+from qpflip.sim import camera as camera_module  # noqa: E402
+from qpflip.sim.camera import SyntheticCamera, bent_edge  # noqa: E402
+from qpflip.sim.camera_config import CameraConfig, ImagingConfig, shape_camera_config  # noqa: E402
+
+Inputs = list[tuple[np.ndarray, float, np.ndarray | None]]
+IMAGING = {
+    "default": ImagingConfig(),
+    "flicker": ImagingConfig(flicker_amplitude=0.2, flicker_hz=1.0),
+}
+
+
+def arc_inputs(n: int) -> Inputs:
+    """n bent-arc edges of the wide camera, a finger in front of every third one."""
+    out: Inputs = []
+    for i in range(n):
+        phase = i / max(n - 1, 1)
+        edge = bent_edge(0.22, 120.0 - 40.0 * phase, 60.0 + 120.0 * phase)
+        finger = None
+        if i % 3 == 0:
+            y, z = edge[len(edge) // 2]
+            finger = np.array([[y - 0.01, z + 0.006], [y + 0.01, z + 0.006], [y + 0.01, 0.5], [y - 0.01, 0.5]])
+        out.append((edge, i / 30.0, finger))
+    return out
+
+
+def shape_inputs(n: int) -> Inputs:
+    """The render inputs of up to n frames of Shape Control, Table II row 1 (closed loop)."""
+    from qpflip.app.episodes import TABLE2_ROWS, run_shape_episode
+
+    seen: Inputs = []
+    original = SyntheticCamera.render
+
+    def recording(self, edge_yz, t, rng, finger_yz=None, imaging=None):
+        seen.append((np.array(edge_yz), float(t), None if finger_yz is None else np.array(finger_yz)))
+        return original(self, edge_yz, t, rng, finger_yz, imaging)
+
+    SyntheticCamera.render = recording  # type: ignore[method-assign]  # this script only
+    try:
+        run_shape_episode(TABLE2_ROWS[0])
+    finally:
+        SyntheticCamera.render = original  # type: ignore[method-assign]
+    return seen[-n:]
+
+
+def stats(ms: np.ndarray) -> dict[str, float]:
+    return {
+        "median_ms": float(np.median(ms)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "max_ms": float(ms.max()),
+    }
+
+
+def time_pair(config: CameraConfig, inputs: Inputs, imaging: ImagingConfig) -> dict[str, dict[str, float]]:
+    """Reference and current render of the same inputs, alternated; per-frame times [ms]."""
+    cam = SyntheticCamera(config, imaging)
+    ref = ReferenceCamera(cam)
+    renders: dict[str, Callable[..., np.ndarray]] = {"reference": ref.render, "current": cam.render}
+    rngs = {k: np.random.default_rng(1) for k in renders}
+    times: dict[str, list[int]] = {k: [] for k in renders}
+    for edge, t, finger in inputs[:10]:  # warm-up
+        for k, render in renders.items():
+            render(edge, t, rngs[k], finger)
+    gc.disable()
+    try:
+        for i, (edge, t, finger) in enumerate(inputs):
+            order = list(renders) if i % 2 == 0 else list(renders)[::-1]
+            for k in order:
+                t0 = time.perf_counter_ns()
+                renders[k](edge, t, rngs[k], finger)
+                times[k].append(time.perf_counter_ns() - t0)
+    finally:
+        gc.enable()
+    out = {k: stats(np.array(v) * 1e-6) for k, v in times.items()}
+    out["ratio"] = {"median": out["reference"]["median_ms"] / out["current"]["median_ms"]}
+    return out
+
+
+def pool_cost() -> float:
+    """Seconds to build the noise pools of the default imaging (once per process)."""
+    t0 = time.perf_counter()
+    camera_module._normal_pool()
+    camera_module._rounded_pool(ImagingConfig().noise_sigma)
+    return time.perf_counter() - t0
+
+
+def episode_rtf(use_reference: bool) -> dict[str, float]:
+    """Table II row 1 end to end; Shape Control's simulated / wall time, render time."""
+    from qpflip.app.episodes import TABLE2_ROWS, run_shape_episode
+
+    walls: list[float] = []
+    render_s = [0.0]
+    original = SyntheticCamera.render
+    refs: dict[int, ReferenceCamera] = {}
+
+    def timed(self, edge_yz, t, rng, finger_yz=None, imaging=None):
+        t0 = time.perf_counter()
+        try:
+            if use_reference:
+                ref = refs.setdefault(id(self), ReferenceCamera(self))
+                return ref.render(edge_yz, t, rng, finger_yz, imaging)
+            return original(self, edge_yz, t, rng, finger_yz, imaging)
+        finally:
+            render_s[0] += time.perf_counter() - t0
+
+    SyntheticCamera.render = timed  # type: ignore[method-assign]  # this script only
+    t0 = time.perf_counter()
+    try:
+        ep = run_shape_episode(TABLE2_ROWS[0], progress=lambda done, total: walls.append(time.perf_counter()))
+    finally:
+        SyntheticCamera.render = original  # type: ignore[method-assign]
+    wall = time.perf_counter() - t0
+    log = ep.log
+    cycles = int(ep.summary["cycles"])
+    stage = np.array([str(s) for s in log.column("stage")[:cycles]])
+    t = np.asarray(log.column("t")[:cycles], float)
+    shape = np.flatnonzero(np.char.find(stage, "shape") >= 0)
+    sim = t[shape[-1]] - t[shape[0]]
+    shape_wall = walls[shape[-1]] - walls[shape[0]]
+    sh = ep.summary["shape"]
+    return {
+        "episode_wall_s": wall,
+        "render_s": render_s[0],
+        "shape_sim_s": float(sim),
+        "shape_wall_s": shape_wall,
+        "shape_rtf": float(sim / shape_wall),
+        "reached_s": sh["reached_s"],
+        "final_theta": sh["final_theta"],
+        "final_x_c": sh["final_x_c"],
+        "p_des_1": ep.summary.get("p_des_1"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--frames", type=int, default=300, help="frames per set (default 300)")
+    parser.add_argument("--episode", action="store_true", help="also Shape Control's real-time factor")
+    parser.add_argument("--repeat", type=int, default=2, help="episode pairs with --episode (default 2)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = parser.parse_args(argv)
+    report: dict[str, object] = {"pool_build_s": pool_cost()}
+    sets = {
+        "shape": (shape_camera_config(), shape_inputs(args.frames)),
+        "arcs": (CameraConfig(), arc_inputs(args.frames)),
+    }
+    frames: dict[str, object] = {}
+    for name, (config, inputs) in sets.items():
+        for label, imaging in IMAGING.items():
+            frames[f"{name}/{label}"] = {"n": len(inputs), **time_pair(config, inputs, imaging)}
+    report["frames"] = frames
+    if args.episode:
+        runs: dict[str, list[dict[str, float]]] = {"reference": [], "current": []}
+        for _ in range(args.repeat):
+            for k in ("reference", "current"):
+                runs[k].append(episode_rtf(k == "reference"))
+        report["episode"] = runs
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"noise pool build (once per process): {report['pool_build_s'] * 1e3:.0f} ms\n")
+    print("| frames | renderer | median ms | p99 ms | max ms | ref / current (medians) |")
+    print("|---|---|---|---|---|---|")
+    for name, row in frames.items():
+        assert isinstance(row, dict)
+        for k in ("reference", "current"):
+            s = row[k]
+            ratio = f"{row['ratio']['median']:.1f}x" if k == "current" else ""
+            print(
+                f"| {name} ({row['n']}) | {k} | {s['median_ms']:.2f} | {s['p99_ms']:.2f} | "
+                f"{s['max_ms']:.2f} | {ratio} |"
+            )
+    if args.episode:
+        print("\n| Table II row 1 | episode wall s | in render s | Shape Control sim s | wall s | RTF |")
+        print("|---|---|---|---|---|---|")
+        for k, rows in runs.items():
+            for r in rows:
+                print(
+                    f"| {k} | {r['episode_wall_s']:.2f} | {r['render_s']:.2f} | {r['shape_sim_s']:.1f} | "
+                    f"{r['shape_wall_s']:.2f} | {r['shape_rtf']:.1f}x |"
+                )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
