@@ -38,11 +38,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from camera_reference import ReferenceCamera  # noqa: E402
-
-from qpflip.sim import camera as camera_module  # noqa: E402
-from qpflip.sim.camera import SyntheticCamera, bent_edge  # noqa: E402
-from qpflip.sim.camera_config import CameraConfig, ImagingConfig, shape_camera_config  # noqa: E402
+from camera_reference import ReferenceCamera
+from qpflip.sim import camera as camera_module
+from qpflip.sim.camera import SyntheticCamera, bent_edge
+from qpflip.sim.camera_config import CameraConfig, ImagingConfig, shape_camera_config
 
 Inputs = list[tuple[np.ndarray, float, np.ndarray | None]]
 IMAGING = {
@@ -60,7 +59,9 @@ def arc_inputs(n: int) -> Inputs:
         finger = None
         if i % 3 == 0:
             y, z = edge[len(edge) // 2]
-            finger = np.array([[y - 0.01, z + 0.006], [y + 0.01, z + 0.006], [y + 0.01, 0.5], [y - 0.01, 0.5]])
+            finger = np.array(
+                [[y - 0.01, z + 0.006], [y + 0.01, z + 0.006], [y + 0.01, 0.5], [y - 0.01, 0.5]]
+            )
         out.append((edge, i / 30.0, finger))
     return out
 

@@ -114,7 +114,10 @@ def _residuals(render, edge, finger, imaging, seed, n=N_FRAMES):
 
 def _corr(a: np.ndarray, b: np.ndarray) -> float:
     a, b = a - a.mean(), b - b.mean()
-    return float(abs(np.vdot(a.ravel(), b.ravel())) / math.sqrt(np.vdot(a.ravel(), a.ravel()) * np.vdot(b.ravel(), b.ravel())))
+    return float(
+        abs(np.vdot(a.ravel(), b.ravel()))
+        / math.sqrt(np.vdot(a.ravel(), a.ravel()) * np.vdot(b.ravel(), b.ravel()))
+    )
 
 
 def _noise_stats(residuals) -> dict:
@@ -171,7 +174,9 @@ def _rounded_gaussian(sigma: float) -> np.ndarray:
     return np.diff(cdf)
 
 
-@pytest.mark.parametrize("imaging", [ImagingConfig(), ImagingConfig(gain=0.9, offset=3.3)], ids=["default", "lit"])
+@pytest.mark.parametrize(
+    "imaging", [ImagingConfig(), ImagingConfig(gain=0.9, offset=3.3)], ids=["default", "lit"]
+)
 def test_noise_statistics_unchanged(shape_cam, imaging):
     edges = _shape_edges(1, seed=3)
     edge, finger = edges[0], _finger(edges[0], 0.8)
@@ -223,7 +228,10 @@ def test_noise_depends_on_the_generator_alone(shape_cam):
     fresh = SyntheticCamera(shape_camera_config())
     for _ in range(3):  # a used camera renders the same frame as a fresh one from the same state
         shape_cam.render(edge, 0.0, np.random.default_rng(99))
-    assert np.array_equal(shape_cam.render(edge, 0.0, np.random.default_rng(1)), fresh.render(edge, 0.0, np.random.default_rng(1)))
+    assert np.array_equal(
+        shape_cam.render(edge, 0.0, np.random.default_rng(1)),
+        fresh.render(edge, 0.0, np.random.default_rng(1)),
+    )
     rng = np.random.default_rng(1)
     assert not np.array_equal(shape_cam.render(edge, 0.0, rng), shape_cam.render(edge, 0.0, rng))
 
@@ -239,7 +247,9 @@ def test_noise_pool_is_read_only():
 # -- what the vision sees --------------------------------------------------------------------------
 @pytest.mark.parametrize("which", ["shape", "wide"])
 def test_markers_measure_the_same_theta_and_x_c(shape_cam, wide_cam, which):
-    cam, edges = (shape_cam, _shape_edges(4, seed=5)) if which == "shape" else (wide_cam, _wide_edges(4, seed=5))
+    cam, edges = (
+        (shape_cam, _shape_edges(4, seed=5)) if which == "shape" else (wide_cam, _wide_edges(4, seed=5))
+    )
     ref = ReferenceCamera(cam)
     est = ShapeEstimator(VisionConfig(markers=MarkerConfig(spine_end=cam.spine_pixel())))
     for k, edge in enumerate(edges):

@@ -148,6 +148,8 @@ class SyntheticCamera:
             raise ConfigError(f"marker_arc_m must be (start, end) with 0 <= start < end [m], got {arc}")
         self._pos = np.asarray(c.position_m, float)
         self._rot = _look_at(self._pos, np.asarray(c.target_m, float), np.asarray(c.up, float))
+        self._focal = np.array([c.fx, c.fy])
+        self._centre = np.array([c.cx, c.cy])
         self.clock = FrameClock(c.fps)
         self._background = self._render_background()
         rows = max(1, min(-(-c.height // _NOISE_BANDS), _POOL_SIZE // (4 * 3 * c.width)))
@@ -166,8 +168,7 @@ class SyntheticCamera:
         cam = (pts - self._pos) @ self._rot.T
         if np.any(cam[:, 2] <= 1e-6):
             raise ShapeError("a point lies behind the camera; check CameraConfig.position_m")
-        c = self.config
-        px = np.column_stack([c.fx * cam[:, 0] / cam[:, 2] + c.cx, c.fy * cam[:, 1] / cam[:, 2] + c.cy])
+        px = cam[:, :2] * self._focal / cam[:, 2:] + self._centre  # fx x / z + cx, fy y / z + cy
         return px, cam[:, 2]
 
     def project_yz(self, yz: np.ndarray) -> np.ndarray:
@@ -254,20 +255,22 @@ class SyntheticCamera:
         y1 = np.ceil(px[:, 1] + radii + 2).astype(np.intp) + 1
         size = int(max((x1 - x0).max(), (y1 - y0).max()))
         h, w = img.shape[:2]
-        if x0.min() >= 0 and y0.min() >= 0 and x0.max() + size <= w and y0.max() + size <= h:
-            if not _overlap(x0, y0, size):
-                steps = np.arange(size, dtype=np.float32)
-                dist = np.hypot(
-                    (x0[:, None] + steps)[:, None, :] - px[:, 0, None, None],
-                    (y0[:, None] + steps)[:, :, None] - px[:, 1, None, None],
-                )
-                a = np.clip((radii + 0.5)[:, None, None] - dist, 0.0, 1.0)[..., None]
-                boxes = [(slice(y, y + size), slice(x, x + size)) for x, y in zip(x0.tolist(), y0.tolist())]
-                patch = np.stack([img[b] for b in boxes]).astype(np.float32)
-                blended = np.round(patch * (1.0 - a) + colour * a).astype(np.uint8)
-                for b, values in zip(boxes, blended):
-                    img[b] = values
-                return
+        inside = x0.min() >= 0 and y0.min() >= 0 and x0.max() + size <= w and y0.max() + size <= h
+        if inside and not _overlap(x0, y0, size):
+            steps = np.arange(size, dtype=np.float32)
+            dist = np.hypot(
+                (x0[:, None] + steps)[:, None, :] - px[:, 0, None, None],
+                (y0[:, None] + steps)[:, :, None] - px[:, 1, None, None],
+            )
+            a = np.clip((radii + 0.5)[:, None, None] - dist, 0.0, 1.0)[..., None]
+            boxes = [(slice(y, y + size), slice(x, x + size)) for x, y in zip(x0.tolist(), y0.tolist())]
+            blend = np.stack([img[b] for b in boxes]).astype(np.float64)  # as float32 -> float64
+            blend *= 1.0 - a
+            blend += colour * a
+            blended = np.round(blend, out=blend).astype(np.uint8)
+            for b, values in zip(boxes, blended):
+                img[b] = values
+            return
         for centre, r in zip(px, radii):
             ys, xs, cov, _ = _disc_coverage(centre, r, img.shape[:2])
             patch = img[ys, xs].astype(np.float32)
@@ -297,13 +300,16 @@ class SyntheticCamera:
                 cv2.add(band, up[o : o + n].reshape(band.shape), dst=band)
                 cv2.subtract(band, down[o : o + n].reshape(band.shape), dst=band)
             return img
+        # float32 as before: gain v + offset (a table of the 256 values), + sigma n, then round
+        # half to even and saturate (cv2's float -> uint8, as np.clip + np.round); band by band
         lut = np.arange(256, dtype=np.float32) * np.float32(gain) + np.float32(offset)
-        out = cv2.LUT(img, lut)
         pool = _normal_pool()
         for (r0, r1), o in zip(self._bands, starts):
-            band = out[r0:r1]
-            cv2.scaleAdd(pool[o : o + band.size].reshape(band.shape), float(sigma), band, dst=band)
-        return cv2.add(out, 0.0, dtype=cv2.CV_8U)  # round half to even, saturate: as np.clip + round
+            band = img[r0:r1]
+            lit = cv2.LUT(band, lut)
+            cv2.scaleAdd(pool[o : o + band.size].reshape(band.shape), float(sigma), lit, dst=lit)
+            cv2.add(lit, 0.0, dst=band, dtype=cv2.CV_8U)
+        return img
 
     def _finger_mask(self, finger_yz: np.ndarray | None) -> np.ndarray | None:
         if finger_yz is None:
