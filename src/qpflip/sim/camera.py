@@ -52,9 +52,9 @@ def _normal_pool() -> np.ndarray:
 def _rounded_pool(sigma: float) -> tuple[np.ndarray, np.ndarray]:
     """The pool scaled by ``sigma`` and rounded, split into its positive and negative parts as
     uint8 (each saturated at 255): ``clip(v + k) = (v +sat k+) -sat k-`` for a uint8 ``v``."""
-    scaled = _normal_pool() * np.float32(sigma)
-    up = cv2.add(scaled, 0.0, dtype=cv2.CV_8U).reshape(-1)  # round half to even, then saturate
-    down = cv2.add(-scaled, 0.0, dtype=cv2.CV_8U).reshape(-1)
+    k = np.rint(_normal_pool() * np.float32(sigma))  # round half to even, as np.round
+    up = np.clip(k, 0.0, 255.0).astype(np.uint8)
+    down = np.clip(-k, 0.0, 255.0).astype(np.uint8)
     up.flags.writeable = False
     down.flags.writeable = False
     return up, down
@@ -300,15 +300,14 @@ class SyntheticCamera:
                 cv2.add(band, up[o : o + n].reshape(band.shape), dst=band)
                 cv2.subtract(band, down[o : o + n].reshape(band.shape), dst=band)
             return img
-        # float32 as before: gain v + offset (a table of the 256 values), + sigma n, then round
-        # half to even and saturate (cv2's float -> uint8, as np.clip + np.round); band by band
-        lut = np.arange(256, dtype=np.float32) * np.float32(gain) + np.float32(offset)
+        # gain v + sigma n + offset in float32 (the sum in another order than before: the two
+        # differ by an ulp at most, i.e. on a rounding tie), rounded half to even and saturated
+        # (cv2's float -> uint8, as np.clip + np.round), one pass per band
         pool = _normal_pool()
         for (r0, r1), o in zip(self._bands, starts):
             band = img[r0:r1]
-            lit = cv2.LUT(band, lut)
-            cv2.scaleAdd(pool[o : o + band.size].reshape(band.shape), float(sigma), lit, dst=lit)
-            cv2.add(lit, 0.0, dst=band, dtype=cv2.CV_8U)
+            noise = pool[o : o + band.size].reshape(band.shape)
+            cv2.addWeighted(band, gain, noise, float(sigma), offset, dst=band, dtype=cv2.CV_8U)
         return img
 
     def _finger_mask(self, finger_yz: np.ndarray | None) -> np.ndarray | None:
