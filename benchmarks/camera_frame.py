@@ -1,6 +1,7 @@
 """Time one 640x480 synthetic-camera frame: the renderer before issue 15 vs the current one.
 
-Run: ``python benchmarks/camera_frame.py [--frames 300] [--episode] [--json]``. Nothing is asserted.
+Run: ``python benchmarks/camera_frame.py [--frames 300] [--episode [--seeds 0,1]] [--no-frames] [--json]``.
+Nothing is asserted.
 
 Frames. Two sets of render inputs (page edge, finger silhouette, time), rendered by both:
 
@@ -20,7 +21,7 @@ first and reported apart.
 
 ``--episode``: Shape Control's real-time factor with the camera on. Table II row 1 runs end to end
 (tare, Press, Rub, Up, 20 s of Shape Control), once with the reference renderer patched in and
-once with the current one, alternated ``--repeat`` times; from the controller's progress calls
+once with the current one, for each of ``--seeds``; from the controller's progress calls
 (one per cycle) the wall time spent in the Shape Control stage is set against its simulated time.
 Also given: the time inside ``render`` and the whole episode's wall time.
 """
@@ -126,9 +127,10 @@ def pool_cost() -> float:
     return time.perf_counter() - t0
 
 
-def episode_rtf(use_reference: bool) -> dict[str, float]:
+def episode_rtf(use_reference: bool, seed: int = 0) -> dict[str, float]:
     """Table II row 1 end to end; Shape Control's simulated / wall time, render time."""
     from qpflip.app.episodes import TABLE2_ROWS, run_shape_episode
+    from qpflip.backends.sim import SimConfig
 
     walls: list[float] = []
     render_s = [0.0]
@@ -145,12 +147,30 @@ def episode_rtf(use_reference: bool) -> dict[str, float]:
         finally:
             render_s[0] += time.perf_counter() - t0
 
+    from qpflip.vision.sensor import ShapeSensor
+
+    vision_s = [0.0]
+    sensor_call = ShapeSensor.__call__
+
+    def timed_sensor(self, *a, **k):
+        t0 = time.perf_counter()
+        try:
+            return sensor_call(self, *a, **k)
+        finally:
+            vision_s[0] += time.perf_counter() - t0
+
     SyntheticCamera.render = timed  # type: ignore[method-assign]  # this script only
+    ShapeSensor.__call__ = timed_sensor  # type: ignore[method-assign]
     t0 = time.perf_counter()
     try:
-        ep = run_shape_episode(TABLE2_ROWS[0], progress=lambda done, total: walls.append(time.perf_counter()))
+        ep = run_shape_episode(
+            TABLE2_ROWS[0],
+            sim_config=SimConfig(seed=seed),
+            progress=lambda done, total: walls.append(time.perf_counter()),
+        )
     finally:
         SyntheticCamera.render = original  # type: ignore[method-assign]
+        ShapeSensor.__call__ = sensor_call  # type: ignore[method-assign]
     wall = time.perf_counter() - t0
     log = ep.log
     cycles = int(ep.summary["cycles"])
@@ -161,8 +181,10 @@ def episode_rtf(use_reference: bool) -> dict[str, float]:
     shape_wall = walls[shape[-1]] - walls[shape[0]]
     sh = ep.summary["shape"]
     return {
+        "seed": seed,
         "episode_wall_s": wall,
         "render_s": render_s[0],
+        "vision_s": vision_s[0],
         "shape_sim_s": float(sim),
         "shape_wall_s": shape_wall,
         "shape_rtf": float(sim / shape_wall),
@@ -177,14 +199,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=300, help="frames per set (default 300)")
     parser.add_argument("--episode", action="store_true", help="also Shape Control's real-time factor")
-    parser.add_argument("--repeat", type=int, default=2, help="episode pairs with --episode (default 2)")
+    parser.add_argument("--seeds", default="0,1", help="episode seeds with --episode (default 0,1)")
+    parser.add_argument("--no-frames", action="store_true", help="skip the frame timing")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args(argv)
     report: dict[str, object] = {"pool_build_s": pool_cost()}
-    sets = {
-        "shape": (shape_camera_config(), shape_inputs(args.frames)),
-        "arcs": (CameraConfig(), arc_inputs(args.frames)),
-    }
+    sets = {}
+    if not args.no_frames:
+        sets = {
+            "shape": (shape_camera_config(), shape_inputs(args.frames)),
+            "arcs": (CameraConfig(), arc_inputs(args.frames)),
+        }
     frames: dict[str, object] = {}
     for name, (config, inputs) in sets.items():
         for label, imaging in IMAGING.items():
@@ -192,9 +217,9 @@ def main(argv: list[str] | None = None) -> int:
     report["frames"] = frames
     if args.episode:
         runs: dict[str, list[dict[str, float]]] = {"reference": [], "current": []}
-        for _ in range(args.repeat):
+        for seed in [int(x) for x in args.seeds.split(",") if x]:
             for k in ("reference", "current"):
-                runs[k].append(episode_rtf(k == "reference"))
+                runs[k].append(episode_rtf(k == "reference", seed))
         report["episode"] = runs
     if args.json:
         print(json.dumps(report, indent=2))
@@ -212,13 +237,19 @@ def main(argv: list[str] | None = None) -> int:
                 f"{s['max_ms']:.2f} | {ratio} |"
             )
     if args.episode:
-        print("\n| Table II row 1 | episode wall s | in render s | Shape Control sim s | wall s | RTF |")
-        print("|---|---|---|---|---|---|")
+        print(
+            "\n| Table II row 1 | seed | episode wall s | in render s | in vision s | Shape Control sim s "
+            "| wall s | RTF "
+            "| reached s | final Theta | final X_c |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
         for k, rows in runs.items():
             for r in rows:
                 print(
-                    f"| {k} | {r['episode_wall_s']:.2f} | {r['render_s']:.2f} | {r['shape_sim_s']:.1f} | "
-                    f"{r['shape_wall_s']:.2f} | {r['shape_rtf']:.1f}x |"
+                    f"| {k} | {r['seed']} | {r['episode_wall_s']:.2f} | {r['render_s']:.2f} | "
+                    f"{r['vision_s']:.2f} | "
+                    f"{r['shape_sim_s']:.1f} | {r['shape_wall_s']:.2f} | {r['shape_rtf']:.1f}x | "
+                    f"{r['reached_s']:.3f} | {r['final_theta']:.3f} | {r['final_x_c']:.2f} |"
                 )
     return 0
 

@@ -8,9 +8,24 @@ Each frame shows a static background (wall, table, the open book's page block), 
 page's edge as a line, and ``n_markers`` round red markers -- the paper's data points 0-6 --
 at equal arc-length fractions of the edge, **both ends included** (marker 0 sits on the spine,
 marker 6 at the free edge). A finger silhouette, when given, is drawn in front of everything.
-Then come optics blur, lighting gain/offset and Gaussian sensor noise from a caller-seeded
-``numpy.random.Generator``. :meth:`SyntheticCamera.marker_truth` returns the exact projected
-marker centres and how much of each marker is visible, so detectors can be tested against it.
+Then come optics blur, lighting gain/offset and Gaussian sensor noise, its realisation chosen by
+a caller-seeded ``numpy.random.Generator``. :meth:`SyntheticCamera.marker_truth` returns the
+exact projected marker centres and how much of each marker is visible, so detectors can be tested
+against it.
+
+Sensor noise (issue 15). Each pixel and channel gets ``sigma n`` with ``n`` standard normal, as
+before, but the samples are no longer drawn afresh for every frame (921,600 normals cost ~15 ms):
+they come from a pool of ``_POOL_SIZE`` standard normals built once per process from a fixed seed
+(standardised to mean 0, std 1). A frame is cut into ``_NOISE_BANDS`` bands of rows, and each band
+takes a contiguous run of the pool at an offset drawn from the caller's generator, so a frame's
+noise is a function of that generator alone. Within a frame every sample is a different pool
+entry (i.i.d.); from frame to frame the offsets are independent, so a pixel's noise is
+uncorrelated between frames. What is given up: a band's pattern is a run of the pool and
+recurs elsewhere, shifted, in other frames (two frames share a band at a shift within a few
+pixels with probability ~1e-4); the vision measures each frame alone and cannot tell
+(``tests/test_camera_render.py``). With the default lighting (gain 1, offset 0) the pool is used
+rounded, as saturating uint8 additions; otherwise ``gain v + sigma n + offset`` is rounded in
+float32. Without noise the frames are those of the renderer before, pixel for pixel.
 """
 
 from __future__ import annotations

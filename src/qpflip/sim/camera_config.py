@@ -77,7 +77,9 @@ class ImagingConfig:
     """Image degradations: optics blur, lighting and sensor noise.
 
     Lighting is ``out = gain(t) * in + offset`` with ``gain(t) = gain * (1 + flicker_amplitude
-    * sin(2 pi flicker_hz t))``; noise is i.i.d. Gaussian per pixel and channel [grey levels].
+    * sin(2 pi flicker_hz t))``; noise is Gaussian per pixel and channel, std ``noise_sigma``
+    [grey levels], uncorrelated between pixels, channels and frames (its samples come from a
+    shared pool at random offsets: see :mod:`qpflip.sim.camera`).
     """
 
     noise_sigma: float = 2.0
