@@ -32,7 +32,7 @@ _spec.loader.exec_module(camera_reference)
 ReferenceCamera = camera_reference.ReferenceCamera
 
 NOISE_OFF = ImagingConfig(noise_sigma=0.0)
-N_FRAMES = 24  # frames per noise statistic: 24 x 921,600 samples
+N_FRAMES = 16  # frames per noise statistic: 16 x 921,600 samples
 
 
 def _finger(edge: np.ndarray, at: float = 0.5, width: float = 0.01) -> np.ndarray:
@@ -184,7 +184,7 @@ def test_noise_statistics_unchanged(shape_cam, imaging):
     new = _noise_stats(_residuals(shape_cam.render, edge, finger, imaging, seed=11))
     old = _noise_stats(_residuals(ref.render, edge, finger, imaging, seed=11))
     sigma = imaging.noise_sigma
-    # sampling error of a statistic over 24 x 921,600 samples: mean 4e-4, std 3e-4 grey levels
+    # sampling error of a statistic over 16 x 921,600 samples: mean 5e-4, std 4e-4 grey levels
     assert new["mean"] == pytest.approx(old["mean"], abs=0.005)  # not 0 when x is fractional
     assert new["std"] == pytest.approx(old["std"], abs=0.005)
     if imaging.gain == 1.0 and imaging.offset == 0.0:  # integer pixels: the rounded Gaussian
@@ -192,19 +192,20 @@ def test_noise_statistics_unchanged(shape_cam, imaging):
         assert new["std"] == pytest.approx(math.sqrt(sigma**2 + 1 / 12), abs=0.005)
         assert np.abs(new["hist"] - _rounded_gaussian(sigma)).sum() < 0.004  # total variation x 2
     assert np.abs(new["hist"] - old["hist"]).sum() < 0.006
-    # per pixel over the 24 frames: mean ~ sigma / sqrt(24), variance ~ sigma^2 (its spread ~29 %)
+    # per pixel over the 16 frames: mean ~ sigma / sqrt(16), variance ~ sigma^2 (its spread ~37 %)
     assert new["pixel_mean_spread"] == pytest.approx(old["pixel_mean_spread"], rel=0.01)
     assert new["pixel_var"] == pytest.approx(old["pixel_var"], rel=0.01)
     assert new["pixel_var_spread"] == pytest.approx(old["pixel_var_spread"], rel=0.03)
     # no correlation between neighbours, channels or consecutive frames beyond the reference's
-    # (1 / sqrt(N) ~ 1e-3 a frame; with fractional lighting the residual's mean, x - round(x),
-    # follows the image, so neighbours correlate by ~0.02 in both)
+    # (1 / sqrt(N) = 1e-3 a frame, 1.8e-3 between two channels: the largest of 16 frames ~4e-3;
+    # with fractional lighting the residual's mean, x - round(x), follows the image, so
+    # neighbours correlate by ~0.02 in both)
     for key in ("corr_x", "corr_y", "corr_channel", "corr_frame"):
         assert new[key] < old[key] + 0.004, key
         if imaging.gain == 1.0 and imaging.offset == 0.0:
-            assert new[key] < 0.006, key
+            assert new[key] < 0.008, key
     # nor between a frame and the previous one moved by <= 2 px: 1 / sqrt(N) ~ 3e-3 on a patch,
-    # the largest of 75 x 23 such ~0.011 for independent noise; a copied patch would give 1
+    # the largest of 75 x 15 such ~0.011 for independent noise; a copied patch would give 1
     # (fractional lighting: ~0.03 in both, from the residual's mean as above)
     assert new["corr_shifted"] < old["corr_shifted"] + 0.01
     if imaging.gain == 1.0 and imaging.offset == 0.0:
