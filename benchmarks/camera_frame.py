@@ -15,7 +15,9 @@ Each set is timed with the default imaging (noise sigma 2, blur 0.7 px, no flick
 simulator uses) and with flickering light (``flicker_amplitude=0.2``: the float lighting path).
 Per frame the reference (``benchmarks/camera_reference.py``: the code of commit c385c44) and the
 current ``SyntheticCamera.render`` run alternately (A B A B ...) on the same inputs, each with
-its own seeded generator, ``perf_counter_ns`` around each call, the garbage collector paused.
+its own seeded generator, ``perf_counter_ns`` (wall) and ``process_time_ns`` (CPU time of the
+process, all threads: less sensitive to other jobs on a shared machine) around each call, the
+garbage collector paused.
 The one-time cost of the current renderer (building the process-wide noise pool) is measured
 first and reported apart.
 
@@ -101,6 +103,7 @@ def time_pair(config: CameraConfig, inputs: Inputs, imaging: ImagingConfig) -> d
     renders: dict[str, Callable[..., np.ndarray]] = {"reference": ref.render, "current": cam.render}
     rngs = {k: np.random.default_rng(1) for k in renders}
     times: dict[str, list[int]] = {k: [] for k in renders}
+    cpu: dict[str, list[int]] = {k: [] for k in renders}
     for edge, t, finger in inputs[:10]:  # warm-up
         for k, render in renders.items():
             render(edge, t, rngs[k], finger)
@@ -109,12 +112,16 @@ def time_pair(config: CameraConfig, inputs: Inputs, imaging: ImagingConfig) -> d
         for i, (edge, t, finger) in enumerate(inputs):
             order = list(renders) if i % 2 == 0 else list(renders)[::-1]
             for k in order:
-                t0 = time.perf_counter_ns()
+                c0, t0 = time.process_time_ns(), time.perf_counter_ns()
                 renders[k](edge, t, rngs[k], finger)
                 times[k].append(time.perf_counter_ns() - t0)
+                cpu[k].append(time.process_time_ns() - c0)
     finally:
         gc.enable()
-    out = {k: stats(np.array(v) * 1e-6) for k, v in times.items()}
+    out = {
+        k: {**stats(np.array(v) * 1e-6), "cpu_median_ms": float(np.median(cpu[k])) * 1e-6}
+        for k, v in times.items()
+    }
     out["ratio"] = {"median": out["reference"]["median_ms"] / out["current"]["median_ms"]}
     return out
 
@@ -225,8 +232,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(f"noise pool build (once per process): {report['pool_build_s'] * 1e3:.0f} ms\n")
-    print("| frames | renderer | median ms | p99 ms | max ms | ref / current (medians) |")
-    print("|---|---|---|---|---|---|")
+    print("| frames | renderer | median ms | p99 ms | max ms | ref / current (medians) | CPU median ms |")
+    print("|---|---|---|---|---|---|---|")
     for name, row in frames.items():
         assert isinstance(row, dict)
         for k in ("reference", "current"):
@@ -234,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
             ratio = f"{row['ratio']['median']:.1f}x" if k == "current" else ""
             print(
                 f"| {name} ({row['n']}) | {k} | {s['median_ms']:.2f} | {s['p99_ms']:.2f} | "
-                f"{s['max_ms']:.2f} | {ratio} |"
+                f"{s['max_ms']:.2f} | {ratio} | {s['cpu_median_ms']:.2f} |"
             )
     if args.episode:
         print(

@@ -54,11 +54,13 @@ _NOISE_BANDS = 8
 def _normal_pool() -> np.ndarray:
     """The read-only pool of ``_POOL_SIZE`` i.i.d. float32 standard normals behind the sensor noise.
 
-    Built once per process (~0.05-0.1 s) from a fixed seed, like the elastica tables: drawing
+    Built once per process (~0.1-0.3 s on this VM) from a fixed seed, like the elastica tables: drawing
     640 x 480 x 3 fresh normals cost ~15 ms a frame, while an offset into the pool costs nothing.
     """
-    pool = np.random.default_rng(_POOL_SEED).standard_normal(_POOL_SIZE)
-    pool = ((pool - pool.mean()) / pool.std()).astype(np.float32)  # the sample's moments exact
+    pool = np.random.default_rng(_POOL_SEED).standard_normal(_POOL_SIZE, dtype=np.float32)
+    mean, std = pool.mean(dtype=np.float64), pool.std(dtype=np.float64)
+    pool -= np.float32(mean)  # the sample's mean 0 and std 1 (to float32 rounding)
+    pool *= np.float32(1.0 / std)
     pool.flags.writeable = False
     return pool
 
