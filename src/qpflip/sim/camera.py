@@ -317,9 +317,9 @@ class SyntheticCamera:
                 cv2.add(band, up[o : o + n].reshape(band.shape), dst=band)
                 cv2.subtract(band, down[o : o + n].reshape(band.shape), dst=band)
             return img
-        # gain v + sigma n + offset in float32 (the sum in another order than before: the two
-        # differ by an ulp at most, i.e. on a rounding tie), rounded half to even and saturated
-        # (cv2's float -> uint8, as np.clip + np.round), one pass per band
+        # gain v + sigma n + offset by cv2 in one pass per band, rounded half to even and
+        # saturated (as np.clip + np.round); the sum is formed in another order than the float32
+        # one before, so a pixel can differ by 1 where the sum lands on a rounding tie (~1e-5)
         pool = _normal_pool()
         for (r0, r1), o in zip(self._bands, starts):
             band = img[r0:r1]
