@@ -54,7 +54,7 @@ _NOISE_BANDS = 8
 def _normal_pool() -> np.ndarray:
     """The read-only pool of ``_POOL_SIZE`` i.i.d. float32 standard normals behind the sensor noise.
 
-    Built once per process (~0.1-0.3 s on this VM) from a fixed seed, like the elastica tables: drawing
+    Built once per process (~0.1-0.5 s on this VM) from a fixed seed, like the elastica tables: drawing
     640 x 480 x 3 fresh normals cost ~15 ms a frame, while an offset into the pool costs nothing.
     """
     pool = np.random.default_rng(_POOL_SEED).standard_normal(_POOL_SIZE, dtype=np.float32)
