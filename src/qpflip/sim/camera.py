@@ -8,13 +8,29 @@ Each frame shows a static background (wall, table, the open book's page block), 
 page's edge as a line, and ``n_markers`` round red markers -- the paper's data points 0-6 --
 at equal arc-length fractions of the edge, **both ends included** (marker 0 sits on the spine,
 marker 6 at the free edge). A finger silhouette, when given, is drawn in front of everything.
-Then come optics blur, lighting gain/offset and Gaussian sensor noise from a caller-seeded
-``numpy.random.Generator``. :meth:`SyntheticCamera.marker_truth` returns the exact projected
-marker centres and how much of each marker is visible, so detectors can be tested against it.
+Then come optics blur, lighting gain/offset and Gaussian sensor noise, its realisation chosen by
+a caller-seeded ``numpy.random.Generator``. :meth:`SyntheticCamera.marker_truth` returns the
+exact projected marker centres and how much of each marker is visible, so detectors can be tested
+against it.
+
+Sensor noise (issue 15). Each pixel and channel gets ``sigma n`` with ``n`` standard normal, as
+before, but the samples are no longer drawn afresh for every frame (921,600 normals cost ~15 ms):
+they come from a pool of ``_POOL_SIZE`` standard normals built once per process from a fixed seed
+(standardised to mean 0, std 1). A frame is cut into ``_NOISE_BANDS`` bands of rows, and each band
+takes a contiguous run of the pool at an offset drawn from the caller's generator, so a frame's
+noise is a function of that generator alone. Within a frame every sample is a different pool
+entry (i.i.d.); from frame to frame the offsets are independent, so a pixel's noise is
+uncorrelated between frames. What is given up: a band's pattern is a run of the pool and
+recurs elsewhere, shifted, in other frames (two frames share a band at a shift within a few
+pixels with probability ~1e-4); the vision measures each frame alone and cannot tell
+(``tests/test_camera_render.py``). With the default lighting (gain 1, offset 0) the pool is used
+rounded, as saturating uint8 additions; otherwise ``gain v + sigma n + offset`` is rounded in
+float32. Without noise the frames are those of the renderer before, pixel for pixel.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -25,6 +41,40 @@ from qpflip.sim.camera_config import CameraConfig, FrameClock, ImagingConfig, Ma
 
 _SHIFT = 4  # fractional bits for sub-pixel cv2 drawing
 _SCALE = float(1 << _SHIFT)
+
+_POOL_SIZE = 1 << 21
+"""Samples in the sensor-noise pool (float32 standard normals, ~8 MB; see :func:`_normal_pool`)."""
+_POOL_SEED = 15
+"""Seed of the pool: fixed, so that a frame's noise is a function of the caller's generator alone."""
+_NOISE_BANDS = 8
+"""Bands of rows per frame, each taking its noise from the pool at its own random offset."""
+
+
+@functools.cache
+def _normal_pool() -> np.ndarray:
+    """The read-only pool of ``_POOL_SIZE`` i.i.d. float32 standard normals behind the sensor noise.
+
+    Built once per process (~0.1-0.5 s on this VM) from a fixed seed, like the elastica tables: drawing
+    640 x 480 x 3 fresh normals cost ~15 ms a frame, while an offset into the pool costs nothing.
+    """
+    pool = np.random.default_rng(_POOL_SEED).standard_normal(_POOL_SIZE, dtype=np.float32)
+    mean, std = pool.mean(dtype=np.float64), pool.std(dtype=np.float64)
+    pool -= np.float32(mean)  # the sample's mean 0 and std 1 (to float32 rounding)
+    pool *= np.float32(1.0 / std)
+    pool.flags.writeable = False
+    return pool
+
+
+@functools.lru_cache(maxsize=8)
+def _rounded_pool(sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pool scaled by ``sigma`` and rounded, split into its positive and negative parts as
+    uint8 (each saturated at 255): ``clip(v + k) = (v +sat k+) -sat k-`` for a uint8 ``v``."""
+    k = np.rint(_normal_pool() * np.float32(sigma))  # round half to even, as np.round
+    up = np.clip(k, 0.0, 255.0).astype(np.uint8)
+    down = np.clip(-k, 0.0, 255.0).astype(np.uint8)
+    up.flags.writeable = False
+    down.flags.writeable = False
+    return up, down
 
 
 def _as_yz(points: np.ndarray, name: str, min_len: int) -> np.ndarray:
@@ -72,6 +122,14 @@ def _disc_coverage(
     return slice(cy0, cy1), slice(cx0, cx1), cov, total
 
 
+def _overlap(x0: np.ndarray, y0: np.ndarray, size: int) -> bool:
+    """Whether any two ``size`` x ``size`` squares with corners (x0, y0) [px] share a pixel."""
+    dx = np.abs(x0[:, None] - x0[None, :])
+    dy = np.abs(y0[:, None] - y0[None, :])
+    clash = (dx < size) & (dy < size)
+    return bool(clash.sum() > len(x0))  # the diagonal always clashes
+
+
 def _fixed(px: np.ndarray) -> np.ndarray:
     """Pixel coordinates to cv2's fixed-point int32 points for sub-pixel drawing."""
     return np.round(px * _SCALE).astype(np.int32).reshape(-1, 1, 2)
@@ -107,8 +165,15 @@ class SyntheticCamera:
             raise ConfigError(f"marker_arc_m must be (start, end) with 0 <= start < end [m], got {arc}")
         self._pos = np.asarray(c.position_m, float)
         self._rot = _look_at(self._pos, np.asarray(c.target_m, float), np.asarray(c.up, float))
+        self._focal = np.array([c.fx, c.fy])
+        self._centre = np.array([c.cx, c.cy])
         self.clock = FrameClock(c.fps)
         self._background = self._render_background()
+        rows = max(1, min(-(-c.height // _NOISE_BANDS), _POOL_SIZE // (4 * 3 * c.width)))
+        self._bands = [(r, min(r + rows, c.height)) for r in range(0, c.height, rows)]
+        self._band_len = rows * c.width * 3
+        if self._band_len > _POOL_SIZE // 4:
+            raise ConfigError(f"CameraConfig width {c.width} px is too large for the noise pool")
 
     def project(self, points_w: np.ndarray) -> np.ndarray:
         """Project (N, 3) world points [m] to (N, 2) pixels (x, y)."""
@@ -120,8 +185,7 @@ class SyntheticCamera:
         cam = (pts - self._pos) @ self._rot.T
         if np.any(cam[:, 2] <= 1e-6):
             raise ShapeError("a point lies behind the camera; check CameraConfig.position_m")
-        c = self.config
-        px = np.column_stack([c.fx * cam[:, 0] / cam[:, 2] + c.cx, c.fy * cam[:, 1] / cam[:, 2] + c.cy])
+        px = cam[:, :2] * self._focal / cam[:, 2:] + self._centre  # fx x / z + cx, fy y / z + cy
         return px, cam[:, 2]
 
     def project_yz(self, yz: np.ndarray) -> np.ndarray:
@@ -179,26 +243,89 @@ class SyntheticCamera:
         """
         c, im = self.config, imaging or self.imaging
         edge = _as_yz(edge_yz, "edge_yz", 2)
+        finger = None if finger_yz is None else _as_yz(finger_yz, "finger_yz", 3)
         img = self._background.copy()
         cv2.polylines(
             img, [_fixed(self.project_yz(edge))], False, c.edge_bgr, c.edge_thickness_px, cv2.LINE_AA, _SHIFT
         )
-        colour = np.asarray(c.marker_bgr, np.float32)
-        for centre, r in zip(*self._markers(edge)):
+        self._draw_markers(img, edge)
+        if finger is not None:
+            cv2.fillPoly(img, [_fixed(self.project_yz(finger))], c.finger_bgr, cv2.LINE_AA, _SHIFT)
+        if im.blur_sigma_px > 0.0:
+            img = cv2.GaussianBlur(img, (0, 0), im.blur_sigma_px)
+        gain = im.gain * (1.0 + im.flicker_amplitude * math.sin(2.0 * math.pi * im.flicker_hz * t))
+        return self._expose(img, gain, im.offset, im.noise_sigma, rng)
+
+    def _draw_markers(self, img: np.ndarray, edge: np.ndarray) -> None:
+        """Composite the anti-aliased marker discs into ``img`` (in place).
+
+        All discs in one set of array operations on equal square patches (each the largest
+        disc's patch of :func:`_disc_coverage`; the extra pixels have zero coverage and keep
+        their value exactly) when the patches lie inside the frame and do not overlap; else
+        one disc after the other. Both give the same pixels.
+        """
+        colour = np.asarray(self.config.marker_bgr, np.float32)
+        px, radii = self._markers(edge)
+        x0 = np.floor(px[:, 0] - radii - 2).astype(np.intp)
+        y0 = np.floor(px[:, 1] - radii - 2).astype(np.intp)
+        x1 = np.ceil(px[:, 0] + radii + 2).astype(np.intp) + 1
+        y1 = np.ceil(px[:, 1] + radii + 2).astype(np.intp) + 1
+        size = int(max((x1 - x0).max(), (y1 - y0).max()))
+        h, w = img.shape[:2]
+        inside = x0.min() >= 0 and y0.min() >= 0 and x0.max() + size <= w and y0.max() + size <= h
+        if inside and not _overlap(x0, y0, size):
+            steps = np.arange(size, dtype=np.float32)
+            dist = np.hypot(
+                (x0[:, None] + steps)[:, None, :] - px[:, 0, None, None],
+                (y0[:, None] + steps)[:, :, None] - px[:, 1, None, None],
+            )
+            a = np.clip((radii + 0.5)[:, None, None] - dist, 0.0, 1.0)[..., None]
+            boxes = [(slice(y, y + size), slice(x, x + size)) for x, y in zip(x0.tolist(), y0.tolist())]
+            blend = np.stack([img[b] for b in boxes]).astype(np.float64)  # as float32 -> float64
+            blend *= 1.0 - a
+            blend += colour * a
+            blended = np.round(blend, out=blend).astype(np.uint8)
+            for b, values in zip(boxes, blended):
+                img[b] = values
+            return
+        for centre, r in zip(px, radii):
             ys, xs, cov, _ = _disc_coverage(centre, r, img.shape[:2])
             patch = img[ys, xs].astype(np.float32)
             a = cov[..., None]
             img[ys, xs] = np.round(patch * (1.0 - a) + colour * a).astype(np.uint8)
-        if finger_yz is not None:
-            poly = _fixed(self.project_yz(_as_yz(finger_yz, "finger_yz", 3)))
-            cv2.fillPoly(img, [poly], c.finger_bgr, cv2.LINE_AA, _SHIFT)
-        if im.blur_sigma_px > 0.0:
-            img = cv2.GaussianBlur(img, (0, 0), im.blur_sigma_px)
-        gain = im.gain * (1.0 + im.flicker_amplitude * math.sin(2.0 * math.pi * im.flicker_hz * t))
-        out = img.astype(np.float32) * np.float32(gain) + np.float32(im.offset)
-        if im.noise_sigma > 0.0:
-            out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(im.noise_sigma)
-        return np.clip(out, 0.0, 255.0, out=out).round().astype(np.uint8)
+
+    def _expose(
+        self, img: np.ndarray, gain: float, offset: float, sigma: float, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Lighting ``gain img + offset``, sensor noise, rounding and clipping to uint8.
+
+        ``img`` is this frame's own (blurred) buffer and may be overwritten. The noise of each band
+        of rows is a run of the shared pool (:func:`_normal_pool`) at an offset drawn from ``rng``.
+        """
+        identity = gain == 1.0 and offset == 0.0
+        if sigma <= 0.0:
+            if identity:
+                return img
+            lut = np.arange(256, dtype=np.float32) * np.float32(gain) + np.float32(offset)
+            return cv2.LUT(img, np.clip(lut, 0.0, 255.0).round().astype(np.uint8))
+        starts = rng.integers(0, _POOL_SIZE - self._band_len + 1, size=len(self._bands))
+        if identity:  # out = clip(img + round(sigma n)): two saturating uint8 passes, exact
+            up, down = _rounded_pool(float(sigma))
+            for (r0, r1), o in zip(self._bands, starts):
+                band = img[r0:r1]
+                n = band.size
+                cv2.add(band, up[o : o + n].reshape(band.shape), dst=band)
+                cv2.subtract(band, down[o : o + n].reshape(band.shape), dst=band)
+            return img
+        # gain v + sigma n + offset by cv2 in one pass per band, rounded half to even and
+        # saturated (as np.clip + np.round); the sum is formed in another order than the float32
+        # one before, so a pixel can differ by 1 where the sum lands on a rounding tie (~1e-5)
+        pool = _normal_pool()
+        for (r0, r1), o in zip(self._bands, starts):
+            band = img[r0:r1]
+            noise = pool[o : o + band.size].reshape(band.shape)
+            cv2.addWeighted(band, gain, noise, float(sigma), offset, dst=band, dtype=cv2.CV_8U)
+        return img
 
     def _finger_mask(self, finger_yz: np.ndarray | None) -> np.ndarray | None:
         if finger_yz is None:
