@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from qpflip.app.plots import plot_first_three_stages
+from qpflip.backends.base import Backend
 from qpflip.backends.sim import SimBackend, SimConfig
 from qpflip.config import RobotConfig, load_robot_config
 from qpflip.control.controller import Controller, ControllerConfig, EpisodeResult
@@ -104,8 +105,13 @@ def run_sim_episode(
     shape_sensor=None,
     kinematics: FingerRobot | None = None,
     progress: Callable[[float, float], None] | None = None,
+    wrap_backend: Callable[[SimBackend], Backend] | None = None,
 ) -> SimEpisode:
-    """Run one book in simulation and judge it."""
+    """Run one book in simulation and judge it.
+
+    ``wrap_backend`` puts something between the simulator and the controller (the rig's delays,
+    :class:`qpflip.testing.sim_delays.DelayedBackend`); ``episode.backend`` stays the simulator.
+    """
     book = book if isinstance(book, Book) else get_book(book)
     robot = robot or load_robot_config()
     stage_config = stage_config or StageConfig()
@@ -113,7 +119,7 @@ def run_sim_episode(
     backend = SimBackend(robot, book, sim_config or SimConfig(), kinematics=kin)
     servo = QPServo(robot, robot=kin.clone())
     controller = Controller(
-        backend,
+        wrap_backend(backend) if wrap_backend is not None else backend,
         servo,
         StageMachine(stage_config, shape_controller=shape_controller),
         config=controller_config or ControllerConfig(),
