@@ -24,6 +24,7 @@ import numpy as np
 from qpflip.app.episodes import TABLE2_ROWS, SimEpisode, run_shape_episode, run_sim_episode
 from qpflip.backends.sim import SimBackend
 from qpflip.control.controller import ControllerConfig
+from qpflip.control.stage_config import StageConfig
 from qpflip.testing.sim_delays import RIG_DELAYS, DelayConfig, DelayedBackend
 
 NONE = DelayConfig()
@@ -38,6 +39,10 @@ DELAYS: dict[str, DelayConfig] = {
         tactile_phase=RIG_DELAYS.tactile_phase,
         tactile_transport=RIG_DELAYS.tactile_transport,
     ),
+    "tactile_hold": replace(
+        NONE, tactile_rate=RIG_DELAYS.tactile_rate, tactile_phase=RIG_DELAYS.tactile_phase
+    ),
+    "tactile_transport": replace(NONE, tactile_rate=125.0, tactile_transport=RIG_DELAYS.tactile_transport),
     "camera": replace(NONE, camera_latency=RIG_DELAYS.camera_latency, camera_stamp="arrival"),
     "camera_capture": replace(NONE, camera_latency=RIG_DELAYS.camera_latency, camera_stamp="capture"),
     "all": RIG_DELAYS,
@@ -80,20 +85,30 @@ def shape_stats(ep: SimEpisode) -> dict[str, Any]:
     }
 
 
-def run_one(job: tuple[int, str, int]) -> dict[str, Any]:
-    """One book under one delay set."""
-    book, name, latency_cycles = job
+def run_one(job: tuple[int, str, int, float | None, float, float, float]) -> dict[str, Any]:
+    """One book under one delay set (camera latency overridden when given, loop gains scaled)."""
+    book, name, latency_cycles, camera_latency, press_scale, tilt_scale, tactile_latency = job
     delays = DELAYS[name]
+    if camera_latency is not None and delays.camera_latency:
+        delays = replace(delays, camera_latency=camera_latency)
+    sc = StageConfig()
+    if press_scale != 1.0 or tilt_scale != 1.0:
+        pg, tg = sc.press_gains, sc.tilt_gains
+        sc = replace(
+            sc,
+            press_gains=replace(pg, kp=pg.kp * press_scale, ki=pg.ki * press_scale),
+            tilt_gains=replace(tg, kp=tg.kp * tilt_scale),
+        )
 
     def wrap(sim: SimBackend) -> DelayedBackend:
         return DelayedBackend(sim, delays)
 
-    cc = ControllerConfig(latency_cycles=latency_cycles)
+    cc = ControllerConfig(latency_cycles=latency_cycles, tactile_latency=tactile_latency)
     rows = {r.book: r for r in TABLE2_ROWS}
     if book in rows:
-        ep = run_shape_episode(rows[book], controller_config=cc, wrap_backend=wrap)
+        ep = run_shape_episode(rows[book], stage_config=sc, controller_config=cc, wrap_backend=wrap)
     else:
-        ep = run_sim_episode(book, controller_config=cc, wrap_backend=wrap)
+        ep = run_sim_episode(book, stage_config=sc, controller_config=cc, wrap_backend=wrap)
     s = ep.summary
     out = {
         "book": book,
@@ -144,13 +159,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--delays", default=",".join(DELAYS))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--latency-cycles", type=int, default=2, help="the controller's (qpflip run's default)")
+    ap.add_argument("--camera-latency", type=float, default=None, help="[s], overrides the delay sets'")
+    ap.add_argument("--press-scale", type=float, default=1.0, help="press kp and ki scaled by this")
+    ap.add_argument("--tilt-scale", type=float, default=1.0, help="tilt kp scaled by this")
+    ap.add_argument(
+        "--tactile-latency", type=float, default=0.0, help="[s] the controller's P_s prediction (0: off)"
+    )
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     jobs = [
-        (int(b), d, args.latency_cycles) for b in args.books.split(",") for d in args.delays.split(",")
+        (
+            int(b),
+            d,
+            args.latency_cycles,
+            args.camera_latency,
+            args.press_scale,
+            args.tilt_scale,
+            args.tactile_latency,
+        )
+        for b in args.books.split(",")
+        for d in args.delays.split(",")
     ]
+    rows = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        rows = list(pool.map(run_one, jobs))
+        for r in pool.map(run_one, jobs):
+            rows.append(r)
+            print(table([r]).splitlines()[-1], file=sys.stderr, flush=True)  # progress
     print(table(rows))
     if args.json:
         with open(args.json, "w") as f:

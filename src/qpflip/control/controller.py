@@ -24,6 +24,7 @@ import numpy as np
 
 from qpflip.backends.base import Backend, Observation
 from qpflip.control.adaptive import FingerPose
+from qpflip.control.force_predictor import ForcePredictor, ForcePredictorConfig
 from qpflip.control.log import EpisodeLog
 from qpflip.control.safety_guard import SafetyConfig, SafetyGuard, Trip
 from qpflip.control.stages import Stage, StageMachine, StageOutput
@@ -49,12 +50,17 @@ class ControllerConfig:
     settle_timeout: float = 2.0  # [s] to bring the arm to rest after a stop
     rest_speed: float = 1e-6  # [rad/s] every |qd| below this is "at rest"
     latency_cycles: int = 0  # commands sent but not yet visible in the measured q (see below)
+    # [s] by which the tactile frames lag the pad beyond the simulator's (link's extra command
+    # cycles + XELA transport + re-broadcast); > 0 predicts P_s over it (control/force_predictor.py)
+    tactile_latency: float = 0.0
 
     def __post_init__(self) -> None:
         if self.tare_samples < 1 or self.max_duration <= 0 or self.settle_timeout <= 0:
             raise ConfigError("tare_samples, max_duration and settle_timeout must be positive")
         if self.latency_cycles < 0:
             raise ConfigError(f"latency_cycles must be >= 0, got {self.latency_cycles}")
+        if not (math.isfinite(self.tactile_latency) and self.tactile_latency >= 0):
+            raise ConfigError(f"tactile_latency must be >= 0 s, got {self.tactile_latency}")
 
 
 @dataclass
@@ -104,6 +110,7 @@ class Controller:
         self._qd = np.zeros(6)
         self._pending: deque[np.ndarray] = deque(maxlen=max(config.latency_cycles, 1))
         self._last_image_t: float | None = None
+        self.force_predictor = _force_predictor(config.tactile_latency, backend.period)
         self.last_output: StageOutput | None = None  # the stage machine's last StageOutput
         self.first_output: StageOutput | None = None  # ... and its first (the run's start values)
 
@@ -214,7 +221,9 @@ class Controller:
         assert features is not None and position is not None and rotation is not None
         finger = FingerPose.trusted(position, rotation)  # FK of a finite q
         shape = self._shape(obs) if in_shape else None
-        out = self.stages.update(obs.t, features, finger, shape)
+        predictor = self.force_predictor
+        stage_features = features if predictor is None else predictor.predict(features)
+        out = self.stages.update(obs.t, stage_features, finger, shape)
         self.last_output = out
         if self.first_output is None:
             self.first_output = out
@@ -233,6 +242,8 @@ class Controller:
         q_servo = self._predicted_q(obs.q)
         qd, diag = self.servo.step(q_servo, self._qd, refs, jacobian=J if q_servo is obs.q else None)
         self._send(qd)
+        if predictor is not None:  # the pad's commanded normal velocity (LOCAL row v_z)
+            predictor.record(float(J[2].dot(qd)), self.backend.period)
         self._log(obs, features, position, out, qd, diag, shape)
         if out.stop:
             return ("done", "stage machine reached Done") if out.fault is None else ("fault", out.fault)
@@ -259,6 +270,8 @@ class Controller:
             self._stop_backend()
             return np.zeros(6), None
         self._send(qd)
+        if self.force_predictor is not None:
+            self.force_predictor.reset()
         return qd, diag
 
     def _predicted_q(self, q: np.ndarray) -> np.ndarray:
@@ -298,6 +311,8 @@ class Controller:
             log.error("backend stop failed: %s", exc)
         self._qd = np.zeros(6)
         self._pending.clear()
+        if self.force_predictor is not None:
+            self.force_predictor.reset()
 
     # --- logging ----------------------------------------------------------------------------
     def _log(
@@ -358,6 +373,12 @@ class Controller:
             np.asarray(qd, dtype=float),
             stage + finger + (theta, x_c) + servo + (events,),
         )
+
+
+def _force_predictor(tactile_latency: float, period: float) -> ForcePredictor | None:
+    """The P_s predictor for a declared tactile latency, or None (none declared, or < 1/2 cycle)."""
+    cycles = round(tactile_latency / period)
+    return ForcePredictor(ForcePredictorConfig(cycles)) if cycles >= 1 else None
 
 
 _NO_TACTILE = (None,) * 5
