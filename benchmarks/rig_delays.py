@@ -25,7 +25,7 @@ from qpflip.app.episodes import TABLE2_ROWS, SimEpisode, run_shape_episode, run_
 from qpflip.backends.sim import SimBackend
 from qpflip.control.controller import ControllerConfig
 from qpflip.control.stage_config import StageConfig
-from qpflip.testing.sim_delays import RIG_DELAYS, DelayConfig, DelayedBackend
+from qpflip.testing.sim_delays import RIG_DELAYS, DelayConfig, DelayedBackend, tactile_latency_of
 
 NONE = DelayConfig()
 DELAYS: dict[str, DelayConfig] = {
@@ -52,7 +52,7 @@ DELAYS: dict[str, DelayConfig] = {
 
 def first_press(ep: SimEpisode) -> dict[str, Any]:
     """Settle time of the first Press (episode start to its first exit) and P_s's peak-to-peak
-    over the last second before that exit (or the end of the press)."""
+    over the last 0.3 s (the settle time) before that exit (or the end of the press)."""
     log = ep.log
     t, stage, p_s = log.column("t"), log.column("stage"), log.column("p_s")
     in_press = np.array([s == "press" for s in stage])
@@ -60,7 +60,7 @@ def first_press(ep: SimEpisode) -> dict[str, Any]:
     exits = [e for e in log.events if e["from"] == "press" and e["to"] != "press"]
     t_end = exits[0]["t"] if exits else (t[in_press][-1] if in_press.any() else math.nan)
     settled = bool(exits) and exits[0]["to"] == "rub"
-    window = in_press & (t >= t_end - 1.0) & (t <= t_end) & np.isfinite(p_s)
+    window = in_press & (t >= t_end - 0.3) & (t <= t_end) & np.isfinite(p_s)
     p2p = float(np.ptp(p_s[window])) if window.any() else math.nan
     return {"press_settle_s": (t_end - t0) if settled else math.nan, "press_p2p": p2p}
 
@@ -103,6 +103,8 @@ def run_one(job: tuple[int, str, int, float | None, float, float, float]) -> dic
     def wrap(sim: SimBackend) -> DelayedBackend:
         return DelayedBackend(sim, delays)
 
+    if tactile_latency < 0:  # "auto": declare the delays this row has
+        tactile_latency = tactile_latency_of(delays, 0.008)
     cc = ControllerConfig(latency_cycles=latency_cycles, tactile_latency=tactile_latency)
     rows = {r.book: r for r in TABLE2_ROWS}
     if book in rows:
@@ -113,6 +115,7 @@ def run_one(job: tuple[int, str, int, float | None, float, float, float]) -> dic
     out = {
         "book": book,
         "delays": name,
+        "tactile_latency": tactile_latency,
         "outcome": s["outcome"],
         "reason": s["reason"],
         "p_des_1": s.get("p_des_1", math.nan),
@@ -135,17 +138,18 @@ def fmt(v: Any, spec: str = ".1f") -> str:
 def table(rows: list[dict[str, Any]]) -> str:
     """The replay table (markdown)."""
     head = (
-        "| book | delays | outcome | 1P_des (err) | trials | press settle [s] | P_s p-p last 1 s "
-        "| Table II | E_Theta end [deg] | E_X_c end [px] | Theta std 5 s | X_c std 5 s |"
+        "| book | delays | P_s prediction [ms] | outcome | 1P_des (err) | trials | press settle [s] "
+        "| P_s p-p last 0.3 s | Table II | E_Theta end [deg] | E_X_c end [px] | Theta std 5 s | X_c std 5 s |"
     )
-    lines = [head, "|" + "---|" * 12]
+    lines = [head, "|" + "---|" * 13]
     for r in rows:
         err = r["p_des_1_error"]
         p1 = f"{fmt(r['p_des_1'], '.0f')} ({fmt(100 * err, '+.1f')} %)" if math.isfinite(err) else "-"
         reached = r.get("reached_s")
         t2 = "-" if "shape_pass" not in r else (f"{reached:.1f} s" if r["shape_pass"] else "no")
         lines.append(
-            f"| {r['book']} | {r['delays']} | {r['outcome']} | {p1} | {fmt(r['rub_trials'])} "
+            f"| {r['book']} | {r['delays']} | {fmt(1000 * r['tactile_latency'], '.0f')} "
+            f"| {r['outcome']} | {p1} | {fmt(r['rub_trials'])} "
             f"| {fmt(r['press_settle_s'], '.2f')} | {fmt(r['press_p2p'], '.0f')} | {t2} "
             f"| {fmt(r.get('final_e_theta'), '+.1f')} | {fmt(r.get('final_e_x_c'), '+.1f')} "
             f"| {fmt(r.get('theta_std5'), '.2f')} | {fmt(r.get('x_c_std5'), '.1f')} |"
@@ -163,7 +167,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--press-scale", type=float, default=1.0, help="press kp and ki scaled by this")
     ap.add_argument("--tilt-scale", type=float, default=1.0, help="tilt kp scaled by this")
     ap.add_argument(
-        "--tactile-latency", type=float, default=0.0, help="[s] the controller's P_s prediction (0: off)"
+        "--tactile-latency",
+        type=float,
+        default=0.0,
+        help="[s] the controller's P_s prediction (0: off; -1: each row's own delays)",
     )
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)

@@ -86,3 +86,15 @@ def test_bad_configs_are_rejected():
         ForcePredictorConfig(0)
     with pytest.raises(ConfigError):
         ForcePredictorConfig(2, forgetting=1.0)
+
+
+def test_the_controller_predicts_only_when_a_tactile_latency_is_declared():
+    from qpflip.control.controller import ControllerConfig, _force_predictor
+
+    assert _force_predictor(ControllerConfig().tactile_latency, 0.008) is None  # the simulator's runs
+    assert _force_predictor(0.003, 0.008) is None  # under half a cycle
+    rig = _force_predictor(0.023, 0.008)  # the stand-in at 125 Hz: 8 ms link + 10 ms XELA + 5 ms
+    assert rig is not None and rig.config.delay_cycles == 3
+    assert _force_predictor(0.017, 0.002).config.delay_cycles == 8  # type: ignore[union-attr]
+    with pytest.raises(ConfigError):
+        ControllerConfig(tactile_latency=-0.01)

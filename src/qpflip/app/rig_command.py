@@ -18,7 +18,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     # Every file and value is checked before anything connects (numbers at parse time).
     robot, stages = load_robot(args), load_stages(args)
-    config = ControllerConfig(max_duration=args.duration, latency_cycles=args.latency_cycles)
+    config = ControllerConfig(
+        max_duration=args.duration, latency_cycles=args.latency_cycles, tactile_latency=args.tactile_latency
+    )
     with output_folder(args) as out:
         from qpflip.app.plots import plot_first_three_stages
         from qpflip.backends.ur.backend import URBackend
@@ -112,6 +114,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         default=2,
         metavar="N",
         help="commands not yet visible in the measured joints, >= 0 (default 2; see docs/hardware.md)",
+    )
+    run.add_argument(
+        "--tactile-latency",
+        type=number(minimum=0.0, maximum=0.2),
+        default=0.0,
+        metavar="S",
+        help="how much later than in the simulator the tactile frames show the pad [s]: the link's "
+        "extra command cycles + XELA transport + re-broadcast; > 0 predicts P_s over it (default 0: off; "
+        "see docs/hardware.md sec. 9)",
     )
     run.add_argument(
         "--p-des-0",

@@ -242,7 +242,7 @@ class Controller:
         q_servo = self._predicted_q(obs.q)
         qd, diag = self.servo.step(q_servo, self._qd, refs, jacobian=J if q_servo is obs.q else None)
         self._send(qd)
-        if predictor is not None:  # the pad's commanded normal velocity (LOCAL row v_z)
+        if predictor is not None and J is not None:  # the pad's commanded normal velocity (LOCAL v_z)
             predictor.record(float(J[2].dot(qd)), self.backend.period)
         self._log(obs, features, position, out, qd, diag, shape)
         if out.stop:

@@ -11,10 +11,11 @@ The controller knows what it commanded. The pad's normal displacement of ``D`` c
 (``D = round(tactile_latency / period)``; those before the last ``base_cycles``, the lag the
 simulator's own loop has), ``dz_pending``, is not in the measured ``P_s`` yet; the predictor hands
 the stage machine ``P_s + k_hat * dz_pending`` instead (with ``k_hat`` right, the force the
-simulator's pad would show, so the press loop keeps the margins it was tuned with), where ``k_hat`` (counts per
-m) is the local stiffness, estimated on line by a least-squares fit with forgetting of the measured
-``P_s`` increments against the commanded displacement increments lagged by the same delay (plus
-the cycle the simulator's own loop has). No model of the book: ``k_hat`` is what the pad reports.
+simulator's pad would show, so the press loop keeps the margins it was tuned with), where
+``k_hat`` (counts per m) is the local stiffness, estimated on line by a least-squares fit with
+forgetting of the measured ``P_s`` increments against the commanded displacement increments
+lagged by the same delay (plus the cycle the simulator's own loop has). No model of the book:
+``k_hat`` is what the pad reports.
 
 With ``tactile_latency = 0`` the controller builds no predictor (the simulator's runs unchanged).
 """
@@ -40,10 +41,11 @@ class ForcePredictorConfig:
         min_excitation: Least sum of squared displacement increments [m^2] before ``k_hat``
             is trusted (below it the prediction is 0, the measured force is used).
         k_max: Largest stiffness the fit may report [counts/m].
-        base_cycles: The lag the simulator's loop has itself (its pad's sample-and-hold), in
-            cycles: the predicted force is the one the simulator's pad would show, the measured
-            one advanced by the displacement between ``base_cycles + delay_cycles`` and
-            ``base_cycles`` commands ago.
+        base_cycles: The lag the simulator's loop has itself, in cycles (its pad's 100 Hz
+            sample-and-hold read at 125 Hz: 0 or 1, 0.5 on average): the predicted force is the
+            one the simulator's pad would show, the measured one advanced by the displacement
+            between ``base_cycles + delay_cycles`` and ``base_cycles`` commands ago
+            (interpolated between cycles).
     """
 
     delay_cycles: int
@@ -51,7 +53,7 @@ class ForcePredictorConfig:
     forgetting: float = 0.97
     min_excitation: float = (2e-5) ** 2
     k_max: float = 3e7
-    base_cycles: int = 1
+    base_cycles: float = 0.5
 
     def __post_init__(self) -> None:
         if self.delay_cycles < 1 or self.window < 1 or self.base_cycles < 0:
@@ -72,7 +74,7 @@ class ForcePredictor:
 
     def __init__(self, config: ForcePredictorConfig) -> None:
         self.config = config
-        n = config.base_cycles + config.delay_cycles + config.window + 2
+        n = math.ceil(config.base_cycles) + config.delay_cycles + config.window + 2
         self._z: deque[float] = deque(maxlen=n)  # cumulative commanded normal displacement [m]
         self._p: deque[float] = deque(maxlen=config.window + 1)  # measured P_s per cycle
         self.k_hat = 0.0
@@ -90,6 +92,16 @@ class ForcePredictor:
         """The command just sent moves the pad by ``v_normal * dt`` along +z_F."""
         self._z.append(self._z[-1] + v_normal * dt)
 
+    def _z_ago(self, j: float) -> float:
+        """The commanded displacement ``j`` commands ago (linear between cycles; the oldest
+        value kept for anything older)."""
+        z = self._z
+        i = math.floor(j)
+        a, frac = len(z) - 1 - i, j - i
+        if a <= 0:
+            return z[0]
+        return z[a] - frac * (z[a] - z[a - 1]) if frac else z[a]
+
     def predict(self, f: TactileFeatures) -> TactileFeatures:
         """``f`` with P_s (and P_L, P_R by half each: P_dif unchanged) advanced over the delay."""
         cfg = self.config
@@ -101,16 +113,15 @@ class ForcePredictor:
         self._p.append(f.p_s)
         d, m, b = cfg.delay_cycles, cfg.window, cfg.base_cycles
         lag = b + d  # P_s now shows the displacement up to ~lag commands ago
-        if len(self._p) > m and len(z) > lag + m:
-            x = z[-1 - lag] - z[-1 - lag - m]
+        if len(self._p) > m and len(z) > lag + m + 1:
+            x = self._z_ago(lag) - self._z_ago(lag + m)
             y = self._p[-1] - self._p[0]
             lam = cfg.forgetting
             self._sxy = lam * self._sxy + x * y
             self._sxx = lam * self._sxx + x * x
             if self._sxx >= cfg.min_excitation:
                 self.k_hat = min(max(self._sxy / self._sxx, 0.0), cfg.k_max)
-        n = len(z)
-        self.pending = z[-1 - b] - z[-1 - lag] if n > lag else (z[-1 - b] - z[0] if n > b else 0.0)
+        self.pending = self._z_ago(b) - self._z_ago(lag)
         if self.k_hat == 0.0 or self.pending == 0.0:
             return f
         dp = self.k_hat * self.pending

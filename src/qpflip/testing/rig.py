@@ -199,9 +199,16 @@ class RigStandIn:
         x, y = self.camera.spine_pixel()
         return round(x, 1), round(y, 1)
 
-    def run_args(self, out: str | Path | None = None, latency_cycles: int = 2) -> list[str]:
+    def run_args(
+        self, out: str | Path | None = None, latency_cycles: int = 2, tactile_latency: float | None = None
+    ) -> list[str]:
         """``qpflip run`` arguments against this stand-in (Shape Control to the book's Table II
-        target when it has one, else holding the page)."""
+        target when it has one, else holding the page).
+
+        ``tactile_latency`` (None: this stand-in's, one period of the link + 10 ms of XELA
+        transport + 5 ms of its unsynchronised 100 Hz re-broadcast, docs/hardware.md sec. 9)."""
+        if tactile_latency is None:
+            tactile_latency = self.config.period + 0.015
         x, y = self.spine_pixel()
         args = [
             "run",
@@ -215,6 +222,8 @@ class RigStandIn:
             f"{x},{y}",
             "--latency-cycles",
             str(latency_cycles),
+            "--tactile-latency",
+            f"{tactile_latency:g}",
         ]
         target = SHAPE_TARGETS.get(self.config.book)
         if target is not None:

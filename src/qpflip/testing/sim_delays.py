@@ -225,3 +225,11 @@ def step_test_cycles(backend: DelayedBackend | SimBackend, joint: int = 5, step:
         backend.command(cmd)
     moved = np.flatnonzero(np.abs(np.asarray(seen)) > 0.01 * step)
     return int(moved[0]) - 10 if moved.size and math.isfinite(moved[0]) else -1
+
+
+def tactile_latency_of(config: DelayConfig, period: float) -> float:
+    """The ``ControllerConfig.tactile_latency`` [s] that declares ``config``'s delays of the
+    tactile loop: the extra command cycles, the transport, and half the re-broadcast interval
+    (the mean age the unsynchronised broadcast adds)."""
+    hold = 0.5 / config.tactile_rate if config.tactile_rate is not None else 0.0
+    return (config.command_cycles - 1) * period + config.tactile_transport + hold
