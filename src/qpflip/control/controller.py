@@ -222,7 +222,12 @@ class Controller:
         finger = FingerPose.trusted(position, rotation)  # FK of a finite q
         shape = self._shape(obs) if in_shape else None
         predictor = self.force_predictor
-        stage_features = features if predictor is None else predictor.predict(features)
+        stage_features = features
+        if predictor is not None:  # the press loop against the block only (not a lifted page)
+            if self.stages.stage in _PREDICTED_STAGES:
+                stage_features = predictor.predict(features)
+            else:
+                predictor.reset()
         out = self.stages.update(obs.t, stage_features, finger, shape)
         self.last_output = out
         if self.first_output is None:
@@ -373,6 +378,10 @@ class Controller:
             np.asarray(qd, dtype=float),
             stage + finger + (theta, x_c) + servo + (events,),
         )
+
+
+_PREDICTED_STAGES = (Stage.PRESS, Stage.RUB)
+"""Stages whose P_s the force predictor advances: the press loop holds the pad on the block."""
 
 
 def _force_predictor(tactile_latency: float, period: float) -> ForcePredictor | None:
