@@ -49,6 +49,11 @@ import numpy as np
 from qpflip.config import NQ, LimitsConfig
 from qpflip.errors import NonFiniteInputError
 
+try:  # the ufunc behind np.clip: one C call (np.clip itself is a Python wrapper, ~5x slower)
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - numpy < 2
+    from numpy.core.umath import clip as _clip  # type: ignore[no-redef]
+
 
 class Bound(IntEnum):
     """Which constraint sets a side of a joint's velocity box."""
@@ -150,6 +155,19 @@ class JointVelocityBox(BoundConstraint):
         p_lo = -braking_velocity(q - self.q_lo, self.a_max, self.dt) * self._SAFETY
         return p_lo, p_hi
 
+    def attach(self, out: np.ndarray) -> None:
+        """Keep ``affine @ [q; qd_prev; 1]`` in ``out`` (a contiguous (36,) view owned by the caller).
+
+        :class:`~qpflip.servo.qp.QPServo` stacks these rows under its cost's and computes all of
+        them with one matrix-vector product per cycle, then calls :meth:`finish`.
+        """
+        if out.shape != self._out.shape or not out.flags.c_contiguous:
+            raise ValueError(f"the box buffer must be a contiguous {self._out.shape} array")
+        self._out = out
+        self._bounds = out[: 2 * NQ].reshape(2, NQ)
+        self.lb, self.ub = self._bounds[0], self._bounds[1]
+        self._slack = out[2 * NQ :]
+
     def compute(self, q: np.ndarray, qd_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds for this cycle; conflicts resolved by the documented priority.
 
@@ -167,20 +185,39 @@ class JointVelocityBox(BoundConstraint):
         x[:NQ] = q
         x[NQ:-1] = qd_prev
         if not math.isfinite(x.dot(x)):  # ndarray.dot: the BLAS call of ``@``, less overhead
-            raise NonFiniteInputError(
-                f"joint state contains NaN/inf (or huge) values: q={np.asarray(q).tolist()}, "
-                f"qd_prev={np.asarray(qd_prev).tolist()}; no command was produced: stop the rig"
-            )
-        self._affine.dot(x, out=self._out)
+            self._raise_nonfinite(q, qd_prev)
+        self._affine.dot(x, self._out)
+        return self.finish(q, qd_prev)
+
+    def finish(self, q: np.ndarray, qd_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`compute` once the buffer holds ``affine @ [q; qd_prev; 1]`` (see :meth:`attach`).
+
+        The fast path is taken only if every slack row is >= 0, which a NaN or inf in the state
+        never satisfies (NaN compares false, inf drives a slack row to -inf); the other path checks
+        finiteness (the test of :meth:`compute`) before any bound is derived. Callers check the
+        state first anyway: an inf times the product's zeros would raise a floating-point warning.
+        """
         bounds = self._bounds  # velocity and acceleration boxes: clip(qd_prev -/+ a dt, +-v_max)
-        np.maximum(bounds, self._neg_v_max, out=bounds)
-        np.minimum(bounds, self.v_max, out=bounds)
-        if np.minimum.reduce(self._slack) >= 0.0:
+        _clip(bounds, self._neg_v_max, self.v_max, bounds)
+        slack = self._slack
+        if slack[slack.argmin()] >= 0.0:  # argmin: one call, and the first NaN if there is one
             if self.any_conflict:
                 self.conflict[:] = False
                 self.any_conflict = False
             return self.lb, self.ub
+        x = self._state
+        x[:NQ] = q
+        x[NQ:-1] = qd_prev
+        if not math.isfinite(x.dot(x)):
+            self._raise_nonfinite(q, qd_prev)
         return self._compute_near_limits(q, qd_prev)
+
+    @staticmethod
+    def _raise_nonfinite(q: np.ndarray, qd_prev: np.ndarray) -> None:
+        raise NonFiniteInputError(
+            f"joint state contains NaN/inf (or huge) values: q={np.asarray(q).tolist()}, "
+            f"qd_prev={np.asarray(qd_prev).tolist()}; no command was produced: stop the rig"
+        )
 
     def copy_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the last ``(lb, ub)``: two rows of one new (2, 6) array (one copy call)."""

@@ -35,6 +35,7 @@ Non-finite inputs (documented behaviour):
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -44,10 +45,10 @@ import numpy as np
 from qpflip.config import NQ, RobotConfig
 from qpflip.errors import ShapeError
 from qpflip.servo.constraints import ConstraintConflict, ConstraintStack, make_constraint
-from qpflip.servo.limits import JointVelocityBox
+from qpflip.servo.limits import JointVelocityBox, _clip
 from qpflip.servo.robot import FingerRobot
 from qpflip.servo.solvers import QPSolver, SolveResult, make_solver
-from qpflip.servo.tasks import STOP, FingerTwistTask, RegularisationTask, Task, TaskReferences
+from qpflip.servo.tasks import STATE_SIZE, STOP, FingerTwistTask, RegularisationTask, Task, TaskReferences
 
 
 class ServoStatus(StrEnum):
@@ -88,8 +89,7 @@ class ServoDiagnostics:
     _qd: np.ndarray = field(repr=False)
     _q: np.ndarray = field(repr=False)
     _qd_prev: np.ndarray = field(repr=False)
-    _lb: np.ndarray = field(repr=False)
-    _ub: np.ndarray = field(repr=False)
+    _bounds: np.ndarray = field(repr=False)  # (2, 6): this step's [lb; ub] (a copy)
     _box: JointVelocityBox = field(repr=False)
     _cartesian: tuple[str, ...] = field(repr=False, default=())
 
@@ -102,7 +102,8 @@ class ServoDiagnostics:
     def binding(self) -> list[str]:
         """Per joint (six entries): ``""`` or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``;
         then one entry per binding Cartesian constraint, ``"<name>:<plane|cone|conflict>"``."""
-        joints = self._box.explain(self._q, self._qd_prev, self._qd, self._lb, self._ub, self.conflict)
+        lb, ub = self._bounds
+        joints = self._box.explain(self._q, self._qd_prev, self._qd, lb, ub, self.conflict)
         return joints + list(self._cartesian) if self._cartesian else joints
 
 
@@ -139,16 +140,40 @@ class QPServo:
             FingerTwistTask(config.servo.task_weights),
             RegularisationTask(config),
         )
-        self._M = np.zeros((sum(t.rows for t in self.tasks), NQ + 1))
+        # One buffer holds M (Fortran order: its last column is contiguous, at the end of M) and,
+        # right after it, the joint box's affine rows: one matrix-vector product per cycle on the
+        # state s = [q; qd_prev; V_t; V_v; omega_x; 1] writes M's last column and the box rows.
+        rows = sum(t.rows for t in self.tasks)
+        size = rows * (NQ + 1)
+        box_rows = self.box._affine.shape[0]
+        self._buffer = np.zeros(size + box_rows)
+        self._M = self._buffer[:size].reshape(NQ + 1, rows).T  # (rows, 7), Fortran order
+        self._out = self._buffer[size - rows :]  # M[:, NQ] then the box rows, contiguous
+        self.box.attach(self._buffer[size:])
         self._blocks, start = [], 0
+        maps = []
         for task in self.tasks:
             block = self._M[start : start + task.rows]
             task.setup(block)
             self._blocks.append((task, block))
+            maps.append(task.column_map())
             start += task.rows
+        self._matrix_fills = [(t.fill_matrix, b) for t, b in self._blocks if t.uses_jacobian]
+        box_map = np.zeros((box_rows, STATE_SIZE))  # the box's rows act on [q; qd_prev; 1]
+        box_map[:, : 2 * NQ] = self.box._affine[:, : 2 * NQ]
+        box_map[:, -1] = self.box._affine[:, -1]
+        self._affine = np.vstack(maps + [box_map])
+        self._state = np.zeros(STATE_SIZE)
+        self._state[-1] = 1.0
+        # H and f from the Gram product G = M'M (numpy's symmetric rank-k update, as before), then
+        # copied to contiguous buffers: daqp copies strided arrays itself, more slowly. (A product
+        # M' M[:, :6] would give them contiguous in one call, but its f is summed in another order:
+        # not the same bits.)
+        self._MT = self._M.T  # (7, rows), C order
         self._G = np.empty((NQ + 1, NQ + 1))
-        self._H = self._G[:NQ, :NQ]  # views: the solver wrappers that need contiguous data copy them
-        self._f = self._G[:NQ, NQ]
+        self._G_H, self._G_f = self._G[:NQ, :NQ], self._G[:NQ, NQ]
+        self._H = np.empty((NQ, NQ))
+        self._f = np.empty(NQ)
         self._no_conflict = np.zeros(NQ, dtype=bool)
         self._no_conflict.setflags(write=False)
         # Cartesian constraints of the robot file: None when there are none (the box QP, always).
@@ -166,14 +191,20 @@ class QPServo:
         """Cost ``(H, f)`` of the QP at ``q`` for Jacobian ``J`` and finite references (owned buffers).
 
         ``H = J'WJ + (lambda + rho) I`` and ``f = -J'W xi* - rho K (q_nom - q)``, from one Gram
-        product; ``xi* = [0, V_t, V_v, omega_x, 0, 0]`` (:meth:`TaskReferences.twist`) is written
-        straight into the stack's last column (its zero rows stay zero).
+        product of the least-squares stack; ``xi* = [0, V_t, V_v, omega_x, 0, 0]``
+        (:meth:`TaskReferences.twist`) is written straight into the stack's last column (its
+        zero rows stay zero). :meth:`step` builds the same stack with fewer calls.
         """
         for task, block in self._blocks:
             task.fill(block, q, J, refs)
-        M = self._M
-        M.T.dot(M, out=self._G)  # the Gram product of np.matmul (same values), less call overhead
-        return self._H, self._f
+        return self._gram()
+
+    def _gram(self) -> tuple[np.ndarray, np.ndarray]:
+        self._MT.dot(self._M, self._G)
+        H, f = self._H, self._f
+        H[...] = self._G_H
+        f[...] = self._G_f
+        return H, f
 
     def step(
         self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences, jacobian: np.ndarray | None = None
@@ -199,47 +230,56 @@ class QPServo:
         t0 = time.perf_counter_ns()
         q = _as_vector("q", q)
         qd_prev = _as_vector("qd_prev", qd_prev)
-        lb, ub = self.box.compute(q, qd_prev)  # raises NonFiniteInputError on NaN/inf state
         status = ServoStatus.OK
         if not refs.is_finite():
             refs, status = STOP, ServoStatus.NONFINITE_REFERENCE
+        s = self._state
+        s[:NQ] = q
+        s[NQ : 2 * NQ] = qd_prev
+        s[12] = refs.v_t
+        s[13] = refs.v_v
+        s[14] = refs.omega_x
+        box = self.box
+        if not math.isfinite(s.dot(s)):  # before the product (an inf times its zeros: a warning)
+            box.compute(q, qd_prev)  # raises NonFiniteInputError, with the box's message
+        self._affine.dot(s, self._out)  # M's last column and the joint box's rows, one product
+        lb, ub = box.finish(q, qd_prev)
         J = self.robot.jacobian_unchecked(q) if jacobian is None else jacobian
-        H, f = self.build(q, J, refs)
+        for fill, block in self._matrix_fills:
+            fill(block, J)
+        H, f = self._gram()
         stack = self.constraints
         if stack is None or not stack.update(self.robot, J, q, lb, ub):
             result = self.solver.solve_box(H, f, lb, ub)  # the fast path: no row can bind
             if result.ok:  # project onto the box: no solver tolerance can leak into a violation
-                qd = np.maximum(result.x, lb)
-                if status is ServoStatus.OK and self.box.any_conflict:
+                qd = _clip(result.x, lb, ub)
+                if status is ServoStatus.OK and box.any_conflict:
                     status = ServoStatus.CONFLICT
             else:  # the box point closest to rest: the hardest allowed deceleration
-                qd = np.maximum(0.0, lb)
+                qd = _clip(0.0, lb, ub)
                 status = ServoStatus.SOLVER_FAILED
-            np.minimum(qd, ub, out=qd)
             cartesian: tuple[str, ...] = ()
             conflicts: tuple[ConstraintConflict, ...] = ()
         else:
             qd, status, cartesian, conflicts = self._solve_rows(stack, H, f, lb, ub, status)
             result = self._last_result
         step_time = (time.perf_counter_ns() - t0) * 1e-9
-        lb_copy, ub_copy = self.box.copy_bounds()
         diag = ServoDiagnostics(
-            status=status,
-            solver=self.solver.name,
-            solve_time=result.solve_time,
-            step_time=step_time,
-            iterations=result.iterations,
-            conflict=self.box.conflict.copy() if self.box.any_conflict else self._no_conflict,
-            _J=J,
-            _refs=refs,
-            _qd=qd,
-            _q=q,
-            _qd_prev=qd_prev,
-            _lb=lb_copy,
-            _ub=ub_copy,
-            _box=self.box,
-            constraint_conflicts=conflicts,
-            _cartesian=cartesian,
+            status,
+            self.solver.name,
+            result.solve_time,
+            step_time,
+            result.iterations,
+            box.conflict.copy() if box.any_conflict else self._no_conflict,
+            conflicts,
+            J,
+            refs,
+            qd,
+            q,
+            qd_prev,
+            box._bounds.copy(),
+            box,
+            cartesian,
         )
         return qd, diag
 

@@ -86,9 +86,15 @@ class Task(ABC):
     last is ``-b`` (the weighted reference). The servo allocates the stack once, lets every task
     write its constant entries (:meth:`setup`) and, every cycle, its changing ones (:meth:`fill`),
     then forms ``H`` and ``f`` with one Gram product (docs/servo.md, "Cost").
+
+    The servo's step splits :meth:`fill` in two: the last column, an affine function of the state
+    ``s = [q; qd_prev; V_t; V_v; omega_x; 1]`` given by :meth:`column_map` (computed with the
+    joint box in one matrix-vector product), and the Jacobian part, :meth:`fill_matrix`.
     """
 
     rows: int = 0
+    uses_jacobian: bool = True
+    """Whether :meth:`fill_matrix` writes anything (the servo skips the call otherwise)."""
 
     @abstractmethod
     def setup(self, block: np.ndarray) -> None:
@@ -97,6 +103,21 @@ class Task(ABC):
     @abstractmethod
     def fill(self, block: np.ndarray, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> None:
         """Write this cycle's entries: ``q`` (6,), F's LOCAL Jacobian ``J`` (6, 6), finite ``refs``."""
+
+    def column_map(self) -> np.ndarray:
+        """(rows, 16) matrix ``C`` with ``block[:, 6] = C @ [q; qd_prev; V_t; V_v; omega_x; 1]``:
+        the last column :meth:`fill` writes, as an affine function of the state (needed by
+        :class:`~qpflip.servo.qp.QPServo`; a task whose column is not affine cannot be used there)."""
+        raise NotImplementedError(f"{type(self).__name__} has no affine column map")
+
+    def fill_matrix(self, block: np.ndarray, J: np.ndarray) -> None:
+        """Write this cycle's entries of the first six columns (those :meth:`fill` writes there);
+        ``block`` is the one :meth:`setup` received."""
+        raise NotImplementedError(f"{type(self).__name__} has no fill_matrix")
+
+
+STATE_SIZE = 2 * NQ + 4
+"""Length of the state vector ``[q; qd_prev; V_t; V_v; omega_x; 1]`` of :meth:`Task.column_map`."""
 
 
 class FingerTwistTask(Task):
@@ -125,6 +146,15 @@ class FingerTwistTask(Task):
         col[2] = w[2] * refs.v_v
         col[3] = w[3] * refs.omega_x
 
+    def column_map(self) -> np.ndarray:
+        C = np.zeros((self.rows, STATE_SIZE))
+        for row in (1, 2, 3):  # -W^(1/2) xi*: V_t, V_v, omega_x are state entries 12, 13, 14
+            C[row, 2 * NQ + row - 1] = self._neg_sqrt_w[row]
+        return C
+
+    def fill_matrix(self, block: np.ndarray, J: np.ndarray) -> None:
+        np.multiply(J, self._sqrt_w_col, self._Jw)  # the view of ``block`` that setup kept
+
 
 class RegularisationTask(Task):
     """Damping and posture, ``lambda/2 ||qd||^2 + rho/2 ||qd - K (q_nom - q)||^2``, as six rows
@@ -135,6 +165,7 @@ class RegularisationTask(Task):
     """
 
     rows = NQ
+    uses_jacobian = False
 
     def __init__(self, config: RobotConfig) -> None:
         s = config.servo
@@ -149,3 +180,12 @@ class RegularisationTask(Task):
     def fill(self, block: np.ndarray, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> None:
         np.multiply(q, self._scale, out=self._col)
         self._col += self._offset
+
+    def column_map(self) -> np.ndarray:
+        C = np.zeros((self.rows, STATE_SIZE))
+        C[:, :NQ] = self._scale * np.eye(NQ)  # (rho K / c) q - (rho K / c) q_nom
+        C[:, -1] = self._offset
+        return C
+
+    def fill_matrix(self, block: np.ndarray, J: np.ndarray) -> None:
+        return None  # c I, written once by setup
