@@ -180,29 +180,42 @@ HALF_SPACES = {
 it and presses the pad ~20 mm down, through that plane (the simulated episodes press <= 2 mm)."""
 
 
-def load_pre_change(ref: str = PRE_CHANGE_REF):
-    """The ``QPServo`` class of the servo at git ``ref``, as a private package, or None (no git)."""
+def load_servo_at(ref: str, package: str):
+    """The ``QPServo`` class of the servo at git ``ref``, imported from the repository's history
+    as the private package ``package`` (its ``qpflip.servo`` modules; the rest of qpflip is the
+    current one), or None if git or the commit is not there."""
     import importlib
     import subprocess
     import tempfile
 
     root = Path(__file__).resolve().parent.parent
-    names = ("__init__", "baseline", "limits", "qp", "robot", "solvers", "tasks")
-    folder = Path(tempfile.mkdtemp(prefix="qpflip_pre13_")) / "qpflip_pre13"
+    if package in sys.modules:
+        return importlib.import_module(f"{package}.qp").QPServo
+    folder = Path(tempfile.mkdtemp(prefix=f"{package}_")) / package
     folder.mkdir()
     try:
-        for name in names:
+        names = subprocess.run(
+            ["git", "-C", str(root), "ls-tree", "--name-only", ref, "src/qpflip/servo/"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.split()
+        for path in names:
+            if not path.endswith(".py"):
+                continue
             text = subprocess.run(
-                ["git", "-C", str(root), "show", f"{ref}:src/qpflip/servo/{name}.py"],
-                check=True,
-                capture_output=True,
-                text=True,
+                ["git", "-C", str(root), "show", f"{ref}:{path}"], check=True, capture_output=True, text=True
             ).stdout
-            (folder / f"{name}.py").write_text(text.replace("qpflip.servo.", "qpflip_pre13."))
+            (folder / Path(path).name).write_text(text.replace("qpflip.servo.", f"{package}."))
     except (OSError, subprocess.CalledProcessError):
         return None
     sys.path.insert(0, str(folder.parent))
-    return importlib.import_module("qpflip_pre13.qp").QPServo
+    return importlib.import_module(f"{package}.qp").QPServo
+
+
+def load_pre_change(ref: str = PRE_CHANGE_REF):
+    """The ``QPServo`` class of the servo before issue 13 (git ``ref``), or None (no git)."""
+    return load_servo_at(ref, "qpflip_pre13")
 
 
 def time_interleaved(

@@ -25,12 +25,17 @@ deceleration ``a_c`` (``deceleration``), ``v_c`` the approach-speed cap (``speed
 margin. Since ``b_c(x) dt <= x``, a command on the row gives ``c(q + delta) >= m``: exact
 kinematics, not the linearisation, so the point never crosses the plane under a feasible row.
 
-Screening (the fast path). Each row keeps the last exact value ``c_ref`` at ``q_ref``;
-``|dc/dq_i| <= L_i`` everywhere, so ``c(q) >= c_ref - L . |q - q_ref|`` for any measured q. With
-the reachable rate ``r = L . |qd|_max`` (``|qd|_max`` from the box), a row whose lower bound
-leaves ``x >= (2 r + a_c dt)^2 / (8 a_c)`` beyond ``m + e_2,max`` has ``b_c(x) >= r`` and cannot
-bind: no kinematics is computed for it, and when no row can bind the servo solves the box QP of
-before. Exact (a sufficient condition), not a heuristic.
+Screening (the fast path; docs/servo.md, "Activation test"). All rows are evaluated exactly at
+some ``q_ref`` (one vectorised pass for the half-spaces, from the servo's own kinematics pass).
+Since ``|dc/dq_i| <= L_i`` and ``|d^2 c/dq_i dq_j| <= Lambda_ij`` everywhere, for any measured q
+with ``|q - q_ref| <= delta`` and any box with ``|[lb; ub]| <= sigma`` (Euclidean norms),
+``c(q) >= c_ref - |L| delta`` and the rate toward the boundary is at most
+``r = (|g_ref| + |Lambda|_F delta) sigma``. A row whose ``x >= c_ref - |L| delta - m - e2_max``
+satisfies ``8 a_c x >= (2 r + a_c dt)^2`` has ``b_c(x) >= r`` and cannot bind. At each exact
+evaluation the stack picks the largest ``delta`` for which every row passes at ``sigma = 1.5``
+times the current box norm; until the state leaves that rectangle (two dot products per
+cycle) no kinematics is computed and the servo solves the box QP of before. Exact (a
+sufficient condition), not a heuristic.
 
 Conflicts (priority: joint caps, joint positions, then these rows). A row that no command in the
 box can meet is reported (:class:`ConstraintConflict`: which, by how much) and replaced by the
@@ -205,6 +210,63 @@ def _braking(x: float, a: float, dt: float) -> float:
     return max(0.5 * (math.sqrt(8.0 * a * x) - a_dt), min(x / dt, a_dt))
 
 
+class _HalfSpaceRows:
+    """``c`` and ``g = dc/dq`` of several half-spaces from one kinematics pass, vectorised.
+
+    For a point at ``l`` in the frame of joint ``k`` (``p = R_k l + t_k``) and the plane
+    ``n . p = d``: ``c = n' [R_k | t_k] [l; 1] - d`` and, with Pinocchio's WORLD joint Jacobian
+    (``data.J`` after ``computeJointJacobians``: column i is joint i's twist at the world origin),
+    ``g_i = n . v_i + (p x n) . w_i`` over the joints that support ``k``. Both ``c + d`` and
+    ``p x n = -[n]x p`` are linear in the entries of the placements ``oMi[k]``: one product. Equal
+    to :meth:`HalfSpaceConstraint.evaluate` up to rounding (``tests/test_constraints.py``).
+    """
+
+    def __init__(self, robot: FingerRobot, rows: list[HalfSpaceConstraint]) -> None:
+        model = robot.model
+        parents = [int(model.frames[c.frame_id].parentJoint) for c in rows]
+        self.joints = sorted(set(parents))
+        m, k = len(rows), len(self.joints)
+        self.m = m
+        # y = A z, z the (k, 4, 4) placements: y = [p_j x n_j (m x 3, row-major); c_j + d_j (m)],
+        # written into rows 3..6 of Y = [n'; (p x n)'; (c + d)'] (7, m), so that g = Y[:6]' J.
+        A = np.zeros((4 * m, 16 * k))
+        self.mask = np.zeros((m, NQ))
+        self.Y = np.zeros((7, m))
+        for j, (c, joint) in enumerate(zip(rows, parents, strict=True)):
+            n = c.normal
+            lt = np.append(model.frames[c.frame_id].placement.translation, 1.0)
+            col = 16 * self.joints.index(joint)
+            neg_skew = -np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+            for a in range(3):  # p_a = sum_b H[a, b] lt_b, H the 4 x 4 placement (row-major in z)
+                A[3 * m + j, col + 4 * a : col + 4 * a + 4] = n[a] * lt
+                for r in range(3):
+                    A[r * m + j, col + 4 * a : col + 4 * a + 4] = neg_skew[r, a] * lt
+            self.Y[:3, j] = n
+            for i in model.supports[joint].tolist():
+                if i > 0:
+                    self.mask[j, i - 1] = 1.0
+        self.A = A
+        self.full_support = bool(self.mask.all())
+        self.offset = np.array([c.offset for c in rows])
+        self.z = np.zeros((k, 4, 4))
+        self._z_flat = self.z.reshape(-1)
+        self._z_views = [(self.z[i], joint) for i, joint in enumerate(self.joints)]
+        self._y = self.Y[3:].reshape(-1)  # contiguous: the product's output
+        self._wrench_T = self.Y[:6].T  # (m, 6) rows [n, p x n]
+
+    def evaluate(self, robot: FingerRobot) -> tuple[np.ndarray, np.ndarray]:
+        """``(c, g)``, (m,) and (m, 6), at the q of the robot's last ``computeJointJacobians``."""
+        data = robot.data
+        oMi = data.oMi
+        for view, joint in self._z_views:
+            view[...] = oMi[joint].homogeneous
+        self.A.dot(self._z_flat, self._y)
+        g = self._wrench_T.dot(data.J)
+        if not self.full_support:
+            g *= self.mask
+        return self.Y[6] - self.offset, g
+
+
 class ConstraintStack:
     """The inequality rows ``G qd <= h`` of a set of scalar constraints, in owned buffers.
 
@@ -218,9 +280,16 @@ class ConstraintStack:
         active: (m,) rows that could bind at the last update.
         conflicts: Conflicts of the last update (empty tuple if none).
         any_active: Whether some row could bind at the last update (else the box QP is exact).
+        evaluations: How many updates evaluated the rows exactly (the others passed the
+            activation test of the module docstring without any kinematics).
     """
 
     _SAFETY = 1.0 - 1e-9  # a hair inside the braking bound against rounding, as limits.py
+    DRIFT_FRACTIONS = np.array([0.8, 0.6, 0.4, 0.25, 0.12, 0.05])[:, None]
+    """Activation test: the candidate fractions of each row's room that the drift of q may use;
+    the largest that leaves every row a rate budget of ``HEADROOM`` x the current rate is taken."""
+    HEADROOM = 1.1
+    _RATE_MARGIN = 1.0 + 1e-6  # on the reach bound r: covers rounding and the braking SAFETY
 
     def __init__(self, constraints: list[ScalarConstraint], limits: LimitsConfig, dt: float) -> None:
         self.constraints = list(constraints)
@@ -232,29 +301,37 @@ class ConstraintStack:
         self.active = np.zeros(m, dtype=bool)
         self.conflicts: tuple[ConstraintConflict, ...] = ()
         self.any_active = False
+        self.evaluations = 0
         self.room = np.zeros(m)  # x = c - m - e2 of each row at the last update (>= 0 clipped)
-        self._L = np.array([c.lipschitz for c in self.constraints]).reshape(m, NQ)
         self._Lambda = [c.curvature for c in self.constraints]
         self._margin = [c.margin for c in self.constraints]
         self._decel = [c.deceleration for c in self.constraints]
         self._speed_l = [c.speed for c in self.constraints]
         self._speed = np.array(self._speed_l)
         self._capped = bool(np.isfinite(self._speed).any())
-        # Screening, exact: with x = c - m - e2 >= c_ref - L.|q - q_ref| - m - e2_max and the reachable
-        # rate r = L.|qd|_max, the row cannot bind if b_c(x) >= r, implied by 8 a x >= (2 r + a dt)^2
-        # (and r <= v_c). e2_max: the static worst case, every joint at its velocity cap.
+        # e2_max: the static worst case of e2, every joint at its velocity cap (the box never exceeds it).
         step_max = np.asarray(limits.velocity_max, dtype=float) * self.dt
         self._e2_max = np.array([0.5 * step_max @ lam @ step_max for lam in self._Lambda])
-        eight_a = 8.0 * np.array(self._decel)
-        self._eight_a = eight_a
-        self._L8 = eight_a[:, None] * self._L
-        self._L2 = 2.0 * self._L
+        self._x_offset = np.array(self._margin) + self._e2_max  # x >= c - (m + e2_max)
+        self._eight_a = 8.0 * np.array(self._decel)
         self._a_dt = np.array(self._decel) * self.dt
-        # Per row: 8 a (c_ref - m - e2_max), refreshed at each exact evaluation; -inf: evaluate first.
-        self._K = np.full(m, -np.inf)
-        self._q_ref = np.zeros((m, NQ))
-        self._diff = np.zeros((m, NQ))
-        self._box_abs = np.zeros(NQ)
+        self._Lambda_norm = np.array([np.linalg.norm(lam) for lam in self._Lambda])  # Frobenius >= spectral
+        # Row norms of Lambda: |g_i(q) - g_i(q_ref)| <= (Lambda |q - q_ref|)_i <= |Lambda_i| |q - q_ref|.
+        self._Lambda_rows = np.array([np.linalg.norm(lam, axis=1) for lam in self._Lambda]).reshape(m, NQ)
+        self._speed_finite = np.isfinite(self._speed)
+        # The activation test: |q - q_ref|^2 <= delta2 and weights . max(-lb, ub) <= 1 (delta2 < 0: none).
+        self._q_ref = np.zeros(NQ)
+        self._dq = np.zeros(NQ)
+        self._s = np.zeros(NQ)
+        self._delta2 = -1.0
+        self._weights = np.zeros(NQ)
+        self._ones = np.ones(NQ)
+        self._halfspaces = [j for j, c in enumerate(self.constraints) if isinstance(c, HalfSpaceConstraint)]
+        self._others = [j for j, c in enumerate(self.constraints) if not isinstance(c, HalfSpaceConstraint)]
+        self._rows: _HalfSpaceRows | None = None
+        self._rows_model: object = None
+        self._c = np.zeros(m)
+        self._g = np.zeros((m, NQ))
 
     def update(
         self, robot: FingerRobot, J_finger: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray
@@ -270,24 +347,82 @@ class ConstraintStack:
         Returns:
             ``any_active``. Conflicting rows are in :attr:`conflicts`.
         """
-        box_abs = np.maximum(ub, np.negative(lb, out=self._box_abs), out=self._box_abs)
-        diff = np.subtract(q, self._q_ref, out=self._diff)
-        np.abs(diff, out=diff)
-        t = self._L2.dot(box_abs)
+        dq = np.subtract(q, self._q_ref, self._dq)
+        if dq.dot(dq) <= self._delta2:
+            s = np.maximum(np.negative(lb, out=self._s), ub, out=self._s)  # max |qd_i| over the box
+            if self._weights.dot(s) <= 1.0:
+                return False  # the activation test holds: no row can bind (and none is active)
+        return self._evaluate(robot, J_finger, q, lb, ub)
+
+    def exact_values(self, robot: FingerRobot, J_finger: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(c, g)`` of every row, (m,) and (m, 6), at the q of the robot's last
+        ``computeJointJacobians`` (the half-spaces in one vectorised pass)."""
+        c, g = self._c, self._g
+        if self._halfspaces:
+            if self._rows is None or self._rows_model is not robot.model:
+                rows = [self.constraints[j] for j in self._halfspaces]
+                self._rows = _HalfSpaceRows(robot, rows)  # type: ignore[arg-type]
+                self._rows_model = robot.model
+            c_h, g_h = self._rows.evaluate(robot)
+            if not self._others:
+                return c_h, g_h
+            c[self._halfspaces], g[self._halfspaces] = c_h, g_h
+        for j in self._others:
+            c[j], g[j] = self.constraints[j].evaluate(robot, J_finger)
+        return c, g
+
+    def _evaluate(
+        self, robot: FingerRobot, J_finger: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> bool:
+        """Every row exactly at q: the rows that may bind go to the QP; if none may, a new activation
+        test (docs/servo.md, "Activation test")."""
+        self.evaluations += 1
+        self._clear()
+        c, g = self.exact_values(robot, J_finger)
+        self._q_ref[:] = q
+        X = c - self._x_offset  # x >= X for any box (e2 <= e2_max)
+        np.maximum(X, 0.0, out=self.room)
+        g_abs = np.abs(g)
+        s = np.maximum(np.negative(lb), ub)  # max |qd_i| over the box
+        rate = g_abs.dot(s)  # the fastest approach toward each row in the box
+        w = (2.0 * self._RATE_MARGIN) * rate + self._a_dt
+        slack = self._eight_a * X - w * w  # < 0: b_c(X) < rate, the row may bind (or X < 0)
         if self._capped:
-            near = t > 2.0 * self._speed
-        t += self._a_dt
-        np.multiply(diff, self._L8, out=diff)
-        slack = self._K - diff.sum(axis=1) - t * t
+            slack = np.minimum(slack, self._speed - self._RATE_MARGIN * rate)
+        if slack[slack.argmin()] < 0.0 or not slack[slack.argmin()] >= 0.0:
+            self._delta2 = -1.0  # some row may bind: evaluate again next cycle
+            near = (~(slack >= 0.0)).nonzero()[0].tolist()
+            return self._update_near(robot, J_finger, lb, ub, near)
+        g_sq = (g * g).dot(self._ones)
+        g_norm = np.sqrt(g_sq)
+        lam = self._Lambda_norm
+        # Per candidate fraction (rows of the (k, m) arrays): delta such that the drift uses at most
+        # fraction * X (c(q) >= c_ref - |g| delta - |Lambda| delta^2 / 2), the room left x_low, the
+        # braking budget b_c(x_low) and what the rate may need at this box.
+        drop = (2.0 * X) * self.DRIFT_FRACTIONS  # (k, m): twice the allowed fall of c
+        delta = (0.999 * drop / (g_norm + np.sqrt(g_sq + lam * drop))).min(1)
+        d = delta[:, None]
+        x_low = X - (g_norm + (0.5 * lam) * d) * d
+        budget = np.sqrt(self._eight_a * x_low)
+        budget -= self._a_dt
+        budget *= 0.5 / self._RATE_MARGIN
         if self._capped:
-            near |= slack < 0.0
-        else:
-            near = slack < 0.0
-        if not near.any():
-            if self.any_active:
-                self._clear()
-            return False
-        return self._update_near(robot, J_finger, q, lb, ub, box_abs, near)
+            budget = np.minimum(budget, self._speed / self._RATE_MARGIN)
+        need = d * self._Lambda_rows.dot(s)
+        need += rate
+        ok = (budget >= self.HEADROOM * need).all(1)
+        k = int(ok.argmax())
+        if not ok[k]:
+            ok = (budget > need).all(1)
+            k = int(ok.argmax())
+            if not ok[k]:
+                self._delta2 = -1.0  # no test with room above the current rate: evaluate next cycle
+                return False
+        # weights . s <= 1  =>  (|g_ref_j| + delta |Lambda_j rows|) . s <= budget_j for every row j,
+        # which bounds the rate toward row j anywhere in the rectangle (docs/servo.md).
+        self._weights = ((g_abs + delta[k] * self._Lambda_rows) / budget[k][:, None]).max(0)
+        self._delta2 = float(delta[k]) ** 2
+        return False
 
     def _clear(self) -> None:
         if not self.any_active:
@@ -299,23 +434,14 @@ class ConstraintStack:
         self.conflicts = ()
 
     def _update_near(
-        self,
-        robot: FingerRobot,
-        J_finger: np.ndarray,
-        q: np.ndarray,
-        lb: np.ndarray,
-        ub: np.ndarray,
-        box_abs: np.ndarray,
-        near: np.ndarray,
+        self, robot: FingerRobot, J_finger: np.ndarray, lb: np.ndarray, ub: np.ndarray, near: list[int]
     ) -> bool:
-        self._clear()
+        box_abs = np.maximum(ub, np.negative(lb))
         step = box_abs * self.dt
         conflicts: list[ConstraintConflict] = []
         lb_l, ub_l = lb.tolist(), ub.tolist()
-        for j in np.flatnonzero(near).tolist():
-            c, g = self.constraints[j].evaluate(robot, J_finger)
-            self._K[j] = self._eight_a[j] * (c - self._margin[j] - self._e2_max[j])
-            self._q_ref[j] = q
+        for j in near:
+            c, g = self.constraints[j].evaluate(robot, J_finger)  # the row itself: Pinocchio's values
             e2 = 0.5 * float(step @ self._Lambda[j] @ step)
             x = c - self._margin[j] - e2
             self.room[j] = max(x, 0.0)

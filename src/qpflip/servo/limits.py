@@ -143,9 +143,9 @@ class JointVelocityBox(BoundConstraint):
         )
         self._affine = np.vstack([rows_bounds, rows_slack])
         self._out = np.zeros(len(self._affine))
-        self._bounds = self._out[: 2 * NQ].reshape(2, NQ)  # a contiguous view: [lb; ub]
-        self.lb, self.ub = self._bounds[0], self._bounds[1]
-        self._slack = self._out[2 * NQ :]
+        self._set_views()
+        self._clip_lo = np.concatenate([self._neg_v_max, self._neg_v_max])
+        self._clip_hi = np.concatenate([self.v_max, self.v_max])
         self._state = np.zeros(2 * NQ + 1)  # [q; qd_prev; 1]; zeros: no denormal garbage
         self._state[-1] = 1.0
 
@@ -164,7 +164,12 @@ class JointVelocityBox(BoundConstraint):
         if out.shape != self._out.shape or not out.flags.c_contiguous:
             raise ValueError(f"the box buffer must be a contiguous {self._out.shape} array")
         self._out = out
-        self._bounds = out[: 2 * NQ].reshape(2, NQ)
+        self._set_views()
+
+    def _set_views(self) -> None:
+        out = self._out
+        self._flat_bounds = out[: 2 * NQ]  # [lb; ub], 1-D: ufuncs on it are ~2x faster than on (2, 6)
+        self._bounds = self._flat_bounds.reshape(2, NQ)  # a contiguous view: [lb; ub]
         self.lb, self.ub = self._bounds[0], self._bounds[1]
         self._slack = out[2 * NQ :]
 
@@ -197,8 +202,8 @@ class JointVelocityBox(BoundConstraint):
         finiteness (the test of :meth:`compute`) before any bound is derived. Callers check the
         state first anyway: an inf times the product's zeros would raise a floating-point warning.
         """
-        bounds = self._bounds  # velocity and acceleration boxes: clip(qd_prev -/+ a dt, +-v_max)
-        _clip(bounds, self._neg_v_max, self.v_max, bounds)
+        bounds = self._flat_bounds  # velocity and acceleration boxes: clip(qd_prev -/+ a dt, +-v_max)
+        _clip(bounds, self._clip_lo, self._clip_hi, bounds)
         slack = self._slack
         if slack[slack.argmin()] >= 0.0:  # argmin: one call, and the first NaN if there is one
             if self.any_conflict:

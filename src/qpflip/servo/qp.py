@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
+import pinocchio as pin
 
 from qpflip.config import NQ, RobotConfig
 from qpflip.errors import ShapeError
@@ -105,6 +106,13 @@ class ServoDiagnostics:
         lb, ub = self._bounds
         joints = self._box.explain(self._q, self._qd_prev, self._qd, lb, ub, self.conflict)
         return joints + list(self._cartesian) if self._cartesian else joints
+
+
+_F64 = np.dtype(np.float64)
+_SHAPE = (NQ,)
+_LOCAL = pin.LOCAL
+_computeJointJacobians = pin.computeJointJacobians
+_getFrameJacobian = pin.getFrameJacobian
 
 
 def _as_vector(name: str, x: np.ndarray) -> np.ndarray:
@@ -228,8 +236,10 @@ class QPServo:
             ShapeError: wrong shapes. NonFiniteInputError: non-finite ``q`` or ``qd_prev``.
         """
         t0 = time.perf_counter_ns()
-        q = _as_vector("q", q)
-        qd_prev = _as_vector("qd_prev", qd_prev)
+        if q.__class__ is not np.ndarray or q.dtype is not _F64 or q.shape != _SHAPE:
+            q = _as_vector("q", q)
+        if qd_prev.__class__ is not np.ndarray or qd_prev.dtype is not _F64 or qd_prev.shape != _SHAPE:
+            qd_prev = _as_vector("qd_prev", qd_prev)
         status = ServoStatus.OK
         if not refs.is_finite():
             refs, status = STOP, ServoStatus.NONFINITE_REFERENCE
@@ -244,7 +254,13 @@ class QPServo:
             box.compute(q, qd_prev)  # raises NonFiniteInputError, with the box's message
         self._affine.dot(s, self._out)  # M's last column and the joint box's rows, one product
         lb, ub = box.finish(q, qd_prev)
-        J = self.robot.jacobian_unchecked(q) if jacobian is None else jacobian
+        if jacobian is None:  # robot.jacobian_unchecked without the frame placement (unused here)
+            robot = self.robot
+            model, data = robot.model, robot.data
+            _computeJointJacobians(model, data, q)
+            J = _getFrameJacobian(model, data, robot.finger_id, _LOCAL)
+        else:
+            J = jacobian
         for fill, block in self._matrix_fills:
             fill(block, J)
         H, f = self._gram()

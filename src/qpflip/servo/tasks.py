@@ -132,6 +132,10 @@ class FingerTwistTask(Task):
     def __init__(self, weights: np.ndarray) -> None:
         sqrt_w = np.sqrt(np.asarray(weights, dtype=float))
         self._sqrt_w_col = sqrt_w[:, None]
+        # W^(1/2) as a full (6, 6) array and a contiguous scratch: a ufunc writing into a strided
+        # view of the stack is ~2x slower than into contiguous memory plus one strided copy.
+        self._sqrt_w_full = np.repeat(self._sqrt_w_col, NQ, axis=1)
+        self._scratch = np.empty((NQ, NQ))
         self._neg_sqrt_w = (-sqrt_w).tolist()
 
     def setup(self, block: np.ndarray) -> None:
@@ -153,7 +157,8 @@ class FingerTwistTask(Task):
         return C
 
     def fill_matrix(self, block: np.ndarray, J: np.ndarray) -> None:
-        np.multiply(J, self._sqrt_w_col, self._Jw)  # the view of ``block`` that setup kept
+        # The same products as :meth:`fill` (one rounding each), into the view setup kept.
+        self._Jw[...] = np.multiply(J, self._sqrt_w_full, self._scratch)
 
 
 class RegularisationTask(Task):
