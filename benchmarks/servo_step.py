@@ -7,22 +7,26 @@ Method. A realistic finger trajectory (press, rub, up, shape references, see
 :func:`page_flip_references`) is first run in closed loop with the default solver, recording
 every cycle's inputs ``(q, qd_prev, refs)``. Each solver then replays exactly those inputs, so
 all of them solve the same QPs. Timed per cycle with ``perf_counter_ns`` and the garbage
-collector paused during each timed loop:
+collector paused during each timed loop. Every variant of a table runs *interleaved* with the
+others in blocks of 250 cycles on the same inputs, so their medians compare within one run:
 
-- *step*: ``QPServo.step`` (input checks, kinematics, limit box, QP build, solve, projection);
+- *step*: ``QPServo.step`` (input checks, kinematics, limit box, QP build, solve, projection,
+  the :class:`ServoDiagnostics` record). Its ``residual`` and ``binding`` are computed on request
+  (lazily, from what the record keeps); *step + full diagnostics* also reads both every cycle;
+- *before*: the same step of the servo at git ``BASE_REF`` (the commit before issue 15's
+  speed work), imported from the repository's history into a private package (if git is there);
 - *solve*: the solver call inside the step (update + solve of the persistent workspace);
 - *floor*: a bare, stateless ``daqp.solve`` on the same (H, f, lb, ub), outside qpflip;
 - *pink*: ``pink.solve_ik`` on the equivalent weighted frame task (target = pose * exp(xi* dt),
   so its velocity is xi*) with ConfigurationLimit, VelocityLimit and AccelerationLimit set to the
   same caps, plus the ``Configuration.update`` (kinematics) it needs, per cycle.
 
-Cartesian half-spaces (issue 13). The per-solver rows above use the joint limits alone (as before
-that change). A second table times, per solver, *interleaved* in blocks of 250 cycles on the same
-inputs: the servo code from before the change (git ``PRE_CHANGE_REF``, imported from the
-repository's history into a private package, if git is there), and the current servo with 0, 2, 6
-and 10 of the robot file's half-spaces (the table plane under the listed points; see
-:data:`HALF_SPACES`). The ``rows active`` column counts the cycles that solved the QP with rows
-instead of the box QP.
+Cartesian half-spaces (issue 13). The per-solver rows above use the joint limits alone. A second
+table times, per solver, interleaved: the servo from before issue 13 (git ``PRE_CHANGE_REF``),
+the servo at ``BASE_REF`` with 0 and 6 half-spaces, and the current servo with 0, 2, 6 and 10 of
+the robot file's half-spaces (the table plane under the listed points; see :data:`HALF_SPACES`).
+``rows active`` counts the cycles that solved the QP with rows instead of the box QP,
+``evaluated`` those that evaluated the rows exactly (the others passed the activation test).
 """
 
 from __future__ import annotations
@@ -74,24 +78,49 @@ def record_trajectory(config: RobotConfig, refs: list[TaskReferences]):
     return inputs
 
 
-def time_servo(config: RobotConfig, solver: str, inputs) -> tuple[np.ndarray, np.ndarray, list]:
-    """Step and solve durations [s] of one solver over the recorded inputs, and the QPs it solved."""
-    servo = QPServo(config, solver=solver)
-    step_t, solve_t, qps = np.empty(len(inputs)), np.empty(len(inputs)), []
-    keep = solver == "daqp"
+BASE_REF = "c385c44"
+"""The commit before issue 15's speed work (the "before" of the first table)."""
+
+
+def time_servo(config: RobotConfig, solver: str, inputs, block: int = 250) -> dict[str, np.ndarray]:
+    """Per-cycle durations [s], interleaved in blocks on the same inputs: the step of the servo at
+    ``BASE_REF`` (if git has it), the current step, the current step with its diagnostics' lazy
+    fields read, and the solver call inside the current step; plus the QPs it solved (``"qps"``)."""
+    variants: list[tuple[str, object, bool]] = []
+    old = load_servo_at(BASE_REF, "qpflip_base")
+    if old is not None:
+        variants.append(("before", old(config, solver=solver), False))
+    variants.append(("step", QPServo(config, solver=solver), False))
+    variants.append(("full", QPServo(config, solver=solver), True))
+    n = len(inputs)
+    times = {label: np.empty(n) for label, _, _ in variants}
+    solve_t = np.empty(n)
+    current = variants[-2][1]
+    qps = []
     gc.collect()
     gc.disable()
     try:
-        for i, (q, qd_prev, r) in enumerate(inputs):
-            t0 = time.perf_counter_ns()
-            _, diag = servo.step(q, qd_prev, r)
-            step_t[i] = (time.perf_counter_ns() - t0) * 1e-9
-            solve_t[i] = diag.solve_time
-            if keep:
-                qps.append((servo._H.copy(), servo._f.copy(), servo.box.lb.copy(), servo.box.ub.copy()))
+        for start in range(0, n, block):
+            for label, servo, full in variants:
+                out = times[label]
+                for i in range(start, min(start + block, n)):
+                    q, qd_prev, r = inputs[i]
+                    t0 = time.perf_counter_ns()
+                    _, diag = servo.step(q, qd_prev, r)  # type: ignore[attr-defined]
+                    if full:
+                        _ = (diag.residual, diag.binding)  # computed on request: time it
+                    out[i] = (time.perf_counter_ns() - t0) * 1e-9
+                    if servo is current:
+                        solve_t[i] = diag.solve_time
+                        if solver == "daqp":
+                            qps.append(
+                                (servo._H.copy(), servo._f.copy(), servo.box.lb.copy(), servo.box.ub.copy())
+                            )
     finally:
         gc.enable()
-    return step_t, solve_t, qps
+    times["solve"] = solve_t
+    times["qps"] = qps  # type: ignore[assignment]
+    return times
 
 
 def time_floor(qps) -> np.ndarray:
@@ -220,12 +249,15 @@ def load_pre_change(ref: str = PRE_CHANGE_REF):
 
 def time_interleaved(
     config: RobotConfig, solver: str, inputs, block: int = 250
-) -> list[tuple[str, np.ndarray, int]]:
-    """Whole-step durations [s] of the pre-change servo and of 0/2/6/11 half-spaces, interleaved in
-    blocks on the same inputs; with the count of cycles that solved the QP with rows."""
+) -> list[tuple[str, np.ndarray, int, int]]:
+    """Whole-step durations [s] of the pre-issue-13 servo, of the ``BASE_REF`` servo with 0 and 6
+    half-spaces and of the current one with 0/2/6/10, interleaved in blocks on the same inputs;
+    with the counts of cycles that solved the QP with rows and that evaluated the rows exactly."""
     from qpflip.servo.robot import FingerRobot
 
     robot = FingerRobot(config)  # has a frame for every default constraint
+    table = tuple(c for c in config.constraints if c.name.startswith("table@"))
+    chosen = {k: tuple(c for c in config.constraints if c.name in names) for k, names in HALF_SPACES.items()}
     variants: list[tuple[str, object]] = []
     old = load_pre_change()
     if old is not None:
@@ -235,15 +267,25 @@ def time_interleaved(
                 old(config.with_constraints(()), solver=solver),
             )
         )
+    base = load_servo_at(BASE_REF, "qpflip_base")
+    if base is not None:
+        for k in (0, 6):
+            variants.append(
+                (
+                    f"before issue 15 ({BASE_REF}), {k} half-spaces",
+                    base(config.with_constraints(chosen.get(k, ())), robot=robot.clone(), solver=solver),
+                )
+            )
     variants.append(
         ("0 half-spaces", QPServo(config.with_constraints(()), robot=robot.clone(), solver=solver))
     )
-    for k, names in HALF_SPACES.items():
-        chosen = tuple(c for c in config.constraints if c.name in names)
+    for k in HALF_SPACES:
         variants.append(
-            (f"{k} half-spaces", QPServo(config.with_constraints(chosen), robot=robot.clone(), solver=solver))
+            (
+                f"{k} half-spaces",
+                QPServo(config.with_constraints(chosen[k]), robot=robot.clone(), solver=solver),
+            )
         )
-    table = tuple(c for c in config.constraints if c.name.startswith("table@"))
     variants.append(
         (
             f"{len(table)} half-spaces (the table planes)",
@@ -268,7 +310,12 @@ def time_interleaved(
                         active[label] += 1
     finally:
         gc.enable()
-    return [(label, times[label], active[label]) for label, _ in variants]
+    out = []
+    for label, servo in variants:
+        stack = getattr(servo, "constraints", None)
+        evaluated = getattr(stack, "evaluations", -1) if stack is not None else 0
+        out.append((label, times[label], active[label], evaluated))
+    return out
 
 
 def run(
@@ -284,15 +331,25 @@ def run(
     rows, medians = [], {}
     header = ["what", "median us", "p95 us", "p99 us", "max us", "> 2 ms", "> 8 ms"]
     daqp_qps = None
+    ratios = []
     for name in solvers:
-        print(f"timing {name} ...", file=sys.stderr)
-        step_t, solve_t, qps = time_servo(config, name, inputs)
+        print(f"timing {name} (before / step / step + full diagnostics, interleaved) ...", file=sys.stderr)
+        series = time_servo(config, name, inputs)
         if name == "daqp":
-            daqp_qps = qps
-        for label, series in ((f"{name}: whole step", step_t), (f"{name}: solve only", solve_t)):
-            stats = TimingStats.from_seconds(series)
-            medians[label] = stats.median_us
-            rows.append([label] + stats.row())
+            daqp_qps = series["qps"]
+        labels = (
+            ("before", f"{name}: whole step, before ({BASE_REF})"),
+            ("step", f"{name}: whole step (lazy diagnostics)"),
+            ("full", f"{name}: whole step + full diagnostics (residual, binding)"),
+            ("solve", f"{name}: solve only"),
+        )
+        for key, label in labels:
+            if key in series:
+                stats = TimingStats.from_seconds(series[key])
+                medians[label] = stats.median_us
+                rows.append([label] + stats.row())
+        if "before" in series:
+            ratios.append((name, float(np.median(series["step"]) / np.median(series["before"]))))
     if daqp_qps is not None:
         stats = TimingStats.from_seconds(time_floor(daqp_qps))
         medians["floor"] = stats.median_us
@@ -304,24 +361,36 @@ def run(
         medians["pink"] = stats.median_us
         rows.append(["peer: pink.solve_ik + Configuration.update"] + stats.row())
     lines = [
-        f"Servo step, {steps} cycles, period {period * 1e3:g} ms, UR5 + finger, {len(inputs)} QPs per solver",
+        f"Servo step, {steps} cycles, period {period * 1e3:g} ms, UR5 + finger, {len(inputs)} QPs per solver "
+        "(whole step: ServoDiagnostics with residual/binding computed on request; "
+        "'+ full diagnostics' reads both every cycle)",
         "",
         markdown_table(header, rows),
         "",
     ]
-    header2 = ["solver: whole step", "median us", "p95 us", "p99 us", "max us", "rows active", "median vs 0"]
+    header2 = [
+        "solver: whole step",
+        "median us",
+        "p95 us",
+        "p99 us",
+        "max us",
+        "rows active",
+        "evaluated",
+        "median vs 0",
+    ]
     rows2 = []
     for name in solvers:
         print(f"timing {name}, half-spaces, interleaved ...", file=sys.stderr)
-        series = time_interleaved(full, name, inputs)
-        zero = next(float(np.median(t)) for label, t, _ in series if label == "0 half-spaces")
-        for label, t, n_active in series:
+        series2 = time_interleaved(full, name, inputs)
+        zero = next(float(np.median(t)) for label, t, _, _ in series2 if label == "0 half-spaces")
+        for label, t, n_active, evaluated in series2:
             stats = TimingStats.from_seconds(t)
             delta = stats.median_us - zero * 1e6
             rows2.append(
                 [f"{name}: {label}"]
                 + stats.row()[:4]
-                + [str(n_active), f"{stats.median_us / (zero * 1e6):.3f}x ({delta:+.1f} us)"]
+                + [str(n_active), str(evaluated) if evaluated >= 0 else "-"]
+                + [f"{stats.median_us / (zero * 1e6):.3f}x ({delta:+.1f} us)"]
             )
     lines += [
         f"Half-spaces, interleaved in blocks of 250 cycles on the same {len(inputs)} inputs:",
@@ -329,9 +398,15 @@ def run(
         markdown_table(header2, rows2),
         "",
     ]
-    step = medians.get("daqp: whole step")
+    step = medians.get("daqp: whole step (lazy diagnostics)")
+    for name, ratio in ratios:
+        lines.append(f"- {name} whole step / before ({BASE_REF}), medians, same run: {ratio:.3f}x")
     if step is not None and "floor" in medians:
         lines.append(f"- daqp whole step / bare solve (floor), medians: {step / medians['floor']:.2f}x")
+        full_step = medians.get("daqp: whole step + full diagnostics (residual, binding)")
+        if full_step is not None:
+            ratio = full_step / medians["floor"]
+            lines.append(f"- daqp whole step + full diagnostics / bare solve, medians: {ratio:.2f}x")
     if step is not None and "pink" in medians:
         lines.append(f"- pink / daqp whole step, medians: {medians['pink'] / step:.2f}x faster than Pink")
     if step is not None:

@@ -200,3 +200,51 @@ def test_a_conflict_is_reported_and_resolved_without_raising(ur5_config, ur5_rob
     rate = (J @ qd)[2]
     assert rate < 0.25  # braking along the normal
     assert not any(m.any() for m in check_command(config, q, down, qd).values())
+
+
+def test_vectorised_rows_equal_each_constraints_own_evaluation(ur5_config):
+    """The stack's one-product evaluation of every half-space (and a tilt cone's own) equals
+    each constraint's Pinocchio evaluation, over random configurations, to rounding."""
+    cone = replace(
+        ur5_config.constraints[0],
+        name="cone",
+        kind="tilt_cone",
+        frame="finger",
+        normal=(0.0, 0.0, -1.0),
+        offset=1.2,
+        margin=0.05,
+        point=(0.0, 0.0, 0.0),
+    )
+    config = ur5_config.with_constraints(ur5_config.constraints + (cone,))
+    servo = QPServo(config)
+    stack, robot = servo.constraints, servo.robot
+    rng = np.random.default_rng(3)
+    lim = config.limits
+    for _ in range(50):
+        q = rng.uniform(lim.q_min, lim.q_max)
+        J = robot.jacobian_unchecked(q)
+        c, g = stack.exact_values(robot, J)
+        for j, con in enumerate(stack.constraints):
+            c_j, g_j = con.evaluate(robot, J)
+            assert abs(c[j] - c_j) <= 1e-12 and np.max(np.abs(g[j] - g_j)) <= 1e-12, con.name
+
+
+@pytest.mark.parametrize("period", [0.008, 0.002])
+def test_the_activation_test_changes_no_command(ur5_config, period):
+    """Pressing down and rubbing toward the table: the servo that skips rows by the activation
+    test gives, bit for bit, the commands of one that evaluates every row exactly every cycle."""
+    config = ur5_config.with_period(period)
+    screened, exact = QPServo(config), QPServo(config)
+    q, qd = config.q_nominal.copy(), np.zeros(6)
+    steps = int(1.5 / period)
+    bound = False
+    for k in range(steps):
+        refs = TaskReferences(v_t=0.02 * np.sin(3.0 * k * period), v_v=0.05, omega_x=0.1 * np.cos(k * period))
+        exact.constraints._delta2 = -1.0  # no activation test: every row exactly, this cycle
+        a, da = screened.step(q, qd, refs)
+        b, db = exact.step(q, qd, refs)
+        assert np.array_equal(a, b) and da.status == db.status and da.binding == db.binding
+        bound |= any(x.endswith(":plane") for x in da.binding)
+        q, qd = q + a * period, a
+    assert bound, "some row should have bound"
+    assert screened.constraints.evaluations < exact.constraints.evaluations == steps

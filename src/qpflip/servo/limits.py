@@ -50,7 +50,7 @@ from qpflip.config import NQ, LimitsConfig
 from qpflip.errors import NonFiniteInputError
 
 try:  # the ufunc behind np.clip: one C call (np.clip itself is a Python wrapper, ~5x slower)
-    from numpy._core.umath import clip as _clip
+    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
 except ImportError:  # pragma: no cover - numpy < 2
     from numpy.core.umath import clip as _clip  # type: ignore[no-redef]
 

@@ -253,7 +253,14 @@ class QPServo:
         if not math.isfinite(s.dot(s)):  # before the product (an inf times its zeros: a warning)
             box.compute(q, qd_prev)  # raises NonFiniteInputError, with the box's message
         self._affine.dot(s, self._out)  # M's last column and the joint box's rows, one product
-        lb, ub = box.finish(q, qd_prev)
+        # box.finish(q, qd_prev), its fast path inlined: clip to the velocity caps, then the slack test.
+        bounds = box._flat_bounds
+        _clip(bounds, box._clip_lo, box._clip_hi, bounds)
+        slack = box._slack
+        if slack[slack.argmin()] >= 0.0 and not box.any_conflict:
+            lb, ub = box.lb, box.ub
+        else:
+            lb, ub = box.finish(q, qd_prev)  # (clipping again changes nothing)
         if jacobian is None:  # robot.jacobian_unchecked without the frame placement (unused here)
             robot = self.robot
             model, data = robot.model, robot.data
@@ -263,7 +270,10 @@ class QPServo:
             J = jacobian
         for fill, block in self._matrix_fills:
             fill(block, J)
-        H, f = self._gram()
+        self._MT.dot(self._M, self._G)  # self._gram(), inlined
+        H, f = self._H, self._f
+        H[...] = self._G_H
+        f[...] = self._G_f
         stack = self.constraints
         if stack is None or not stack.update(self.robot, J, q, lb, ub):
             result = self.solver.solve_box(H, f, lb, ub)  # the fast path: no row can bind
