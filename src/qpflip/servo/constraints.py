@@ -25,17 +25,17 @@ deceleration ``a_c`` (``deceleration``), ``v_c`` the approach-speed cap (``speed
 margin. Since ``b_c(x) dt <= x``, a command on the row gives ``c(q + delta) >= m``: exact
 kinematics, not the linearisation, so the point never crosses the plane under a feasible row.
 
-Screening (the fast path; docs/servo.md, "Activation test"). All rows are evaluated exactly at
-some ``q_ref`` (one vectorised pass for the half-spaces, from the servo's own kinematics pass).
-Since ``|dc/dq_i| <= L_i`` and ``|d^2 c/dq_i dq_j| <= Lambda_ij`` everywhere, for any measured q
-with ``|q - q_ref| <= delta`` and any box with ``|[lb; ub]| <= sigma`` (Euclidean norms),
-``c(q) >= c_ref - |L| delta`` and the rate toward the boundary is at most
-``r = (|g_ref| + |Lambda|_F delta) sigma``. A row whose ``x >= c_ref - |L| delta - m - e2_max``
-satisfies ``8 a_c x >= (2 r + a_c dt)^2`` has ``b_c(x) >= r`` and cannot bind. At each exact
-evaluation the stack picks the largest ``delta`` for which every row passes at ``sigma = 1.5``
-times the current box norm; until the state leaves that rectangle (two dot products per
-cycle) no kinematics is computed and the servo solves the box QP of before. Exact (a
-sufficient condition), not a heuristic.
+Activation test (the fast path; docs/servo.md, "Activation test", with the proof). All rows are
+evaluated exactly at some ``q_ref`` (one vectorised pass for the half-spaces, from the servo's own
+kinematics pass): ``c_ref``, ``g_ref``. With ``|d^2 c/dq_i dq_j| <= Lambda_ij`` everywhere, for
+``|q - q_ref| <= delta`` the room is ``x >= X - |g_ref| delta - |Lambda|_F delta^2 / 2``
+(``X = c_ref - m - e2_max``) and the rate toward the boundary over the box is at most
+``(|g_ref| + delta |Lambda rows|) . s``, ``s = max(-lb, ub)``. The stack stores ``delta`` and
+weights ``w`` such that ``w . s <= 1`` bounds that rate by the braking bound of the lowest room;
+while ``|q - q_ref|^2 <= delta^2`` and ``w . s <= 1`` (two dot products) no row can bind: no
+kinematics, and the servo solves the box QP of before. Exact (a sufficient condition), not a
+heuristic; when it fails every row is evaluated again, and the rows that may bind get their row
+from the constraint's own :meth:`~ScalarConstraint.evaluate`.
 
 Conflicts (priority: joint caps, joint positions, then these rows). A row that no command in the
 box can meet is reported (:class:`ConstraintConflict`: which, by how much) and replaced by the
