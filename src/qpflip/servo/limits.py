@@ -269,6 +269,19 @@ class JointVelocityBox(BoundConstraint):
         # joints (the same IEEE operations as :meth:`position_box`, so the same answers).
         q_l, qd_l = np.asarray(q, dtype=float).tolist(), np.asarray(qd, dtype=float).tolist()
         lb_l, ub_l = np.asarray(lb, dtype=float).tolist(), np.asarray(ub, dtype=float).tolist()
+        return self.explain_lists(q_l, qd_l, lb_l, ub_l, conflict, tol)
+
+    def explain_lists(
+        self,
+        q_l: list[float],
+        qd_l: list[float],
+        lb_l: list[float],
+        ub_l: list[float],
+        conflict: np.ndarray,
+        tol: float = 1e-9,
+    ) -> list[str]:
+        """:meth:`explain` for plain-float lists (six each); ``conflict`` is read only for a
+        binding joint."""
         names = [""] * NQ
         for i in range(NQ):
             v = qd_l[i]

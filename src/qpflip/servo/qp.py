@@ -97,14 +97,15 @@ class ServoDiagnostics:
     @property
     def residual(self) -> np.ndarray:
         """(6,) task residual ``J qd - xi*`` in F: [v_x, v_y, v_z, w_x, w_y, w_z]."""
-        return self._J @ self._qd - self._refs.twist()
+        r = self._refs  # the values of TaskReferences.twist (finite here), in one call
+        return self._J.dot(self._qd) - np.array((0.0, r.v_t, r.v_v, r.omega_x, 0.0, 0.0))
 
     @property
     def binding(self) -> list[str]:
         """Per joint (six entries): ``""`` or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``;
         then one entry per binding Cartesian constraint, ``"<name>:<plane|cone|conflict>"``."""
-        lb, ub = self._bounds
-        joints = self._box.explain(self._q, self._qd_prev, self._qd, lb, ub, self.conflict)
+        lb, ub = self._bounds.tolist()
+        joints = self._box.explain_lists(self._q.tolist(), self._qd.tolist(), lb, ub, self.conflict)
         return joints + list(self._cartesian) if self._cartesian else joints
 
 
