@@ -49,6 +49,11 @@ import numpy as np
 from qpflip.config import NQ, LimitsConfig
 from qpflip.errors import NonFiniteInputError
 
+try:  # the ufunc behind np.clip: one C call (np.clip itself is a Python wrapper, ~5x slower)
+    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - numpy < 2
+    from numpy.core.umath import clip as _clip  # type: ignore[no-redef]
+
 
 class Bound(IntEnum):
     """Which constraint sets a side of a joint's velocity box."""
@@ -138,9 +143,9 @@ class JointVelocityBox(BoundConstraint):
         )
         self._affine = np.vstack([rows_bounds, rows_slack])
         self._out = np.zeros(len(self._affine))
-        self._bounds = self._out[: 2 * NQ].reshape(2, NQ)  # a contiguous view: [lb; ub]
-        self.lb, self.ub = self._bounds[0], self._bounds[1]
-        self._slack = self._out[2 * NQ :]
+        self._set_views()
+        self._clip_lo = np.concatenate([self._neg_v_max, self._neg_v_max])
+        self._clip_hi = np.concatenate([self.v_max, self.v_max])
         self._state = np.zeros(2 * NQ + 1)  # [q; qd_prev; 1]; zeros: no denormal garbage
         self._state[-1] = 1.0
 
@@ -149,6 +154,24 @@ class JointVelocityBox(BoundConstraint):
         p_hi = braking_velocity(self.q_hi - q, self.a_max, self.dt) * self._SAFETY
         p_lo = -braking_velocity(q - self.q_lo, self.a_max, self.dt) * self._SAFETY
         return p_lo, p_hi
+
+    def attach(self, out: np.ndarray) -> None:
+        """Keep ``affine @ [q; qd_prev; 1]`` in ``out`` (a contiguous (36,) view owned by the caller).
+
+        :class:`~qpflip.servo.qp.QPServo` stacks these rows under its cost's and computes all of
+        them with one matrix-vector product per cycle, then calls :meth:`finish`.
+        """
+        if out.shape != self._out.shape or not out.flags.c_contiguous:
+            raise ValueError(f"the box buffer must be a contiguous {self._out.shape} array")
+        self._out = out
+        self._set_views()
+
+    def _set_views(self) -> None:
+        out = self._out
+        self._flat_bounds = out[: 2 * NQ]  # [lb; ub], 1-D: ufuncs on it are ~2x faster than on (2, 6)
+        self._bounds = self._flat_bounds.reshape(2, NQ)  # a contiguous view: [lb; ub]
+        self.lb, self.ub = self._bounds[0], self._bounds[1]
+        self._slack = out[2 * NQ :]
 
     def compute(self, q: np.ndarray, qd_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds for this cycle; conflicts resolved by the documented priority.
@@ -167,20 +190,39 @@ class JointVelocityBox(BoundConstraint):
         x[:NQ] = q
         x[NQ:-1] = qd_prev
         if not math.isfinite(x.dot(x)):  # ndarray.dot: the BLAS call of ``@``, less overhead
-            raise NonFiniteInputError(
-                f"joint state contains NaN/inf (or huge) values: q={np.asarray(q).tolist()}, "
-                f"qd_prev={np.asarray(qd_prev).tolist()}; no command was produced: stop the rig"
-            )
-        self._affine.dot(x, out=self._out)
-        bounds = self._bounds  # velocity and acceleration boxes: clip(qd_prev -/+ a dt, +-v_max)
-        np.maximum(bounds, self._neg_v_max, out=bounds)
-        np.minimum(bounds, self.v_max, out=bounds)
-        if np.minimum.reduce(self._slack) >= 0.0:
+            self._raise_nonfinite(q, qd_prev)
+        self._affine.dot(x, self._out)
+        return self.finish(q, qd_prev)
+
+    def finish(self, q: np.ndarray, qd_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`compute` once the buffer holds ``affine @ [q; qd_prev; 1]`` (see :meth:`attach`).
+
+        The fast path is taken only if every slack row is >= 0, which a NaN or inf in the state
+        never satisfies (NaN compares false, inf drives a slack row to -inf); the other path checks
+        finiteness (the test of :meth:`compute`) before any bound is derived. Callers check the
+        state first anyway: an inf times the product's zeros would raise a floating-point warning.
+        """
+        bounds = self._flat_bounds  # velocity and acceleration boxes: clip(qd_prev -/+ a dt, +-v_max)
+        _clip(bounds, self._clip_lo, self._clip_hi, bounds)
+        slack = self._slack
+        if slack[slack.argmin()] >= 0.0:  # argmin: one call, and the first NaN if there is one
             if self.any_conflict:
                 self.conflict[:] = False
                 self.any_conflict = False
             return self.lb, self.ub
+        x = self._state
+        x[:NQ] = q
+        x[NQ:-1] = qd_prev
+        if not math.isfinite(x.dot(x)):
+            self._raise_nonfinite(q, qd_prev)
         return self._compute_near_limits(q, qd_prev)
+
+    @staticmethod
+    def _raise_nonfinite(q: np.ndarray, qd_prev: np.ndarray) -> None:
+        raise NonFiniteInputError(
+            f"joint state contains NaN/inf (or huge) values: q={np.asarray(q).tolist()}, "
+            f"qd_prev={np.asarray(qd_prev).tolist()}; no command was produced: stop the rig"
+        )
 
     def copy_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the last ``(lb, ub)``: two rows of one new (2, 6) array (one copy call)."""
@@ -227,6 +269,19 @@ class JointVelocityBox(BoundConstraint):
         # joints (the same IEEE operations as :meth:`position_box`, so the same answers).
         q_l, qd_l = np.asarray(q, dtype=float).tolist(), np.asarray(qd, dtype=float).tolist()
         lb_l, ub_l = np.asarray(lb, dtype=float).tolist(), np.asarray(ub, dtype=float).tolist()
+        return self.explain_lists(q_l, qd_l, lb_l, ub_l, conflict, tol)
+
+    def explain_lists(
+        self,
+        q_l: list[float],
+        qd_l: list[float],
+        lb_l: list[float],
+        ub_l: list[float],
+        conflict: np.ndarray,
+        tol: float = 1e-9,
+    ) -> list[str]:
+        """:meth:`explain` for plain-float lists (six each); ``conflict`` is read only for a
+        binding joint."""
         names = [""] * NQ
         for i in range(NQ):
             v = qd_l[i]
