@@ -132,6 +132,7 @@ class StageMachine:
         self._zero_armed = self._up_armed = False
         self._t_up_armed = math.nan
         self._slip_ema = Ema(cfg.up_mu_tau)
+        self._p_s_prev = math.inf  # P_s of the previous cycle (Up's back-off while it rises)
         self.mu_slip = math.nan  # largest low-passed |mu| of ineffective rubbing (the pad sliding)
         self._alpha = self._d_alpha = self._slide = 0.0
         self._shape_in: Any | None = None
@@ -174,6 +175,9 @@ class StageMachine:
             refs = self._return_refs
         else:
             if f.contact:
+                if self.stage is Stage.UP:  # back off faster while the force still climbs
+                    rising = f.p_s > self._p_s_prev
+                    self._press_pid.gains = self._up_press_gains if rising else self.config.press_gains
                 v_v = self._press_pid.update(self._p_des, f.p_s, dt)
                 if f.p_s > self._reflex_above:  # over-force reflex: back off fast, then PID
                     v_v = min(v_v, -self.config.reflex_speed)
@@ -183,6 +187,7 @@ class StageMachine:
                 self._tilt_pid.reset()
                 v_v, omega_x = self.config.v_approach, 0.0
             refs = TaskReferences(self._v_t, v_v, omega_x)
+        self._p_s_prev = f.p_s
         a = self.adaptive
         mu_f = self._mu_ema.value if self.stage is Stage.UP else math.nan
         return StageOutput(
@@ -398,8 +403,7 @@ class StageMachine:
         self._mu_zero.reset()
         self._collapsed.reset()
         cfg, a = self.config, self.adaptive
-        # Up backs off faster than the other stages press or retreat (up_retreat_speed)
-        self._press_pid.gains = self._up_press_gains if stage is Stage.UP else cfg.press_gains
+        self._press_pid.gains = cfg.press_gains  # Up's faster back-off is chosen per cycle
         if stage is Stage.PRESS:
             assert finger is not None  # Press is entered with the finger pose
             self._trial_rot = finger.rotation
