@@ -717,16 +717,33 @@ def test_over_force_reflex_off_and_its_settings_checked() -> None:
         StageConfig(reflex_ratio=1.2)
 
 
+def climbing_in(stage: Stage, start: float, rate: float) -> Tamper:
+    """After a cycle of ``stage`` the pad reads P_s = start + rate * (cycles tampered so far)."""
+
+    def tamper(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        if rig.last is None or rig.last.stage is not stage:
+            return f
+        p_s = start + rate * len(tamper.times)  # type: ignore[attr-defined]
+        tamper.times.add(t)  # type: ignore[attr-defined]
+        return TactileFeatures.from_sums(t, p_s / 2, p_s / 2, 0.0, THRESHOLD)
+
+    tamper.times = set()  # type: ignore[attr-defined]
+    return tamper
+
+
 @pytest.mark.parametrize("stage", [Stage.PRESS, Stage.RUB, Stage.UP, Stage.SHAPE])
-def test_up_backs_off_at_up_retreat_speed_the_other_stages_at_the_press_clamp(stage: Stage) -> None:
+@pytest.mark.parametrize("rate", [20.0, 0.0, -20.0])
+def test_up_backs_off_at_up_retreat_speed_while_the_force_climbs(stage: Stage, rate: float) -> None:
+    """Far above P_des (below the reflex): Up backs off at up_retreat_speed while P_s rises and at
+    the press clamp once it holds or falls; the other stages always at the press clamp."""
     cfg = replace(CFG, reflex_ratio=1.0, shape_duration=0.5)
-    tamper = force_in(stage, 9000.0)  # far above every P_des of the run, below the reflex
+    tamper = climbing_in(stage, 9000.0, rate)
     m, outs = run(Rig(x_crit=1000.0, tamper=tamper), StageMachine(cfg), t_end=3.0)
-    rows = [o for o in outs if o.t in tamper.times and not o.stop and o.stage is stage]
+    rows = [o for o in outs if o.t in tamper.times and not o.stop and o.stage is stage][1:]
     assert len(rows) >= 5
     fastest = min(o.refs.v_v for o in rows)
-    if stage is Stage.UP:
-        assert fastest == pytest.approx(-cfg.up_retreat_speed)
+    if stage is Stage.UP and rate > 0.0:
+        assert all(o.refs.v_v == pytest.approx(-cfg.up_retreat_speed) for o in rows)
     elif stage is Stage.SHAPE:  # P_des follows P_s within shape_p_lead: a smaller error
         assert cfg.press_gains.out_min <= fastest < 0.0
     else:

@@ -103,10 +103,11 @@ class StageConfig:
         shape_p_des_min: Lower bound on P_des in Shape Control [counts].
         shape_p_lead: In Shape Control P_des stays within this of the measured P_s [counts]
             (anti-windup: the increments of eq. 8 cannot run away from what the page carries).
-        up_retreat_speed: In Up the press loop may back off at up to this speed [m/s] (its
-            lower output clamp; the other stages keep press_gains' own): P_des has just halved
-            (3P_des = k_up 1P_des) while the page, released, turns up into the pad, so P_s rises
-            in the first 0.2-0.4 s of Up on heavy pages (docs/control_logic.md sec. 8, round 4).
+        up_retreat_speed: In Up, in a cycle where P_s has risen since the last one, the press
+            loop may back off at up to this speed [m/s] (its lower output clamp; otherwise, and
+            in the other stages, press_gains' own): P_des has just halved (3P_des = k_up 1P_des)
+            while the released page turns up into the pad, so P_s climbs in the first 0.2-0.4 s
+            of Up on heavy pages (docs/control_logic.md sec. 8, round 4).
         up_p_lead: In Up, once armed, P_des stays at most this above the measured P_s [counts]:
             a held page at its buckling plateau does not carry more, and each count of lead
             pushes the pad (kp 1.6e-5 m/s per count: 100 counts -> 1.6 mm/s) toward the spine.
