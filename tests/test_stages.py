@@ -25,8 +25,7 @@ from hypothesis import strategies as st
 from qpflip.control.pid import PIDGains
 from qpflip.control.stages import EventKind, FingerPose, Stage, StageConfig, StageMachine, StageOutput
 from qpflip.control.tactile import TactileFeatures
-from qpflip.errors import ConfigError
-from qpflip.errors import NonFiniteInputError, SensorError
+from qpflip.errors import ConfigError, NonFiniteInputError, SensorError
 from qpflip.servo.tasks import STOP
 
 DT = 0.002

@@ -200,9 +200,13 @@ class StageConfig:
                 f"{self.p_max} counts"
             )
         if not self.reflex_ratio <= 1.0:
-            raise ConfigError(f"reflex_ratio must be in (0, 1] (1 turns the reflex off), got {self.reflex_ratio}")
+            raise ConfigError(
+                f"reflex_ratio must be in (0, 1] (1 turns the reflex off), got {self.reflex_ratio}"
+            )
         if not self.grip_margin <= 1.0:
-            raise ConfigError(f"grip_margin must be in (0, 1] (a fraction of mu_slip), got {self.grip_margin}")
+            raise ConfigError(
+                f"grip_margin must be in (0, 1] (a fraction of mu_slip), got {self.grip_margin}"
+            )
         if not self.k_up <= 1.0:
             raise ConfigError(f"k_up must be in (0, 1] (3P_des <= 1P_des), got {self.k_up}")
         if not self.shape_p_des_min < self.p_des_limit:
