@@ -1,4 +1,14 @@
-"""Shared fixtures: the bundled UR5 description and kinematics (loaded once per session)."""
+"""Shared fixtures: the bundled UR5 description and kinematics (loaded once per session), and
+the xdist group of the tests that use the fixed loopback ports.
+
+The suite runs on pytest-xdist workers (``-n 2 --dist loadgroup`` in pyproject.toml). ur_rtde
+connects to the fixed ports 29999/30003/30004, so every test that starts a fake UR controller,
+binds or probes one of those ports, or runs the rig rehearsal is put in the one xdist group
+``loopback_ports``: xdist runs a group on a single worker, one test after another, so no two of
+them ever hold the ports at the same time. A new test of that kind either lives in one of
+``LOOPBACK_PORT_FILES``, uses the ``fake_ur`` fixture, or carries
+``@pytest.mark.xdist_group(LOOPBACK_PORT_GROUP)`` itself.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +18,41 @@ import pytest
 
 from qpflip.config import RobotConfig, load_robot_config
 from qpflip.servo.robot import FingerRobot
+
+LOOPBACK_PORT_GROUP = "loopback_ports"
+LOOPBACK_PORT_FILES = frozenset(
+    {
+        "test_fake_ur.py",  # the fake UR controller itself (binds 29999/30003/30004)
+        "test_ur_backend.py",  # URBackend on ur_rtde; also binds 30004 bare, and expects refusals
+        "test_ur_qp_servo.py",  # the QP servo in closed loop on the fake UR
+        "test_run_command.py",  # qpflip run on the fakes; expects a refused 127.0.0.1 robot
+        "test_rig_rehearsal.py",  # the rig stand-in (fake UR + XELA + MJPEG) and qpflip run on it
+    }
+)
+
+
+def in_loopback_group(item: pytest.Item) -> bool:
+    """True if ``item`` is in the xdist group of the fixed loopback ports."""
+    return any(
+        (m.args[0] if m.args else m.kwargs.get("name")) == LOOPBACK_PORT_GROUP
+        for m in item.iter_markers("xdist_group")
+    )
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Put every test on the fixed UR ports into the one xdist group (module docstring), and
+    those tests first: the group is the longest piece of work one worker has to do in order."""
+    for item in items:
+        groups = {m.args[0] if m.args else m.kwargs.get("name") for m in item.iter_markers("xdist_group")}
+        if item.path.name in LOOPBACK_PORT_FILES or "fake_ur" in getattr(item, "fixturenames", ()):
+            if groups - {LOOPBACK_PORT_GROUP}:
+                raise pytest.UsageError(
+                    f"{item.nodeid} uses the fixed loopback ports and must be in the xdist group "
+                    f"{LOOPBACK_PORT_GROUP!r} only, not also in {sorted(groups - {LOOPBACK_PORT_GROUP})}"
+                )
+            if not groups:
+                item.add_marker(pytest.mark.xdist_group(LOOPBACK_PORT_GROUP))
+    items.sort(key=lambda item: not in_loopback_group(item))  # stable: the order within each part is kept
 
 
 @pytest.fixture(scope="session")

@@ -20,6 +20,19 @@ def stopping_distance(v: float, a: float, dt: float) -> float:
     return d
 
 
+def stopping_distances(v: np.ndarray, a: float, dt: float) -> np.ndarray:
+    """``stopping_distance`` of every entry of ``v`` at once: the same float operations in the same
+    order per entry (an entry stops adding once it is no longer positive), so the same distances."""
+    d = np.zeros_like(v)
+    v = v.copy()
+    moving = v > 0
+    while moving.any():
+        d[moving] += v[moving] * dt
+        v[moving] -= a * dt
+        moving &= v > 0
+    return d
+
+
 @settings(max_examples=300, deadline=None)
 @given(d=st.floats(0.0, 2.0), a=st.floats(0.5, 40.0), dt=st.sampled_from([0.002, 0.008]))
 def test_braking_bound_always_stops_in_time(d, a, dt):
@@ -38,12 +51,13 @@ def test_braking_bound_is_recursively_feasible(d, a, dt):
 
 
 def test_braking_bound_is_not_overly_conservative():
-    """Within one braking step of the exact bound (brute-force search)."""
+    """Within one braking step of the exact bound (brute-force search over a 1e-4 grid)."""
     a, dt = 4.0, 0.008
+    vs = np.linspace(0, 5, 50001)
+    stops = stopping_distances(vs, a, dt)  # == [stopping_distance(x, a, dt) for x in vs], bit for bit
     for d in (0.001, 0.01, 0.05, 0.2, 1.0):
         v = float(braking_velocity(np.array([d]), np.array([a]), dt)[0])
-        vs = np.linspace(0, 5, 50001)
-        exact = max(x for x in vs if stopping_distance(x, a, dt) <= d)
+        exact = vs[stops <= d].max()
         assert exact - a * dt <= v <= exact + 1e-4
 
 
