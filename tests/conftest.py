@@ -12,6 +12,7 @@ them ever hold the ports at the same time. A new test of that kind either lives 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 
 import pytest
@@ -29,6 +30,11 @@ LOOPBACK_PORT_FILES = frozenset(
         "test_rig_rehearsal.py",  # the rig stand-in (fake UR + XELA + MJPEG) and qpflip run on it
     }
 )
+
+
+WORKER_NICENESS = 5
+"""Niceness an xdist worker takes on when it reaches a test outside the group (see below)."""
+_NICED = pytest.StashKey[bool]()
 
 
 def in_loopback_group(item: pytest.Item) -> bool:
@@ -53,6 +59,21 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             if not groups:
                 item.add_marker(pytest.mark.xdist_group(LOOPBACK_PORT_GROUP))
     items.sort(key=lambda item: not in_loopback_group(item))  # stable: the order within each part is kept
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """On an xdist worker, a test outside the loopback group runs at a lower CPU priority.
+
+    The group's tests are real time (the fake UR streams at 125/500 Hz, its watchdog and the
+    backend's 50 ms stale-data check stop a client that falls behind); the other worker's
+    simulations must not take the CPU from them. xdist hands the group, first in the queue, to
+    one worker as a whole, so a worker that reaches a test outside it has run every group test it
+    will get: the lower priority (which an unprivileged process cannot undo) never slows one.
+    """
+    on_worker = bool(os.environ.get("PYTEST_XDIST_WORKER")) and hasattr(os, "nice")
+    if on_worker and not in_loopback_group(item) and not item.config.stash.get(_NICED, False):
+        os.nice(WORKER_NICENESS)
+        item.config.stash[_NICED] = True
 
 
 @pytest.fixture(scope="session")
