@@ -32,7 +32,7 @@ LOOPBACK_PORT_FILES = frozenset(
 )
 
 
-WORKER_NICENESS = 5
+WORKER_NICENESS = 19
 """Niceness an xdist worker takes on when it reaches a test outside the group (see below)."""
 _NICED = pytest.StashKey[bool]()
 
