@@ -59,8 +59,10 @@ CFG = StageConfig(
     up_timeout=3.0,
     tilt_gains=TILT,
     # The scripted plant's mu after separation is a script, not a friction law (DIP reaches 0.5
-    # against MU_SLIDE = 0.3 sliding), so the grip guard is off here and tested on its own below.
+    # against MU_SLIDE = 0.3 sliding), so the grip guard is off here and tested on its own below;
+    # so is the slip veto (the script keeps mu at the sliding level while the page first tilts).
     grip_guard=False,
+    slip_veto=False,
     return_to_start=False,  # the paper's literal restart (Return has its own test below)
     up_zero_arm_time=1.0,  # these profiles hold mu = 0 for 0.2 s after separation, then rise
     # a press loop that stays unsaturated on this scripted plant (the default is tuned for the sim)
@@ -747,3 +749,26 @@ def test_up_backs_off_at_up_retreat_speed_while_the_force_climbs(stage: Stage, r
         assert cfg.press_gains.out_min <= fastest < 0.0
     else:
         assert fastest == pytest.approx(cfg.press_gains.out_min)
+
+
+def test_slip_veto_keeps_a_sliding_pad_from_turning_rubbing_effective() -> None:
+    """A finger that turns while the pad slides at the friction earlier trials measured (a drifting
+    tilt loop, not the page deforming) is not effective rubbing under the veto; with the veto off
+    the same drift is taken for the page deforming."""
+    cfg = replace(CFG, slip_veto=True, p_des_limit=1800.0, max_rub_trials=60)
+
+    def drift(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+        sliding = rig.moved >= SKIN_TAKEUP + MU_RAMP + 0.3 * MM  # the skin has let go
+        if rig.last is not None and rig.last.stage is Stage.RUB and rig.last.trial >= 2 and sliding:
+            rig.alpha -= 1.0 * DT  # a disturbance turns the finger in trials 2+ (sliding: beta = 0);
+            # the tilt loop (57 /s) holds it ~1 deg off, past the 0.5 deg of the "turning" rule
+        return f
+
+    vetoed, outs = run(Rig(x_crit=5000.0, profile=TO_ZERO, tamper=drift), StageMachine(cfg))
+    assert not any(e.kind is EventKind.EFFECTIVE for e in vetoed.events)
+    assert "p_des_limit" in (outs[-1].fault or "")  # it went on raising P_des, as for a sliding pad
+    assert vetoed.mu_slip == pytest.approx(MU_SLIDE, rel=0.05)
+    free, _ = run(
+        Rig(x_crit=5000.0, profile=TO_ZERO, tamper=drift), StageMachine(replace(cfg, slip_veto=False))
+    )
+    assert any(e.kind is EventKind.EFFECTIVE for e in free.events)  # the drift alone looks effective

@@ -134,17 +134,21 @@ class AdaptivePressForce:
         self._next_raise = t + self.config.ineffective_interval
         self._turn_since, self._turn_sign = math.nan, 0.0
 
-    def rub_step(self, t: float, delta_alpha: float, slide: float) -> RubStep:
+    def rub_step(self, t: float, delta_alpha: float, slide: float, sliding: bool = False) -> RubStep:
         """One cycle of rubbing: judge effectiveness, raise P_des, check the counter.
 
         Args:
             t: Time [s].
             delta_alpha: Finger rotation about x_F since the trial started [rad].
             slide: Sliding distance of the pad centre since the trial started [m].
+            sliding: The pad is seen sliding over the page (the stage machine's slip veto):
+                rubbing cannot turn effective in this cycle, and a "turning" hold restarts.
         """
         cfg = self.config
         became = False
-        if not self.effective and self._judge(t, delta_alpha):
+        if sliding:
+            self._turn_since, self._turn_sign = math.nan, 0.0
+        elif not self.effective and self._judge(t, delta_alpha):
             self.effective = became = True
         if self.effective:
             return RubStep(became_effective=became)

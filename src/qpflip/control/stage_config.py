@@ -119,6 +119,10 @@ class StageConfig:
             Inactive until a slip has been measured. Off: the paper's Up/Shape as they are.
         grip_margin: Fraction of mu_slip the tangential load may use before the guard presses
             harder (the grip-force safety margin of slip-reflex controllers).
+        slip_veto: Rubbing cannot turn effective in a cycle where the rub's low-passed |mu| is
+            at least grip_margin x the mu_slip measured in earlier trials: the pad is sliding,
+            so a turn of the finger is not the page deforming (a drifting tilt loop on the rig
+            turned the finger 0.6 deg while the pad slid at mu 0.96). No veto in trial 1.
     Safety (every stage):
         p_max: Fault when P_s exceeds this [counts].
         reflex_ratio: Over-force reflex: while P_s > reflex_ratio * p_max, V_v is at most
@@ -172,6 +176,7 @@ class StageConfig:
     up_p_lead: float = 100.0
     grip_guard: bool = True
     grip_margin: float = 0.85
+    slip_veto: bool = True
     p_max: float = 15000.0
     reflex_ratio: float = 0.85
     reflex_speed: float = 0.015

@@ -134,6 +134,7 @@ class StageMachine:
         self._slip_ema = Ema(cfg.up_mu_tau)
         self._p_s_prev = math.inf  # P_s of the previous cycle (Up's back-off while it rises)
         self.mu_slip = math.nan  # largest low-passed |mu| of ineffective rubbing (the pad sliding)
+        self._mu_slip_before = math.inf  # mu_slip when the current rub trial began
         self._alpha = self._d_alpha = self._slide = 0.0
         self._shape_in: Any | None = None
 
@@ -236,11 +237,14 @@ class StageMachine:
         a, cfg = self.adaptive, self.config
         if self._rub_mu_sense == 0.0 and math.isfinite(f.mu) and abs(f.mu) >= RUB_MU_SENSE:
             self._rub_mu_sense = math.copysign(1.0, f.mu)  # the rub's friction: the first grip
-        step = a.rub_step(t, self._d_alpha, self._slide)
+        sliding = False
         if not a.effective and f.contact and math.isfinite(f.mu):  # the pad slides over the page
             slip = self._slip_ema.update(t, abs(f.mu))
+            # slip veto: a pad pulling at its friction measured in earlier trials slides
+            sliding = cfg.slip_veto and slip >= cfg.grip_margin * self._mu_slip_before
             if not slip <= self.mu_slip:  # also when mu_slip is still NaN
                 self.mu_slip = slip
+        step = a.rub_step(t, self._d_alpha, self._slide, sliding)
         vals = {
             "delta_alpha": self._d_alpha,
             "slide": self._slide,
@@ -413,6 +417,7 @@ class StageMachine:
         elif stage is Stage.RUB:
             a.begin_rub(t)
             self._slip_ema = Ema(cfg.up_mu_tau)  # each trial's sliding measured afresh
+            self._mu_slip_before = self.mu_slip if self.mu_slip > 0.0 else math.inf
             self._rub_mu_sense = 0.0
             self._v_t = cfg.v_t_rub
             if self._rub_start_pos is None and finger is not None:  # where trial 1's rub began
