@@ -196,8 +196,8 @@ def main() -> None:
             r = rehearse(
                 RigConfig(book=book, period=period),
                 args.out / f"book{book}_{round(1 / period)}hz",
-                duration=150.0,
-                timeout=300.0,
+                duration=300.0,  # book 5 needs ~30 rub trials: 150 s ran out at P_des 7763
+                timeout=420.0,
             )
             runs.append(row_of(r))
             print(markdown(runs[-1:], [], []), flush=True)
