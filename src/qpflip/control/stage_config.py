@@ -123,6 +123,8 @@ class StageConfig:
             at least grip_margin x the mu_slip measured in earlier trials: the pad is sliding,
             so a turn of the finger is not the page deforming (a drifting tilt loop on the rig
             turned the finger 0.6 deg while the pad slid at mu 0.96). No veto in trial 1.
+            Off by default: in simulation it delays the effective declaration on pages dragged
+            at a high |mu|, and the found 1P_des overshoots (docs/control_logic.md sec. 8).
     Safety (every stage):
         p_max: Fault when P_s exceeds this [counts].
         reflex_ratio: Over-force reflex: while P_s > reflex_ratio * p_max, V_v is at most
@@ -176,7 +178,7 @@ class StageConfig:
     up_p_lead: float = 100.0
     grip_guard: bool = True
     grip_margin: float = 0.85
-    slip_veto: bool = True
+    slip_veto: bool = False
     p_max: float = 15000.0
     reflex_ratio: float = 0.85
     reflex_speed: float = 0.015
