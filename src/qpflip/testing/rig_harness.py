@@ -28,6 +28,11 @@ from qpflip.testing.rig import FAULTS, RigConfig, RigStandIn
 CTRL_C = "ctrl_c"
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT back to its default action."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @dataclass
 class Rehearsal:
     """One ``qpflip run`` against the stand-in, and what came of it.
@@ -110,6 +115,10 @@ def rehearse(
             stderr=subprocess.PIPE,
             text=True,
             env=env,
+            # A background launcher (nohup, `cmd &` in a script) starts its children with SIGINT
+            # ignored, and Python then never raises KeyboardInterrupt: restore the default so the
+            # injected Ctrl-C reaches the run as on a terminal.
+            preexec_fn=_default_sigint,
         )
         err_lines: list[str] = []
         injected: dict[str, Any] = {}
