@@ -224,3 +224,16 @@ def test_light_book_raises_by_a_fraction_of_p_des() -> None:
     heavy.begin_rub(0.0)
     heavy.rub_step(0.1, 0.0, 0.0)
     assert heavy.p_des == pytest.approx(4075.0)
+
+
+def test_revoke_effective_raises_by_one_dp_and_stops_at_the_limit() -> None:
+    cfg = StageConfig(p_des_0=5000.0, dp=75.0, dp_fraction=0.025, p_des_limit=5200.0)
+    a = AdaptivePressForce(cfg)
+    a.begin_rub(0.0)
+    a.effective = True
+    assert a.revoke_effective() and a.p_des == 5075.0 and not a.effective  # dP = min(75, 125)
+    a.effective = True
+    assert a.revoke_effective() and a.p_des == 5150.0
+    a.effective = True
+    assert not a.revoke_effective()  # 5225 > 5200: nothing changes
+    assert a.p_des == 5150.0 and a.effective

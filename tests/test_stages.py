@@ -63,6 +63,7 @@ CFG = StageConfig(
     # so is the slip veto (the script keeps mu at the sliding level while the page first tilts).
     grip_guard=False,
     slip_veto=False,
+    edge_guard=False,  # the scripted pose has z_F up and no height: tested on its own below
     return_to_start=False,  # the paper's literal restart (Return has its own test below)
     up_zero_arm_time=1.0,  # these profiles hold mu = 0 for 0.2 s after separation, then rise
     # a press loop that stays unsaturated on this scripted plant (the default is tuned for the sim)
@@ -772,3 +773,129 @@ def test_slip_veto_keeps_a_sliding_pad_from_turning_rubbing_effective() -> None:
         Rig(x_crit=5000.0, profile=TO_ZERO, tamper=drift), StageMachine(replace(cfg, slip_veto=False))
     )
     assert any(e.kind is EventKind.EFFECTIVE for e in free.events)  # the drift alone looks effective
+
+
+def drift_from_trial_2(t: float, rig: Rig, f: TactileFeatures) -> TactileFeatures:
+    """A disturbance turns the finger while the pad slides, in trials 2+ (see the veto's test)."""
+    sliding = rig.moved >= SKIN_TAKEUP + MU_RAMP + 0.3 * MM
+    if rig.last is not None and rig.last.stage is Stage.RUB and rig.last.trial >= 2 and sliding:
+        rig.alpha -= 1.0 * DT
+    return f
+
+
+REVOKED = "the pad slid at its friction after effective rubbing"
+
+
+def test_slip_revoke_restarts_a_trial_whose_effective_rubbing_is_a_slide() -> None:
+    """The drift is taken for effective rubbing; the pad then goes on sliding at mu_slip, so
+    after slip_revoke_time the declaration is revoked, P_des goes up by dP and the trial
+    restarts -- each time, until p_des_limit. Without the check the slide goes on."""
+    cfg = replace(CFG, p_des_limit=2400.0, max_rub_trials=60, slip_revoke_time=0.3)
+    m, outs = run(Rig(x_crit=5000.0, profile=TO_ZERO, tamper=drift_from_trial_2), StageMachine(cfg))
+    effective = [e.t for e in m.events if e.kind is EventKind.EFFECTIVE]
+    revoked = [e for e in m.events if e.kind is EventKind.TRANSITION and e.reason == REVOKED]
+    assert len(revoked) >= 2 and len(effective) == len(revoked)
+    for t_eff, e in zip(effective, revoked, strict=True):
+        assert e.t - t_eff >= cfg.slip_revoke_time - 1e-9  # only once it has held that long
+        assert e.values["mu"] >= cfg.slip_revoke_ratio * e.values["mu_slip"]
+    raises = [e for e in m.events if e.reason == "effective rubbing revoked: P_des += dP"]
+    assert len(raises) == len(revoked)
+    assert all(
+        e.values["p_des"] == pytest.approx(r.values["p_des"]) for e, r in zip(raises, revoked, strict=True)
+    )
+    assert "p_des_limit" in (outs[-1].fault or "")  # the sliding pad ends as an infeasible book
+    assert not any(e.to_stage is Stage.UP for e in m.events if e.kind is EventKind.TRANSITION)
+    off, outs_off = run(
+        Rig(x_crit=5000.0, profile=TO_ZERO, tamper=drift_from_trial_2),
+        StageMachine(replace(cfg, slip_revoke=False)),
+    )
+    assert not any(e.reason == REVOKED for e in off.events)
+    assert "rub stage timeout" in (outs_off[-1].fault or "") or outs_off[-1].stage is not Stage.DONE
+
+
+def test_slip_revoke_leaves_a_dragged_page_alone() -> None:
+    # The nominal scripted page: the pad grips, drags the page, mu falls as it turns: no revoke.
+    m, outs = run(Rig(x_crit=1600.0, profile=TO_ZERO), StageMachine(CFG))
+    assert outs[-1].stage is Stage.DONE and not any(e.reason == REVOKED for e in m.events)
+    # ... while a loose enough check (0.2 mu_slip for 20 ms) revokes the same rubbing every time.
+    loose = replace(CFG, slip_revoke_ratio=0.2, slip_revoke_time=0.02)
+    m, outs = run(Rig(x_crit=1600.0, profile=TO_ZERO), StageMachine(loose))
+    assert any(e.reason == REVOKED for e in m.events) and outs[-1].stage is not Stage.DONE
+
+
+# -- the edge guard (docs/control_logic.md sec. 8, round 5) ----------------------------------
+
+
+@dataclass
+class EdgeRig(Rig):
+    """The scripted plant; in Shape Control the finger stands still at a given height and tilt,
+    its z_F pointing down into the book (rx(pi + psi)), whatever it is commanded, so a run with
+    the guard and one without see the same features."""
+
+    shape_z: float = 0.0
+    psi: float = math.radians(60.0)
+
+    def pose(self) -> FingerPose:
+        if self.last is not None and self.last.stage is Stage.SHAPE:
+            return FingerPose(np.array([0.0, self.y, self.shape_z]), rx(math.pi + self.psi))
+        return super().pose()
+
+    def advance(self, out: StageOutput) -> None:
+        if out.stage is Stage.SHAPE:
+            self.last = out
+            return
+        super().advance(out)
+
+
+def shape_rows(shape_z: float, psi: float, **cfg: object) -> list[StageOutput]:
+    conf = replace(CFG, shape_duration=0.3, **cfg)  # type: ignore[arg-type]
+    m, outs = run(EdgeRig(x_crit=1000.0, profile=TO_ZERO, shape_z=shape_z, psi=psi), StageMachine(conf))
+    assert any(o.stage is Stage.DONE for o in outs), "the scripted episode must reach Done"
+    # From the second Shape cycle on: the first one still sees the Rig's pose of the Up stage.
+    return [o for o in outs if o.stage is Stage.SHAPE and not o.stop][1:]
+
+
+@pytest.mark.parametrize("psi_deg", [-75.0, -40.0, 40.0, 75.0])
+@pytest.mark.parametrize("depth", [0.0005, 0.004])
+def test_edge_guard_lifts_the_pad_straight_up_by_its_depth(psi_deg: float, depth: float) -> None:
+    # The first contact is at z = 0 (the Rig's height before Shape); the lower edge is
+    # (a/2)|sin psi| below the centre, so a centre at that minus depth puts the edge depth below.
+    psi = math.radians(psi_deg)
+    half = 0.5 * CFG.pad_side
+    z = half * abs(math.sin(psi)) - depth
+    on, off = shape_rows(z, psi, edge_guard=True), shape_rows(z, psi)
+    assert len(on) == len(off) >= 10
+    v_up = min(CFG.edge_guard_gain * depth, CFG.edge_guard_speed)
+    y_f = np.array([-math.cos(psi), -math.sin(psi)])  # (y_W, z_W) of y_F and z_F, rx(pi + psi)
+    z_f = np.array([math.sin(psi), -math.cos(psi)])
+    for a, b in zip(on, off, strict=True):
+        added = (a.refs.v_t - b.refs.v_t) * y_f + (a.refs.v_v - b.refs.v_v) * z_f
+        assert added == pytest.approx([0.0, v_up], abs=1e-12)  # straight up, at v_up
+        assert a.refs.omega_x == b.refs.omega_x  # the tilt loop is left alone
+
+
+def test_edge_guard_is_idle_above_its_floor_and_outside_shape_control() -> None:
+    psi = math.radians(-70.0)
+    z = 0.5 * CFG.pad_side * abs(math.sin(psi)) + 0.0002  # the edge 0.2 mm above the floor
+    on, off = shape_rows(z, psi, edge_guard=True), shape_rows(z, psi)
+    assert [o.refs for o in on] == [o.refs for o in off]
+    # In Rub the same Rig's pose has z = 0 and its edge below the floor when tilted: no guard.
+    conf = replace(CFG, edge_guard=True)
+    _, outs_on = run(EdgeRig(x_crit=1000.0, profile=TO_ZERO), StageMachine(conf))
+    _, outs_off = run(EdgeRig(x_crit=1000.0, profile=TO_ZERO), StageMachine(CFG))
+    before = [(o.t, o.refs) for o in outs_on if o.stage is not Stage.SHAPE]
+    assert before == [(o.t, o.refs) for o in outs_off if o.stage is not Stage.SHAPE][: len(before)]
+    assert any(o.stage is Stage.RUB and o.alpha != 0.0 for o in outs_on)  # the finger did tilt
+
+
+def test_edge_guard_holds_only_a_turn_that_lowers_the_edge() -> None:
+    psi = math.radians(-60.0)
+    z = 0.5 * CFG.pad_side * abs(math.sin(psi)) - 0.002
+    held = shape_rows(z, psi, edge_guard=True, edge_guard_holds_tilt=True)
+    free = shape_rows(z, psi)
+    # rx(pi + psi), psi < 0: y_F.z_W = -sin(psi) > 0, so the lower edge is at -y_F (s = -1) and
+    # z_F.z_W = -cos(psi) < 0: a turn omega lowers it when omega * s * z_F.z_W < 0, i.e. omega < 0.
+    turns = [(a.refs.omega_x, b.refs.omega_x) for a, b in zip(held, free, strict=True)]
+    assert any(w < 0.0 for _, w in turns) or any(w > 0.0 for _, w in turns)
+    for w_held, w_free in turns:
+        assert w_held == (0.0 if w_free < 0.0 else w_free)

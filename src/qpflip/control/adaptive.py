@@ -179,6 +179,19 @@ class AdaptivePressForce:
             self._turn_since, self._turn_sign = t, sign
         return t - self._turn_since >= cfg.effective_hold
 
+    def revoke_effective(self) -> bool:
+        """The trial's "effective" rubbing was the pad sliding (StageConfig.slip_revoke): undo
+        the declaration and raise P_des by one interval's dP, as the ineffective-rubbing
+        counter would have. Returns False, changing nothing, when the raise would pass
+        p_des_limit."""
+        cfg = self.config
+        dp = min(cfg.dp, cfg.dp_fraction * self.p_des)
+        if self.p_des + dp > cfg.p_des_limit:
+            return False
+        self.p_des += dp
+        self.effective = False
+        return True
+
     def restart(self) -> float:
         """Abandon the trial: 0P_des := latest P_des (sec. III-D). Returns the new 0P_des."""
         self.p_des_0 = self.p_des

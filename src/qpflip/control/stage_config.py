@@ -111,6 +111,13 @@ class StageConfig:
         up_p_lead: In Up, once armed, P_des stays at most this above the measured P_s [counts]:
             a held page at its buckling plateau does not carry more, and each count of lead
             pushes the pad (kp 1.6e-5 m/s per count: 100 counts -> 1.6 mm/s) toward the spine.
+        slip_revoke: Once rubbing is effective, a trial in which the 50 ms low-passed |mu| stays
+            at least slip_revoke_ratio x mu_slip for slip_revoke_time is the pad sliding over the
+            page at its own friction, not dragging it: the declaration is revoked, P_des is raised
+            by one dP and the trial restarts as after the counter (docs/control_logic.md sec. 8,
+            round 5). Inactive until a slip has been measured.
+        slip_revoke_ratio: Fraction of mu_slip that counts as sliding.
+        slip_revoke_time: How long it must hold [s].
     Grip (Up and Shape Control, docs/control_logic.md sec. 8, round 4):
         grip_guard: Keep the held page's tangential load inside the pad's friction cone: in Up
             and Shape P_des >= |T_s| / (grip_margin * mu_slip), mu_slip being the largest
@@ -125,6 +132,17 @@ class StageConfig:
             turned the finger 0.6 deg while the pad slid at mu 0.96). No veto in trial 1.
             Off by default: in simulation it delays the effective declaration on pages dragged
             at a high |mu|, and the found 1P_des overshoots (docs/control_logic.md sec. 8).
+        edge_guard: In Shape Control, keep the pad's lower edge (``pad_side`` / 2 along y_F from
+            the pad centre) no lower than the pad centre's height at the episode's first contact
+            (the page block's top): below it the pad is driven straight up at edge_guard_gain x
+            the depth, at most edge_guard_speed, on top of the loops' commands. Reads only the
+            finger's pose (forward kinematics) and the pad's size (docs/control_logic.md sec. 8,
+            round 5). Off: Shape Control as before.
+        pad_side: Side of the tactile pad along y_F [m] (uSkin 4x4 at 4.7 mm pitch: 18.8 mm).
+        edge_guard_gain: The guard's upward speed per metre of depth [1/s].
+        edge_guard_speed: The guard's largest upward speed [m/s].
+        edge_guard_holds_tilt: Also hold omega_x at 0 while a turn would lower the edge (tried,
+            off by default: with the tilt loop held the page slid off, round 5).
     Safety (every stage):
         p_max: Fault when P_s exceeds this [counts].
         reflex_ratio: Over-force reflex: while P_s > reflex_ratio * p_max, V_v is at most
@@ -176,9 +194,17 @@ class StageConfig:
     shape_p_lead: float = 300.0
     up_retreat_speed: float = 0.015
     up_p_lead: float = 100.0
+    slip_revoke: bool = True
+    slip_revoke_ratio: float = 0.95
+    slip_revoke_time: float = 0.5
     grip_guard: bool = True
     grip_margin: float = 0.85
     slip_veto: bool = False
+    edge_guard: bool = True
+    pad_side: float = 0.0188
+    edge_guard_gain: float = 10.0
+    edge_guard_speed: float = 0.015
+    edge_guard_holds_tilt: bool = False
     p_max: float = 15000.0
     reflex_ratio: float = 0.85
     reflex_speed: float = 0.015

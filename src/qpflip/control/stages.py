@@ -132,7 +132,9 @@ class StageMachine:
         self._zero_armed = self._up_armed = False
         self._t_up_armed = math.nan
         self._slip_ema = Ema(cfg.up_mu_tau)
+        self._slid = HoldTimer(cfg.slip_revoke_time)  # slip_revoke's hold
         self._p_s_prev = math.inf  # P_s of the previous cycle (Up's back-off while it rises)
+        self._touch_z: float | None = None  # pad centre height at the first contact (edge guard)
         self.mu_slip = math.nan  # largest low-passed |mu| of ineffective rubbing (the pad sliding)
         self._mu_slip_before = math.inf  # mu_slip when the current rub trial began
         self._alpha = self._d_alpha = self._slide = 0.0
@@ -187,7 +189,12 @@ class StageMachine:
                 self._press_pid.reset()
                 self._tilt_pid.reset()
                 v_v, omega_x = self.config.v_approach, 0.0
-            refs = TaskReferences(self._v_t, v_v, omega_x)
+            v_t = self._v_t
+            if f.contact and self._touch_z is None:
+                self._touch_z = float(finger.position[2])
+            if self.stage is Stage.SHAPE and self.config.edge_guard and self._touch_z is not None:
+                v_t, v_v, omega_x = self._edge_guard(finger, v_t, v_v, omega_x)
+            refs = TaskReferences(v_t, v_v, omega_x)
         self._p_s_prev = f.p_s
         a = self.adaptive
         mu_f = self._mu_ema.value if self.stage is Stage.UP else math.nan
@@ -245,6 +252,11 @@ class StageMachine:
             if not slip <= self.mu_slip:  # also when mu_slip is still NaN
                 self.mu_slip = slip
         step = a.rub_step(t, self._d_alpha, self._slide, sliding)
+        slid = False
+        if a.effective and cfg.slip_revoke and f.contact and math.isfinite(f.mu):
+            # the pad still at its friction, long after "effective": it slides, it does not drag
+            at_friction = self._slip_ema.update(t, abs(f.mu)) >= cfg.slip_revoke_ratio * self.mu_slip
+            slid = self._slid.update(t, at_friction)  # mu_slip NaN (no slip seen yet): False
         vals = {
             "delta_alpha": self._d_alpha,
             "slide": self._slide,
@@ -264,6 +276,19 @@ class StageMachine:
             a.restart()
             to = Stage.RETURN if cfg.return_to_start else Stage.PRESS
             self._enter(to, t, finger, "ineffective-rubbing counter tripped", vals)
+        elif slid:
+            vals = {"mu": f.mu, "mu_slip": self.mu_slip, **vals}
+            if not a.revoke_effective():
+                self._to_fault(t, f"adaptive P_des would exceed p_des_limit={cfg.p_des_limit}", vals)
+                return
+            self._p_des = vals["p_des"] = a.p_des
+            self._emit(t, EventKind.RAISE, Stage.RUB, "effective rubbing revoked: P_des += dP", vals)
+            if a.trials >= cfg.max_rub_trials:
+                self._to_fault(t, f"too many rub trials (max_rub_trials={cfg.max_rub_trials})", vals)
+                return
+            a.restart()
+            to = Stage.RETURN if cfg.return_to_start else Stage.PRESS
+            self._enter(to, t, finger, "the pad slid at its friction after effective rubbing", vals)
         elif self._mu_zero.update(t, a.effective and f.contact and self._mu_at_zero(f.mu)):
             self._enter(Stage.UP, t, finger, "mu reached 0", {"mu": f.mu, **vals})
         elif self._collapsed.update(
@@ -359,6 +384,38 @@ class StageMachine:
         if t - self._t0 >= cfg.shape_duration:
             self._enter(Stage.DONE, t, finger, "shape control time elapsed", {"p_des": self._p_des})
 
+    def _edge_guard(
+        self, finger: FingerPose, v_t: float, v_v: float, omega_x: float
+    ) -> tuple[float, float, float]:
+        """Keep the pad's lower edge above the first-contact height (StageConfig.edge_guard).
+
+        The pad's edges are at +-pad_side/2 along y_F, so the lower one is (pad_side/2)|y_F . z_W|
+        below the pad centre. While it is ``depth`` below the floor (the pad centre's height at
+        the episode's first contact, i.e. the page block's top), the world-up direction's
+        components along y_F and z_F, times v_up = min(gain * depth, speed), are added to V_t and
+        V_v: the pad moves straight up at v_up (x_F horizontal) on top of the loops' commands.
+        The tilt loop is left alone unless ``edge_guard_holds_tilt`` (docs/control_logic.md
+        sec. 8, round 5: holding it lost the page).
+
+        Returns:
+            (V_t, V_v, omega_x) for the servo.
+        """
+        cfg = self.config
+        assert self._touch_z is not None  # the caller checks
+        r = finger.rotation
+        y_up, z_up = float(r[2, 1]), float(r[2, 2])  # world-z components of y_F and z_F
+        half = 0.5 * cfg.pad_side
+        depth = self._touch_z - (float(finger.position[2]) - half * abs(y_up))
+        if depth <= 0.0:
+            return v_t, v_v, omega_x
+        v_up = min(cfg.edge_guard_gain * depth, cfg.edge_guard_speed)
+        # A turn about x_F moves the edge at s (a/2) y_F by omega s (a/2) z_F: it lowers the
+        # lower edge (s = +1 when y_F points down) when omega * s * z_F.z_W < 0.
+        side = 1.0 if y_up < 0.0 else -1.0
+        if cfg.edge_guard_holds_tilt and omega_x * side * z_up < 0.0:
+            omega_x = 0.0
+        return v_t + v_up * y_up, v_v + v_up * z_up, omega_x
+
     def _grip_floor(self, f: TactileFeatures) -> float:
         """The press force that keeps |T_s| within grip_margin of the measured slip friction.
 
@@ -417,6 +474,7 @@ class StageMachine:
         elif stage is Stage.RUB:
             a.begin_rub(t)
             self._slip_ema = Ema(cfg.up_mu_tau)  # each trial's sliding measured afresh
+            self._slid.reset()
             self._mu_slip_before = self.mu_slip if self.mu_slip > 0.0 else math.inf
             self._rub_mu_sense = 0.0
             self._v_t = cfg.v_t_rub
