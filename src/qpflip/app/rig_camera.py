@@ -20,6 +20,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
@@ -70,6 +71,12 @@ def add_rig_camera_arguments(run: argparse.ArgumentParser) -> None:
         "-v", "--verbose", action="count", default=0, help="log lines (-v: INFO, -vv: DEBUG) on stderr"
     )
     run.add_argument("--no-status", action="store_true", help="no live status line")
+    run.add_argument(
+        "--frame-log",
+        action="store_true",
+        help="write run_frames.csv: every camera frame's arrival and when the controller took it, "
+        "with the frame stamp of the rig rehearsal's camera when there is one (image age)",
+    )
     add_vision_arguments(run)
 
 
@@ -157,6 +164,56 @@ class StatusLine:
             self._write(self.line(elapsed), final=True)
 
 
+class FrameLog:
+    """``--frame-log``: every camera frame as it arrived and as the controller took it.
+
+    The reader thread calls :meth:`on_arrival` (the source's ``tagger``) with each frame: the
+    rehearsal's stamp is read from its pixels (:func:`~qpflip.backends.camera.stamp.read_stamp`,
+    None on a real camera) and the arrival noted. ``URBackend.read`` takes the newest frame once
+    a cycle through :meth:`RigCamera.latest`; the first time a frame is taken, :meth:`on_take`
+    notes when. :meth:`write` writes one row per arrival: ``seq``, ``stamp``, ``arrival_mono``
+    (``time.monotonic``, comparable with the stand-in's times on the same host), ``t`` (the
+    frame's time on the controller's clock), ``taken`` (controller clock, empty if never taken:
+    a newer frame replaced it first) and ``taken_mono``.
+    """
+
+    def __init__(self, clock: Clock) -> None:
+        self.clock = clock
+        self._arrivals: list[tuple[int | None, float]] = []
+        self._taken: dict[int, tuple[float, float, float]] = {}
+        self._last_seq = 0
+
+    def on_arrival(self, image: np.ndarray) -> int | None:
+        """The reader thread's hook: the frame's stamp (or None); notes the arrival."""
+        from qpflip.backends.camera.stamp import read_stamp
+
+        mono = time.monotonic()
+        stamp = read_stamp(image)
+        self._arrivals.append((stamp, mono))
+        return stamp
+
+    def on_take(self, frame: Any) -> None:
+        """Note the first time the controller's cycle took ``frame`` (a CameraFrame)."""
+        if frame.seq != self._last_seq:
+            self._last_seq = frame.seq
+            self._taken[frame.seq] = (frame.t, self.clock(), time.monotonic())
+
+    def write(self, path: Path) -> Path:
+        """Write the CSV (see the class doc)."""
+        import csv
+
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["seq", "stamp", "arrival_mono", "t", "taken", "taken_mono"])
+            for seq, (stamp, mono) in enumerate(list(self._arrivals), start=1):
+                t, taken, taken_mono = self._taken.get(seq, (None, None, None))
+                w.writerow(
+                    [seq, "" if stamp is None else stamp, repr(mono)]
+                    + ["" if v is None else repr(v) for v in (t, taken, taken_mono)]
+                )
+        return path
+
+
 class RigCamera:
     """The camera, the shape sensor and controller, and the status line of one ``qpflip run``."""
 
@@ -184,6 +241,7 @@ class RigCamera:
         if args.shape_duration is not None and not args.shape_duration > 0:
             raise ConfigError(f"--shape-duration must be > 0 s, got {args.shape_duration}")
         self.source: CameraSource | None = None
+        self.frame_log: FrameLog | None = FrameLog(clock) if getattr(args, "frame_log", False) else None
         self.shape_sensor: RoiShapeSensor | None = None
         self.status_line: StatusLine | None = None
         if self.spec is not None:
@@ -195,7 +253,10 @@ class RigCamera:
         if self.spec is not None:
             from qpflip.backends.camera.spec import camera_from_spec
 
-            self.source = camera_from_spec(self.spec, clock=self.clock).start()
+            source = camera_from_spec(self.spec, clock=self.clock)
+            if self.frame_log is not None:
+                source.tagger = self.frame_log.on_arrival
+            self.source = source.start()
             self.shape_sensor = RoiShapeSensor(self.settings)
             log.info("camera %s: first frame %s", self.spec, self.source.stats().size)
         return self
@@ -206,7 +267,21 @@ class RigCamera:
 
     def latest(self) -> tuple[np.ndarray, float] | None:
         """The camera's newest frame for ``URBackend(camera=...)`` (None without a camera)."""
-        return None if self.source is None else self.source.latest()
+        if self.source is None:
+            return None
+        if self.frame_log is None:
+            return self.source.latest()
+        frame = self.source.latest_frame()
+        if frame is None:
+            return None
+        self.frame_log.on_take(frame)
+        return frame.image, frame.t
+
+    def write_frame_log(self, folder: str | Path) -> Path | None:
+        """Write ``run_frames.csv`` (with ``--frame-log``; see :class:`FrameLog`)."""
+        if self.frame_log is None:
+            return None
+        return self.frame_log.write(Path(folder) / "run_frames.csv")
 
     @property
     def camera(self) -> Callable[[], tuple[np.ndarray, float] | None] | None:

@@ -53,6 +53,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 }
             )
             paths = result.log.save(out, "run")
+            cam.write_frame_log(out)
         if args.dry_run:
             print(f"dry run: {len(backend.dry_commands)} commands logged in {paths['log']}, none sent")
         plot_first_three_stages(

@@ -3,7 +3,9 @@
 It serves ``http://127.0.0.1:PORT/stream.mjpg`` (port chosen by the OS, loopback only) to any
 number of clients, e.g. ``cv2.VideoCapture(url, cv2.CAP_FFMPEG)``. A producer thread calls
 ``frames()`` at ``fps`` (a BGR image, JPEG bytes, or None for "no new frame"), encodes once and
-every client gets the newest JPEG::
+every client gets the newest JPEG. ``frames()`` may also return ``(jpeg_bytes, tag)``: the tag
+(e.g. the frame number stamped into the pixels, :mod:`qpflip.backends.camera.stamp`) goes into
+:attr:`MjpegServer.timing` with the time the frame was produced and first written to a client::
 
     with MjpegServer(lambda: render_frame()) as server:
         cam = OpenCVCamera(server.url).start()
@@ -19,6 +21,7 @@ import contextlib
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -29,7 +32,25 @@ from qpflip.errors import ConfigError
 
 LOOPBACK = "127.0.0.1"
 BOUNDARY = "frame"
-Frames = Callable[[], "np.ndarray | bytes | None"]
+Frames = Callable[[], "np.ndarray | bytes | tuple[bytes, int] | None"]
+
+
+@dataclass(slots=True)
+class SentFrame:
+    """When one produced frame was produced and first written to a client (``time.monotonic``).
+
+    Attributes:
+        seq: The server's frame number (1, 2, ...).
+        tag: The tag ``frames()`` returned with it, or None.
+        produced: When the encoded frame was handed to the client threads [s].
+        sent: When its last byte was first written to a client [s], or None (never sent: a newer
+            frame replaced it first, or no client was connected).
+    """
+
+    seq: int
+    tag: int | None
+    produced: float
+    sent: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +127,9 @@ class MjpegServer:
         self.connections = 0
         """Clients that got the stream header."""
         self.errors: list[str] = []
+        self.timing: deque[SentFrame] = deque(maxlen=max(1024, int(config.fps * config.max_lifetime) + 1))
+        """One :class:`SentFrame` per produced frame (the newest ones)."""
+        self._current: SentFrame | None = None
         self._http = _Server((LOOPBACK, 0), _Handler)
         self._http.owner = self
         self.port: int = self._http.server_address[1]
@@ -177,12 +201,17 @@ class MjpegServer:
                 except Exception as exc:
                     self.errors.append(f"{type(exc).__name__}: {exc}")
                     frame = None
+                tag: int | None = None
+                if isinstance(frame, tuple):
+                    frame, tag = frame
                 if isinstance(frame, np.ndarray):
                     ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, self.config.quality])
                     frame = buf.tobytes() if ok else None
                 if frame is not None:
                     with self._cond:
                         self._jpeg, self._seq = frame, self._seq + 1
+                        self._current = SentFrame(self._seq, tag, time.monotonic())
+                        self.timing.append(self._current)
                         self.produced += 1
                         self._cond.notify_all()
             next_t = max(next_t + period, time.monotonic() - period)
@@ -198,12 +227,14 @@ class MjpegServer:
                 with self._cond:
                     while self._seq == seen and not self._stop.is_set() and not self.refusing:
                         self._cond.wait(0.1)
-                    jpeg, seen = self._jpeg, self._seq
+                    jpeg, seen, record = self._jpeg, self._seq, self._current
                 if jpeg is None or self._stop.is_set() or self.refusing:
                     continue
                 head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n"
                 wfile.write(head.encode() + jpeg + b"\r\n")
                 wfile.flush()
+                if record is not None and record.sent is None:
+                    record.sent = time.monotonic()
                 self.sent += 1
         except OSError:
             pass  # the client went away, or the connection was dropped

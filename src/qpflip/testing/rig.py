@@ -23,11 +23,14 @@ import json
 import logging
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from qpflip.backends.camera.stamp import MODULUS as STAMP_MODULUS
+from qpflip.backends.camera.stamp import write_stamp
 from qpflip.config import load_robot_config
 from qpflip.errors import ConfigError
 from qpflip.sim.books import get_book
@@ -79,6 +82,27 @@ class RigConfig:
         get_book(self.book)  # ConfigError for an unknown book
 
 
+@dataclass(frozen=True, slots=True)
+class RenderedFrame:
+    """One camera frame the stand-in rendered (times ``time.monotonic`` of this process).
+
+    Attributes:
+        stamp: The number written into its pixels.
+        scene_t: The fake controller's time of the scene it shows [s].
+        asked: When the scene was asked for [s].
+        scene_wall: When the scene arrived [s].
+        encoded: When the JPEG was ready [s].
+        separated: The page was lifted.
+    """
+
+    stamp: int
+    scene_t: float
+    asked: float
+    scene_wall: float
+    encoded: float
+    separated: bool
+
+
 class _RigProcess(FakeUR):
     """The fake controller process running :mod:`qpflip.testing.rig_server`; requests are locked
     (the XELA thread, the camera thread and the caller share the pipe)."""
@@ -126,6 +150,8 @@ class RigStandIn:
         self._jpeg: bytes | None = None
         self._last_render = -1.0
         self.renders = 0
+        self.rendered: deque[RenderedFrame] = deque(maxlen=int(config.fps * config.lifetime) + 1)
+        """One :class:`RenderedFrame` per rendering (its stamp is the rendering's number)."""
         self.pad_requests = 0
         self.request_errors = 0
         self._closed = False
@@ -157,16 +183,18 @@ class RigStandIn:
         raw = np.asarray(pad["raw"], dtype=float).reshape(N_TAXELS, 3)
         return np.clip(np.round(raw), 0, 65535)
 
-    def _frame(self) -> bytes | None:
-        """The newest JPEG: rendered from the page while it is lifted (the only time Shape Control
-        looks), else the last rendering again (re-rendered once a second)."""
+    def _frame(self) -> tuple[bytes, int] | None:
+        """The newest JPEG and its stamp: rendered from the page while it is lifted (the only
+        time Shape Control looks), else the last rendering again (re-rendered once a second).
+        Each rendering carries its number in the pixels (:mod:`qpflip.backends.camera.stamp`)."""
         import cv2
 
+        asked = time.monotonic()
         try:
             scene = self.ur._request({"op": "scene"})
         except Exception:
             self.request_errors += 1
-            return self._jpeg
+            return None if self._jpeg is None else (self._jpeg, self.renders)
         now = time.monotonic()
         if self._jpeg is None or scene["separated"] or now - self._last_render > 1.0:
             image = self.camera.render(
@@ -175,11 +203,43 @@ class RigStandIn:
                 self._rng,
                 np.asarray(scene["finger"], dtype=float),
             )
+            write_stamp(image, self.renders + 1)
             ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality])
             if ok:
                 self._jpeg, self._last_render = buf.tobytes(), now
                 self.renders += 1
-        return self._jpeg
+                self.rendered.append(
+                    RenderedFrame(
+                        self.renders % STAMP_MODULUS,
+                        float(scene["t"]),  # type: ignore[arg-type]
+                        asked,
+                        now,
+                        time.monotonic(),
+                        bool(scene["separated"]),
+                    )
+                )
+        return None if self._jpeg is None else (self._jpeg, self.renders % STAMP_MODULUS)
+
+    def frame_timing(self) -> list[dict[str, object]]:
+        """Every rendering with when it was sent (:attr:`rendered` joined with the MJPEG server's
+        :attr:`~qpflip.testing.mjpeg_server.MjpegServer.timing` by stamp; times ``time.monotonic``)."""
+        sent: dict[int, float] = {}
+        if self.mjpeg is not None:
+            for rec in list(self.mjpeg.timing):
+                if rec.tag is not None and rec.sent is not None and rec.tag not in sent:
+                    sent[rec.tag] = rec.sent
+        return [
+            {
+                "stamp": r.stamp,
+                "scene_t": r.scene_t,
+                "asked": r.asked,
+                "scene_wall": r.scene_wall,
+                "encoded": r.encoded,
+                "sent": sent.get(r.stamp),
+                "separated": r.separated,
+            }
+            for r in list(self.rendered)
+        ]
 
     # -- what to run against it ------------------------------------------------------------
     @property
@@ -224,6 +284,7 @@ class RigStandIn:
             str(latency_cycles),
             "--tactile-latency",
             f"{tactile_latency:g}",
+            "--frame-log",
         ]
         target = SHAPE_TARGETS.get(self.config.book)
         if target is not None:

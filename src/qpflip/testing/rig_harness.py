@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from qpflip.testing.image_age import write_rows
 from qpflip.testing.rig import FAULTS, RigConfig, RigStandIn
 
 CTRL_C = "ctrl_c"
@@ -164,7 +165,9 @@ def rehearse(
         wall = time.monotonic() - t0
         events = rig.ur.events() if rig.ur.alive else []
         final = rig.state() if rig.ur.alive else {}
+        rendered = rig.frame_timing()
     out.mkdir(parents=True, exist_ok=True)
+    write_rows(out / "stand_in_frames.csv", rendered)
     (out / "rehearsal_stdout.txt").write_text(stdout or "")
     (out / "rehearsal_stderr.txt").write_text("".join(err_lines))
     summary: dict[str, Any] = {}

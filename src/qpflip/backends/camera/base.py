@@ -42,6 +42,8 @@ class CameraFrame:
         seq: Frames delivered by this source so far, this one included (1, 2, ...).
         arrival_t: Clock reading when the frame reached the reader thread [s].
         device_t: The device's own timestamp [s], or None.
+        tag: What the source's ``tagger`` read from the image (the rehearsal's frame stamp,
+            :mod:`qpflip.backends.camera.stamp`), or None.
     """
 
     image: np.ndarray
@@ -49,6 +51,7 @@ class CameraFrame:
     seq: int
     arrival_t: float
     device_t: float | None = None
+    tag: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,6 +132,9 @@ class CameraSource:
         self._last_error: str | None = None
         self.ended: str | None = None
         """Why the reader thread ended (None while it runs)."""
+        self.tagger: Callable[[np.ndarray], int | None] | None = None
+        """Optional: read by the reader thread from every frame into ``CameraFrame.tag`` (e.g.
+        :func:`~qpflip.backends.camera.stamp.read_stamp`, to measure the image age)."""
 
     # -- subclass hooks ------------------------------------------------------------------
     def _open(self) -> None:
@@ -253,12 +259,14 @@ class CameraSource:
             if last is not None and device_no > last + 1:
                 self._dropped += device_no - last - 1
             self._last_device_no = device_no
+        tagger = self.tagger
+        tag = tagger(image) if tagger is not None else None
         with self._lock:
             if self._frame is not None and self._frame.seq > self._read_seq:
                 self._overwritten += 1
             self._frames += 1
             self._frame = CameraFrame(
-                image, self._frame_time(device_t, arrival), self._frames, arrival, device_t
+                image, self._frame_time(device_t, arrival), self._frames, arrival, device_t, tag
             )
             self._arrivals.append(arrival)
             self._lock.notify_all()
