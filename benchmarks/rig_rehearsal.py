@@ -23,6 +23,7 @@ import numpy as np
 from qpflip.app.episodes import REACH_LIMIT_S, THETA_TOLERANCE_DEG, X_C_TOLERANCE_PX, settle_index
 from qpflip.config import load_robot_config
 from qpflip.sim.books import get_book
+from qpflip.testing.image_age import image_age, read_rows
 from qpflip.testing.rig import FAULTS, SHAPE_TARGETS, RigConfig, RigStandIn
 from qpflip.testing.rig_harness import CTRL_C, Rehearsal, joint_limit_violations, rehearse
 
@@ -90,6 +91,20 @@ def row_of(r: Rehearsal) -> dict[str, object]:
         "final_qd_zero": r.final.get("qd") == [0.0] * 6 if r.final else None,
         "files": r.files,
         "shape": shape_verdict(r),
+        "image_age": age_of(r),
+    }
+
+
+def age_of(r: Rehearsal) -> dict[str, object]:
+    """The image age through the run (stand-in renderings matched with the run's frames)."""
+    a = image_age(read_rows(r.out / "stand_in_frames.csv"), read_rows(r.out / "run_frames.csv"))
+    return {
+        "taken": a.taken,
+        "fps": a.fps_arrived,
+        "age_ms": [1e3 * a.age.median, 1e3 * a.age.p95, 1e3 * a.age.max],
+        "render_ms": [1e3 * a.scene_to_encoded.median, 1e3 * a.scene_to_encoded.p95],
+        "transport_ms": [1e3 * a.sent_to_arrival.median, 1e3 * a.sent_to_arrival.p95],
+        "wait_ms": [1e3 * a.arrival_to_taken.median, 1e3 * a.arrival_to_taken.p95],
     }
 
 
@@ -136,11 +151,13 @@ def markdown(runs: list[dict], faults: list[dict], lat: list[dict]) -> str:
         out += [
             "| book | Hz | outcome | rc | 1P_des (Table I) | error | trials | shape reached [s] | "
             "final E_Theta / E_X_c | Theta std last 5 s | violations | late cycles | worst gap [ms] | "
-            "wall [s] |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "image age median / p95 / max [ms] | fps | wall [s] |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in runs:
             sh = r["shape"] or {}
+            ag = r.get("image_age") or {}
+            age = "/".join(f"{v:.0f}" for v in ag.get("age_ms", [])) or "-"
             out.append(
                 f"| {r['book']} | {r['hz']} | {r['outcome']} | {r['rc']} | {fmt(r['p_des_1'], '.0f')} "
                 f"({r['table_i']:.0f}) | {100 * r['p_des_1_error']:+.1f} % | {r['rub_trials']} | "
@@ -148,7 +165,7 @@ def markdown(runs: list[dict], faults: list[dict], lat: list[dict]) -> str:
                 f"{fmt(sh.get('final_e_theta'), '+.1f')} / {fmt(sh.get('final_e_x_c'), '+.0f')} | "
                 f"{fmt(sh.get('std_theta_last5s'), '.1f')} | {r['violations']} | "
                 f"{r['cycles_late']} of {r['cycles']} | "
-                f"{r['cycle_gap_max_ms']:.0f} | {r['wall_s']} |"
+                f"{r['cycle_gap_max_ms']:.0f} | {age} | {fmt(ag.get('fps'), '.1f')} | {r['wall_s']} |"
             )
     if faults:
         out += [

@@ -71,18 +71,20 @@ class Spread:
 
 @dataclass(frozen=True, slots=True)
 class ImageAge:
-    """What :func:`image_age` found, over the frames rendered while the page was lifted.
+    """What :func:`image_age` found, over the frames rendered while the page was lifted; the
+    spreads and ``fps_arrived`` over the frames a controller cycle took.
 
     Attributes:
-        rendered: Renderings of the lifted page.
+        rendered: Renderings of the lifted page (until the stand-in closed, after the run too).
         arrived: Of those, frames that reached the run's reader thread (by stamp).
         taken: Of those, frames a controller cycle took.
-        fps_rendered, fps_arrived: Rates over the lifted span [1/s].
+        fps_rendered: Rendering rate over the lifted span [1/s].
+        fps_arrived: Arrival rate of the frames taken [1/s].
         age: ``taken - scene_t``: the scene's age when the controller took the frame [s].
         age_at_arrival: ``t - scene_t``: the scene's age when the frame arrived (``t`` is the
             OpenCV source's arrival stamp) [s].
         scene_to_encoded: Fetching the scene, rendering and JPEG (wall) [s].
-        encoded_to_sent: JPEG ready to written to the client socket [s].
+        encoded_to_sent: JPEG ready to its last byte written to the client socket [s].
         sent_to_arrival: Socket, FFmpeg demux + decode, the reader thread [s].
         arrival_to_taken: Waiting for the controller's next cycle [s].
         clock_offset: Median of ``scene_wall - scene_t``: the fake's clock against
@@ -127,16 +129,17 @@ def image_age(stand_in: Sequence[Mapping[str, str]], frames: Sequence[Mapping[st
     age, at_arrival, render, send, transport, wait = [], [], [], [], [], []
     taken = 0
     for stamp, f in first.items():
+        if f.get("taken") in (None, ""):
+            continue  # replaced before a cycle took it, or arrived after the run
         r = by_stamp[stamp]
+        taken += 1
         render.append(_f(r["encoded"]) - _f(r["scene_wall"]))
         send.append(_f(r["sent"]) - _f(r["encoded"]))
         transport.append(_f(f["arrival_mono"]) - _f(r["sent"]))
         at_arrival.append(_f(f["t"]) - _f(r["scene_t"]))
-        if f.get("taken") not in (None, ""):
-            taken += 1
-            age.append(_f(f["taken"]) - _f(r["scene_t"]))
-            wait.append(_f(f["taken_mono"]) - _f(f["arrival_mono"]))
-    arrivals = sorted(_f(f["arrival_mono"]) for f in first.values())
+        age.append(_f(f["taken"]) - _f(r["scene_t"]))
+        wait.append(_f(f["taken_mono"]) - _f(f["arrival_mono"]))
+    arrivals = sorted(_f(f["arrival_mono"]) for f in first.values() if f.get("taken") not in (None, ""))
     off = np.asarray([o for o in offsets if math.isfinite(o)], dtype=float)
     return ImageAge(
         rendered=len(lifted),
