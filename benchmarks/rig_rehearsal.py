@@ -6,6 +6,9 @@ clients, the Table II targets, the links' latency, and faults mid-Rub and mid-Sh
     python benchmarks/rig_rehearsal.py --only faults --out runs/rig_bench
     python benchmarks/rig_rehearsal.py --only latency
 
+Each run's row also gives the image age (the stand-in's frame stamps matched with the run's
+``run_frames.csv``, :mod:`qpflip.testing.image_age`) and the frame rate delivered.
+
 Binds the fixed UR ports (29999, 30003, 30004) on 127.0.0.1: nothing else may hold them.
 Writes ``results.md`` and ``results.json`` to ``--out`` and prints the tables.
 """
