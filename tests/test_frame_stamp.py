@@ -241,3 +241,42 @@ def test_image_age_matches_renderings_and_taken_frames_by_stamp(tmp_path):
 def test_image_age_of_nothing_is_empty(tmp_path):
     a = image_age([], read_rows(tmp_path / "missing.csv"))
     assert (a.rendered, a.arrived, a.taken, a.age.n) == (0, 0, 0, 0)
+
+
+def test_mjpeg_url_reader_skips_to_the_newest_packet_when_the_consumer_is_slow(cam):
+    """A reader thread slower than the stream (0.3 s a frame against 30 fps) gets the newest
+    packet each time, not the next one queued: stamps jump and the skipped ones count as dropped."""
+    images = _frames(cam, 1)
+    jpegs = []
+    for k in range(1, 201):
+        img = images[0].copy()
+        write_stamp(img, k)
+        jpegs.append(_jpeg(img))
+    counter = iter(range(10**6))
+
+    def frames() -> tuple[bytes, int]:
+        k = next(counter) % len(jpegs)
+        return jpegs[k], k + 1
+
+    def slow_tagger(image: np.ndarray) -> int | None:
+        time.sleep(0.3)
+        return read_stamp(image)
+
+    with MjpegServer(frames, MjpegConfig(fps=30, max_lifetime=30)) as server:
+        source = OpenCVCamera(server.url, first_frame_timeout=10.0)
+        source.tagger = slow_tagger
+        with source:
+            tags: list[int] = []
+            seq, deadline = 0, time.monotonic() + 15.0
+            while len(tags) < 5:
+                assert time.monotonic() < deadline, tags
+                frame = source.wait_frame(2.0, newer_than=seq)
+                if frame is not None:
+                    seq = frame.seq
+                    if frame.tag is not None:
+                        tags.append(frame.tag)
+            stats = source.stats()
+    steps = np.diff(tags)
+    assert (steps > 0).all(), tags  # in order, never an older packet
+    assert (steps > 1).any(), tags  # packets skipped, not queued
+    assert stats.dropped > 0, stats

@@ -62,7 +62,8 @@ class CameraStats:
         source: What was opened (spec, device, path or URL).
         frames: Frames delivered.
         dropped: Frames the source produced that were never delivered (gaps in a device's frame
-            counter; replayed frames skipped because the reader fell behind).
+            counter; replayed frames skipped because the reader fell behind; MJPEG packets an
+            ``OpenCVCamera`` on a URL skipped to decode the newest).
         overwritten: Delivered frames replaced by a newer one before :meth:`CameraSource.latest`
             returned them (the consumer only ever sees the newest).
         errors: Failed reads.

@@ -9,11 +9,18 @@ interpolation: the edge of a saturated colour marker becomes a 2-pixel staircase
 levels from libjpeg's decoding of the same bytes), its circularity falls from ~0.88 to ~0.63-0.75,
 around ``MarkerConfig.min_circularity`` (0.6), and markers drop in and out from frame to frame
 (docs/hardware.md, "Why Theta oscillated on the rig"). ``decode="ffmpeg"`` restores FFmpeg's own
-decoding."""
+decoding.
+
+On an MJPEG *URL* a second thread (:class:`PacketPump`) reads the raw packets as fast as they
+arrive and keeps only the newest; the reader thread decodes that one. A stream never queues up
+in the socket behind a slow decoder or a starved reader thread, and a frame is not stamped
+"now" on arrival after it waited there. The packets skipped this way count as ``dropped``.
+"""
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from typing import Any
 
@@ -71,6 +78,8 @@ class OpenCVCamera(CameraSource):
         self.open_timeout, self.read_timeout = open_timeout, read_timeout
         self.decode = decode
         self._cap: Any = None
+        self._pump: PacketPump | None = None
+        self._last_packet = 0
         self.decode_errors = 0
         """Raw packets ``cv2.imdecode`` could not decode (skipped)."""
         self.raw_jpeg = False
@@ -114,15 +123,27 @@ class OpenCVCamera(CameraSource):
         if not isinstance(src, int) and self.decode == "imdecode" and _fourcc(cap) == "MJPG":
             # raw packets: each read is one JPEG as sent (decoded by libjpeg in _grab)
             self.raw_jpeg = bool(cap.set(cv2.CAP_PROP_FORMAT, -1))
+        if self.raw_jpeg and "://" in str(src):
+            self._pump, self._last_packet = PacketPump(cap, self.name), 0  # the pump owns cap
+            return
         self._cap = cap
 
     def _grab(self) -> Grab | None:
-        cap = self._cap
-        if cap is None:
-            raise CameraError(f"{self.name} is not open")
-        ok, image = cap.read()
-        if not ok or image is None:
-            raise CameraError(f"{self.name}: no frame (stream ended or failed)")
+        pump = self._pump
+        device_no: int | None = None
+        if pump is not None:
+            got = pump.take(self._last_packet, self.read_timeout)
+            if got is None:
+                return None
+            image, device_no = got
+            self._last_packet = device_no
+        else:
+            cap = self._cap
+            if cap is None:
+                raise CameraError(f"{self.name} is not open")
+            ok, image = cap.read()
+            if not ok or image is None:
+                raise CameraError(f"{self.name}: no frame (stream ended or failed)")
         if self.raw_jpeg:
             try:
                 image = decode_jpeg(image, self.name)
@@ -132,15 +153,88 @@ class OpenCVCamera(CameraSource):
                     log.warning("camera %s: %s (skipped)", self.name, exc)
                 self._last_error = str(exc)
                 return None
-        return as_bgr(image, self.name), None, None
+        return as_bgr(image, self.name), None, device_no
 
     def _release(self) -> None:
+        pump, self._pump = self._pump, None
+        if pump is not None:
+            pump.close()
         cap, self._cap = self._cap, None
         if cap is not None:
             try:
                 cap.release()
             except Exception as exc:
                 log.debug("camera %s: release failed: %s", self.name, exc)
+
+
+class PacketPump:
+    """Reads a capture's raw packets in a daemon thread and keeps only the newest.
+
+    The pump owns the capture: it releases it when its thread ends (after :meth:`close`, or when
+    a read fails), never while a read is blocked in another thread.
+    """
+
+    def __init__(self, cap: Any, name: str) -> None:
+        self._cap = cap
+        self.name = name
+        self._cond = threading.Condition()
+        self._packet: np.ndarray | None = None
+        self.count = 0
+        """Packets read so far (1, 2, ...)."""
+        self.error: str | None = None
+        """Why the pump stopped reading (None while it reads)."""
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"camera-pump-{name}", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                ok, packet = self._cap.read()
+                if not ok or packet is None:
+                    with self._cond:
+                        self.error = f"{self.name}: no frame (stream ended or failed)"
+                        self._cond.notify_all()
+                    return
+                with self._cond:
+                    self._packet = np.array(packet, dtype=np.uint8, copy=True)
+                    self.count += 1
+                    self._cond.notify_all()
+        except Exception as exc:  # an OpenCV failure must end the pump, not the process
+            with self._cond:
+                self.error = f"{self.name}: {type(exc).__name__}: {exc}"
+                self._cond.notify_all()
+        finally:
+            try:
+                self._cap.release()
+            except Exception as exc:
+                log.debug("camera %s: release failed: %s", self.name, exc)
+
+    def take(self, newer_than: int, timeout: float) -> tuple[np.ndarray, int] | None:
+        """The newest packet and its number once it is newer than ``newer_than``; None after
+        ``timeout`` s without one.
+
+        Raises:
+            CameraError: the pump stopped (the stream ended or failed) with nothing newer left.
+        """
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self.count <= newer_than or self._packet is None:
+                if self.error is not None:
+                    raise CameraError(self.error)
+                left = deadline - time.monotonic()
+                if left <= 0 or self._stop.is_set():
+                    return None
+                self._cond.wait(min(left, 0.05))
+            return self._packet, self.count
+
+    def close(self, timeout: float = 0.1) -> None:
+        """Ask the thread to stop; wait ``timeout`` s (a blocked read ends on its own timeout and
+        the thread then releases the capture)."""
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        self._thread.join(timeout)
 
 
 def _fourcc(cap: Any) -> str:
