@@ -72,6 +72,25 @@ def test_missing_urdf_raises_robot_model_error(tmp_path):
         FingerRobot(parse_robot_config(doc, source=tmp_path / "robot.toml"))
 
 
+def test_example_robot_data_model_is_the_loaders_without_its_meshes(ur5_config):
+    import example_robot_data
+
+    from qpflip.servo.robot import _erd_kinematic_model
+
+    fast = _erd_kinematic_model("ur5")
+    assert fast is not None  # the fast path is taken for the bundled robot
+    assert fast == example_robot_data.load("ur5").model
+    assert FingerRobot(ur5_config).model.nq == 6
+    assert _erd_kinematic_model("no_such_robot") is None  # -> load(), which names the robot
+
+
+def test_unknown_example_robot_data_name_raises_robot_model_error():
+    doc = _doc()
+    doc["robot"]["urdf"] = "example-robot-data:no_such_robot"
+    with pytest.raises(RobotModelError, match="has no robot 'no_such_robot'"):
+        FingerRobot(parse_robot_config(doc))
+
+
 def test_limits_beyond_the_urdf_range_are_refused():
     doc = _doc()
     doc["limits"]["q_max"] = [7.0, -0.1, 3.0, 0.0, -0.15, 3.1]

@@ -28,6 +28,9 @@ def _load_model(config: RobotConfig) -> pin.Model:
             raise RobotModelError(
                 "example_robot_data is not importable; install 'example-robot-data-loaders'"
             ) from exc
+        model = _erd_kinematic_model(name)
+        if model is not None:
+            return model
         try:
             return example_robot_data.load(name).model
         except Exception as exc:
@@ -41,6 +44,36 @@ def _load_model(config: RobotConfig) -> pin.Model:
         return pin.buildModelFromUrdf(str(path))
     except Exception as exc:
         raise RobotModelError(f"cannot parse URDF {str(path)!r}: {exc}") from None
+
+
+def _erd_kinematic_model(name: str) -> pin.Model | None:
+    """The model that ``example_robot_data.load(name).model`` returns, without the collision and
+    visual geometry (meshes) that ``load`` also builds (~0.6 s for the UR5, ~1 ms without).
+
+    The same steps as the loader for a fixed-base URDF robot: ``pin.buildModelFromUrdf`` of the
+    loader's file, then its SRDF's reference postures and rotor parameters
+    (``readParamsFromSrdf``); the result compares equal (``==``) to ``load(name).model``
+    (``tests/test_config.py``). None when the loader is not of that form (a free-flyer, an SDF
+    file, another package layout): then the caller uses ``load`` itself.
+    """
+    try:
+        from os.path import join
+
+        from example_robot_data.robots_loader import ROBOTS
+        from example_robot_data.utils import getModelPath, readParamsFromSrdf
+
+        loader = ROBOTS[name]
+        if loader.free_flyer or not loader.urdf_filename or getattr(loader, "sdf_filename", ""):
+            return None
+        urdf = join(loader.path, loader.urdf_subpath, loader.urdf_filename)
+        root = loader.model_path if loader.model_path is not None else getModelPath(urdf)
+        model = pin.buildModelFromUrdf(join(root, urdf))
+        if loader.srdf_filename:
+            srdf = join(root, loader.path, loader.srdf_subpath, loader.srdf_filename)
+            readParamsFromSrdf(model, srdf, False, loader.has_rotor_parameters, loader.ref_posture)
+        return model
+    except Exception:  # any other layout of the loaders package: its own load()
+        return None
 
 
 def finger_placement(config: RobotConfig) -> pin.SE3:
