@@ -28,19 +28,28 @@ STAGE_COLOURS = {
 
 
 def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
+    """Shade each run of one stage over its time span (full height), behind the curves: one
+    collection of rectangles per axis (an ``axvspan`` per run cost ~2.5 ms each, ~35 runs per
+    panel in a Rub with 11 trials)."""
+    from matplotlib.collections import PolyCollection
+
     if t.size == 0:
         return
+    spans, colours = [], []
     start = 0
     for i in range(1, len(t) + 1):
         if i == len(t) or stages[i] != stages[start]:
-            ax.axvspan(
-                t[start],
-                t[min(i, len(t) - 1)],
-                color=STAGE_COLOURS.get(str(stages[start]), "#ffffff"),
-                lw=0,
-                zorder=0,
-            )
+            x0, x1 = float(t[start]), float(t[min(i, len(t) - 1)])
+            spans.append(((x0, 0.0), (x0, 1.0), (x1, 1.0), (x1, 0.0)))
+            colours.append(STAGE_COLOURS.get(str(stages[start]), "#ffffff"))
             start = i
+    # x in data, y in axes coordinates (as axvspan); the spans count in the x limits (as axvspan).
+    ax.add_collection(
+        PolyCollection(
+            spans, facecolors=colours, edgecolors="none", linewidths=0, zorder=0, transform=ax.get_xaxis_transform()
+        ),
+        autolim=True,
+    )
 
 
 STAGE_LABELS = {
@@ -62,7 +71,8 @@ def _save(fig, path: str | Path, title: str, dpi: int, top: float = 1.0) -> Path
     fig.suptitle(title)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
     path = Path(path)
-    fig.savefig(path, dpi=dpi)
+    # zlib level 1: the same pixels as the default level 6, written ~4x faster (files ~1.5x larger)
+    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 
