@@ -130,6 +130,14 @@ def _overlap(x0: np.ndarray, y0: np.ndarray, size: int) -> bool:
     return bool(clash.sum() > len(x0))  # the diagonal always clashes
 
 
+def _overlap_floats(x0: list[int], y0: list[int], size: int) -> bool:
+    """:func:`_overlap` on lists: whether any two ``size`` x ``size`` squares share a pixel."""
+    n = len(x0)
+    return any(
+        abs(x0[i] - x0[j]) < size and abs(y0[i] - y0[j]) < size for i in range(n) for j in range(i + 1, n)
+    )
+
+
 def _fixed(px: np.ndarray) -> np.ndarray:
     """Pixel coordinates to cv2's fixed-point int32 points for sub-pixel drawing."""
     return np.round(px * _SCALE).astype(np.int32).reshape(-1, 1, 2)
@@ -266,25 +274,29 @@ class SyntheticCamera:
         """
         colour = np.asarray(self.config.marker_bgr, np.float32)
         px, radii = self._markers(edge)
-        x0 = np.floor(px[:, 0] - radii - 2).astype(np.intp)
-        y0 = np.floor(px[:, 1] - radii - 2).astype(np.intp)
-        x1 = np.ceil(px[:, 0] + radii + 2).astype(np.intp) + 1
-        y1 = np.ceil(px[:, 1] + radii + 2).astype(np.intp) + 1
-        size = int(max((x1 - x0).max(), (y1 - y0).max()))
+        # Patch corners on floats (the same floor / ceil of the same float64 sums as on arrays).
+        x0l, y0l, size = [], [], 0
+        for (u, v), r in zip(px.tolist(), radii.tolist()):
+            x, y = math.floor(u - r - 2), math.floor(v - r - 2)
+            x0l.append(x)
+            y0l.append(y)
+            size = max(size, math.ceil(u + r + 2) + 1 - x, math.ceil(v + r + 2) + 1 - y)
         h, w = img.shape[:2]
-        inside = x0.min() >= 0 and y0.min() >= 0 and x0.max() + size <= w and y0.max() + size <= h
-        if inside and not _overlap(x0, y0, size):
+        inside = min(x0l) >= 0 and min(y0l) >= 0 and max(x0l) + size <= w and max(y0l) + size <= h
+        if inside and not _overlap_floats(x0l, y0l, size):
+            n = len(x0l)
             steps = np.arange(size, dtype=np.float32)
-            dist = np.hypot(
-                (x0[:, None] + steps)[:, None, :] - px[:, 0, None, None],
-                (y0[:, None] + steps)[:, :, None] - px[:, 1, None, None],
-            )
-            a = np.clip((radii + 0.5)[:, None, None] - dist, 0.0, 1.0)[..., None]
-            boxes = [(slice(y, y + size), slice(x, x + size)) for x, y in zip(x0.tolist(), y0.tolist())]
-            blend = np.stack([img[b] for b in boxes]).astype(np.float64)  # as float32 -> float64
-            blend *= 1.0 - a
-            blend += colour * a
-            blended = np.round(blend, out=blend).astype(np.uint8)
+            dx = (np.array(x0l, np.float64)[:, None] + steps)[:, None, :] - px[:, 0, None, None]
+            dy = (np.array(y0l, np.float64)[:, None] + steps)[:, :, None] - px[:, 1, None, None]
+            a = np.clip((radii + 0.5)[:, None, None] - np.hypot(dx, dy), 0.0, 1.0)
+            # Channels interleaved along one contiguous axis (n, size, 3 size): the same products
+            # and sums per element as the (n, size, size, 3) broadcast, ~3x faster.
+            a3 = np.repeat(a.reshape(n, size, size), 3, axis=2)
+            boxes = [(slice(y, y + size), slice(x, x + size)) for x, y in zip(x0l, y0l)]
+            blend = np.stack([img[b] for b in boxes]).reshape(n, size, 3 * size).astype(np.float64)
+            blend *= 1.0 - a3
+            blend += np.tile(colour.astype(np.float64), size) * a3
+            blended = np.round(blend, out=blend).astype(np.uint8).reshape(n, size, size, 3)
             for b, values in zip(boxes, blended):
                 img[b] = values
             return

@@ -55,6 +55,16 @@ def ellipke(m: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     return k, k * (1.0 - total)
 
 
+def ellipk_float(m: float) -> float:
+    """K(m) of :func:`ellipke` for one float m: the same AGM steps on floats (each a correctly
+    rounded IEEE operation, as numpy's on 0-d arrays: the same value to the bit), ~15x cheaper
+    than the array form for a single m (the camera's page curve takes two per frame)."""
+    a, b = 1.0, math.sqrt(1.0 - m)
+    for _ in range(10):
+        a, b = 0.5 * (a + b), math.sqrt(a * b)
+    return math.pi / (2.0 * a)
+
+
 def jacobi_sn(u: np.ndarray, m: float) -> np.ndarray:
     """Jacobi sn(u | m) for an array u and a parameter m in [0, 1), descending AGM (A&S 16.4)."""
     u = np.asarray(u, dtype=float)
@@ -435,7 +445,7 @@ def cantilever_curve(alpha: float, phi_t: float, n: int = 65) -> np.ndarray:
     if alpha < 1e-9 or abs(k) < 1e-12:
         phi = np.full(n, phi_t)
     else:
-        kk = float(ellipke(m)[0])
+        kk = ellipk_float(m)
         sn = jacobi_sn(kk - math.sqrt(alpha) * tau, m)
         phi = math.pi + 2.0 * np.arcsin(np.clip(k * sn, -1.0, 1.0))
     theta = phi - phi[0]
