@@ -46,7 +46,12 @@ def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
     # x in data, y in axes coordinates (as axvspan); the spans count in the x limits (as axvspan).
     ax.add_collection(
         PolyCollection(
-            spans, facecolors=colours, edgecolors="none", linewidths=0, zorder=0, transform=ax.get_xaxis_transform()
+            spans,
+            facecolors=colours,
+            edgecolors="none",
+            linewidths=0,
+            zorder=0,
+            transform=ax.get_xaxis_transform(),
         ),
         autolim=True,
     )

@@ -197,7 +197,7 @@ class CantileverTable:
     def __init__(self, alpha_max: float = 80.0, n_alpha: int = 241, n_phi: int = 181) -> None:
         self.alpha = np.linspace(0.0, alpha_max, n_alpha)
         self.phi = np.linspace(0.0, np.pi, n_phi)
-        y, z, th, kappa = _cantilever_grid(self.alpha, self.phi)
+        y, z, th, kappa = _cantilever_grid_split(self.alpha, self.phi)
         self.y, self.z, self.theta, self.root_curvature = y, z, th, kappa
         self._da = float(self.alpha[1] - self.alpha[0])
         self._dp = float(self.phi[1] - self.phi[0])
@@ -399,6 +399,40 @@ def hump_table() -> HumpTable:
 def cantilever_table() -> CantileverTable:
     """The process-wide (read-only) cantilever table (built once per process, ~0.4-0.6 s here)."""
     return CantileverTable()
+
+
+def _cantilever_grid_split(alpha: np.ndarray, phi_t: np.ndarray):
+    """:func:`_cantilever_grid` with the alpha rows in two halves, the second on a helper thread.
+
+    Every node is integrated on its own (elementwise ufuncs, which release the GIL on arrays of
+    this size), so the halves give the very values of the whole grid, bit for bit, for any cut
+    (``tests/test_elastica.py``); with a second core free the ~0.5 s build takes about half.
+    """
+    import threading
+
+    cut = len(alpha) // 2
+    if cut == 0:
+        return _cantilever_grid(alpha, phi_t)
+    upper: list = []  # the helper's result, or its exception
+
+    def run_upper() -> None:
+        try:
+            upper.append(_cantilever_grid(alpha[cut:], phi_t))
+        except BaseException as exc:  # re-raised by the caller's thread
+            upper.append(exc)
+
+    helper = threading.Thread(target=run_upper, name="qpflip-cantilever-table", daemon=True)
+    helper.start()
+    try:
+        lower = _cantilever_grid(alpha[:cut], phi_t)
+    finally:
+        helper.join()
+    if isinstance(upper[0], BaseException):
+        raise upper[0]
+    out = tuple(np.concatenate([a, b]) for a, b in zip(lower, upper[0]))
+    for arr in out:
+        arr.flags.writeable = False
+    return out
 
 
 def _cantilever_grid(alpha: np.ndarray, phi_t: np.ndarray, steps: int = 128):
