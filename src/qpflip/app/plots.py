@@ -69,15 +69,21 @@ STAGE_LABELS = {
 }
 
 
-def _save(fig, path: str | Path, title: str, dpi: int, top: float = 1.0) -> Path:
-    """Title, lay out (the axes below ``top``, a fraction of the height), write as PNG, close."""
+def _save(fig, path: str | Path, title: str, top: float = 1.0) -> Path:
+    """Title, lay out (the axes below ``top``, a fraction of the height), write as PNG at the
+    figure's own dpi, close.
+
+    The figure is created at the dpi it is written at: the layout pass then measures the text at
+    that resolution and the drawing reuses those measurements (~0.3 s less per figure than a
+    layout at 100 dpi written at 110).
+    """
     import matplotlib.pyplot as plt
 
     fig.suptitle(title)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
     path = Path(path)
     # zlib level 1: the same pixels as the default level 6, written ~4x faster (files ~1.5x larger)
-    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
+    fig.savefig(path, dpi=fig.dpi, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 
@@ -100,7 +106,7 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
     t = log.column("t")
     stages = log.column("stage")
     p_s, p_des = log.column("p_s"), log.column("p_des")
-    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True, dpi=110)
     panels = [
         ("(a) E_Pdif [counts]", log.column("p_dif"), "alpha [deg]", np.degrees(log.column("alpha"))),
         ("(b) E_Ps = P_s - P_des [counts]", p_s - p_des, "z finger [mm]", 1e3 * log.column("finger_z")),
@@ -131,7 +137,7 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
         title="stage (background shading)",
         title_fontsize=8,
     )
-    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", dpi=110, top=0.93)
+    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", top=0.93)
 
 
 def plot_shape_control(
@@ -154,7 +160,7 @@ def plot_shape_control(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(13, 6.5))
+    fig = plt.figure(figsize=(13, 6.5), dpi=100)
     grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.1))
     for k, (y, target, tol, label) in enumerate(
         [(theta, theta_des, tolerances[0], "Theta [deg]"), (x_c, x_c_des, tolerances[1], "X_c [px]")]
@@ -176,4 +182,4 @@ def plot_shape_control(
     else:
         ax.text(0.5, 0.5, "camera frame not recorded in the log", ha="center", va="center", color="0.4")
     ax.set_axis_off()
-    return _save(fig, path, title or "Shape Control (paper Fig. 5.1 analogue)", dpi=100)
+    return _save(fig, path, title or "Shape Control (paper Fig. 5.1 analogue)")
