@@ -122,16 +122,8 @@ def _disc_coverage(
     return slice(cy0, cy1), slice(cx0, cx1), cov, total
 
 
-def _overlap(x0: np.ndarray, y0: np.ndarray, size: int) -> bool:
+def _overlap(x0: list[int], y0: list[int], size: int) -> bool:
     """Whether any two ``size`` x ``size`` squares with corners (x0, y0) [px] share a pixel."""
-    dx = np.abs(x0[:, None] - x0[None, :])
-    dy = np.abs(y0[:, None] - y0[None, :])
-    clash = (dx < size) & (dy < size)
-    return bool(clash.sum() > len(x0))  # the diagonal always clashes
-
-
-def _overlap_floats(x0: list[int], y0: list[int], size: int) -> bool:
-    """:func:`_overlap` on lists: whether any two ``size`` x ``size`` squares share a pixel."""
     n = len(x0)
     return any(
         abs(x0[i] - x0[j]) < size and abs(y0[i] - y0[j]) < size for i in range(n) for j in range(i + 1, n)
@@ -283,14 +275,14 @@ class SyntheticCamera:
             size = max(size, math.ceil(u + r + 2) + 1 - x, math.ceil(v + r + 2) + 1 - y)
         h, w = img.shape[:2]
         inside = min(x0l) >= 0 and min(y0l) >= 0 and max(x0l) + size <= w and max(y0l) + size <= h
-        if inside and not _overlap_floats(x0l, y0l, size):
+        if inside and not _overlap(x0l, y0l, size):
             n = len(x0l)
             steps = np.arange(size, dtype=np.float32)
             dx = (np.array(x0l, np.float64)[:, None] + steps)[:, None, :] - px[:, 0, None, None]
             dy = (np.array(y0l, np.float64)[:, None] + steps)[:, :, None] - px[:, 1, None, None]
             a = np.clip((radii + 0.5)[:, None, None] - np.hypot(dx, dy), 0.0, 1.0)
             # Channels interleaved along one contiguous axis (n, size, 3 size): the same products
-            # and sums per element as the (n, size, size, 3) broadcast, ~3x faster.
+            # and sums per element as the (n, size, size, 3) broadcast, ~1.5x faster.
             a3 = np.repeat(a.reshape(n, size, size), 3, axis=2)
             boxes = [(slice(y, y + size), slice(x, x + size)) for x, y in zip(x0l, y0l)]
             blend = np.stack([img[b] for b in boxes]).reshape(n, size, 3 * size).astype(np.float64)
