@@ -28,19 +28,33 @@ STAGE_COLOURS = {
 
 
 def _shade_stages(ax, t: np.ndarray, stages: np.ndarray) -> None:
+    """Shade each run of one stage over its time span (full height), behind the curves: one
+    collection of rectangles per axis (an ``axvspan`` per run cost ~2.5 ms each, ~35 runs per
+    panel in a Rub with 11 trials)."""
+    from matplotlib.collections import PolyCollection
+
     if t.size == 0:
         return
+    spans, colours = [], []
     start = 0
     for i in range(1, len(t) + 1):
         if i == len(t) or stages[i] != stages[start]:
-            ax.axvspan(
-                t[start],
-                t[min(i, len(t) - 1)],
-                color=STAGE_COLOURS.get(str(stages[start]), "#ffffff"),
-                lw=0,
-                zorder=0,
-            )
+            x0, x1 = float(t[start]), float(t[min(i, len(t) - 1)])
+            spans.append(((x0, 0.0), (x0, 1.0), (x1, 1.0), (x1, 0.0)))
+            colours.append(STAGE_COLOURS.get(str(stages[start]), "#ffffff"))
             start = i
+    # x in data, y in axes coordinates (as axvspan); the spans count in the x limits (as axvspan).
+    ax.add_collection(
+        PolyCollection(
+            spans,
+            facecolors=colours,
+            edgecolors="none",
+            linewidths=0,
+            zorder=0,
+            transform=ax.get_xaxis_transform(),
+        ),
+        autolim=True,
+    )
 
 
 STAGE_LABELS = {
@@ -55,14 +69,21 @@ STAGE_LABELS = {
 }
 
 
-def _save(fig, path: str | Path, title: str, dpi: int, top: float = 1.0) -> Path:
-    """Title, lay out (the axes below ``top``, a fraction of the height), write as PNG, close."""
+def _save(fig, path: str | Path, title: str, top: float = 1.0) -> Path:
+    """Title, lay out (the axes below ``top``, a fraction of the height), write as PNG at the
+    figure's own dpi, close.
+
+    The figure is created at the dpi it is written at: the layout pass then measures the text at
+    that resolution and the drawing reuses those measurements (~0.3 s less per figure than a
+    layout at 100 dpi written at 110).
+    """
     import matplotlib.pyplot as plt
 
     fig.suptitle(title)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
     path = Path(path)
-    fig.savefig(path, dpi=dpi)
+    # zlib level 1: the same pixels as the default level 6, written ~4x faster (files ~1.5x larger)
+    fig.savefig(path, dpi=fig.dpi, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 
@@ -85,7 +106,7 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
     t = log.column("t")
     stages = log.column("stage")
     p_s, p_des = log.column("p_s"), log.column("p_des")
-    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True, dpi=110)
     panels = [
         ("(a) E_Pdif [counts]", log.column("p_dif"), "alpha [deg]", np.degrees(log.column("alpha"))),
         ("(b) E_Ps = P_s - P_des [counts]", p_s - p_des, "z finger [mm]", 1e3 * log.column("finger_z")),
@@ -116,7 +137,7 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
         title="stage (background shading)",
         title_fontsize=8,
     )
-    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", dpi=110, top=0.93)
+    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", top=0.93)
 
 
 def plot_shape_control(
@@ -139,7 +160,7 @@ def plot_shape_control(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(13, 6.5))
+    fig = plt.figure(figsize=(13, 6.5), dpi=100)
     grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.1))
     for k, (y, target, tol, label) in enumerate(
         [(theta, theta_des, tolerances[0], "Theta [deg]"), (x_c, x_c_des, tolerances[1], "X_c [px]")]
@@ -161,4 +182,4 @@ def plot_shape_control(
     else:
         ax.text(0.5, 0.5, "camera frame not recorded in the log", ha="center", va="center", color="0.4")
     ax.set_axis_off()
-    return _save(fig, path, title or "Shape Control (paper Fig. 5.1 analogue)", dpi=100)
+    return _save(fig, path, title or "Shape Control (paper Fig. 5.1 analogue)")

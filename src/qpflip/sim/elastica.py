@@ -55,6 +55,16 @@ def ellipke(m: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     return k, k * (1.0 - total)
 
 
+def ellipk_float(m: float) -> float:
+    """K(m) of :func:`ellipke` for one float m: the same AGM steps on floats (each a correctly
+    rounded IEEE operation, as numpy's on 0-d arrays: the same value to the bit), ~15x cheaper
+    than the array form for a single m (the camera's page curve takes two per frame)."""
+    a, b = 1.0, math.sqrt(1.0 - m)
+    for _ in range(10):
+        a, b = 0.5 * (a + b), math.sqrt(a * b)
+    return math.pi / (2.0 * a)
+
+
 def jacobi_sn(u: np.ndarray, m: float) -> np.ndarray:
     """Jacobi sn(u | m) for an array u and a parameter m in [0, 1), descending AGM (A&S 16.4)."""
     u = np.asarray(u, dtype=float)
@@ -187,7 +197,7 @@ class CantileverTable:
     def __init__(self, alpha_max: float = 80.0, n_alpha: int = 241, n_phi: int = 181) -> None:
         self.alpha = np.linspace(0.0, alpha_max, n_alpha)
         self.phi = np.linspace(0.0, np.pi, n_phi)
-        y, z, th, kappa = _cantilever_grid(self.alpha, self.phi)
+        y, z, th, kappa = _cantilever_grid_split(self.alpha, self.phi)
         self.y, self.z, self.theta, self.root_curvature = y, z, th, kappa
         self._da = float(self.alpha[1] - self.alpha[0])
         self._dp = float(self.phi[1] - self.phi[0])
@@ -391,6 +401,40 @@ def cantilever_table() -> CantileverTable:
     return CantileverTable()
 
 
+def _cantilever_grid_split(alpha: np.ndarray, phi_t: np.ndarray):
+    """:func:`_cantilever_grid` with the alpha rows in two halves, the second on a helper thread.
+
+    Every node is integrated on its own (elementwise ufuncs, which release the GIL on arrays of
+    this size), so the halves give the very values of the whole grid, bit for bit, for any cut
+    (``tests/test_elastica.py``); with a second core free the ~0.5 s build takes about half.
+    """
+    import threading
+
+    cut = len(alpha) // 2
+    if cut == 0:
+        return _cantilever_grid(alpha, phi_t)
+    upper: list = []  # the helper's result, or its exception
+
+    def run_upper() -> None:
+        try:
+            upper.append(_cantilever_grid(alpha[cut:], phi_t))
+        except BaseException as exc:  # re-raised by the caller's thread
+            upper.append(exc)
+
+    helper = threading.Thread(target=run_upper, name="qpflip-cantilever-table", daemon=True)
+    helper.start()
+    try:
+        lower = _cantilever_grid(alpha[:cut], phi_t)
+    finally:
+        helper.join()
+    if isinstance(upper[0], BaseException):
+        raise upper[0]
+    out = tuple(np.concatenate([a, b]) for a, b in zip(lower, upper[0]))
+    for arr in out:
+        arr.flags.writeable = False
+    return out
+
+
 def _cantilever_grid(alpha: np.ndarray, phi_t: np.ndarray, steps: int = 128):
     """RK4 from the tip (tau = 1 - sigma): phi'' = alpha sin(phi), phi(0) = phi_t, phi'(0) = 0."""
     a, p = np.meshgrid(alpha, phi_t, indexing="ij")
@@ -435,7 +479,7 @@ def cantilever_curve(alpha: float, phi_t: float, n: int = 65) -> np.ndarray:
     if alpha < 1e-9 or abs(k) < 1e-12:
         phi = np.full(n, phi_t)
     else:
-        kk = float(ellipke(m)[0])
+        kk = ellipk_float(m)
         sn = jacobi_sn(kk - math.sqrt(alpha) * tau, m)
         phi = math.pi + 2.0 * np.arcsin(np.clip(k * sn, -1.0, 1.0))
     theta = phi - phi[0]
