@@ -137,7 +137,8 @@ class StageConfig:
             (the page block's top): below it the pad is driven straight up at edge_guard_gain x
             the depth, at most edge_guard_speed, on top of the loops' commands. Reads only the
             finger's pose (forward kinematics) and the pad's size (docs/control_logic.md sec. 8,
-            round 5). Off: Shape Control as before.
+            round 5). "Up" is +z of the frame the finger pose is given in (the robot's base:
+            an arm mounted other than upright needs the guard off). Off: Shape Control as before.
         pad_side: Side of the tactile pad along y_F [m] (uSkin 4x4 at 4.7 mm pitch: 18.8 mm).
         edge_guard_gain: The guard's upward speed per metre of depth [1/s].
         edge_guard_speed: The guard's largest upward speed [m/s].
