@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING
 
 import pytest
 
-from qpflip.config import RobotConfig, load_robot_config
-from qpflip.servo.robot import FingerRobot
+if TYPE_CHECKING:  # imported in the fixtures: the xdist controller, which loads this file but runs
+    # no test, starts its workers without first loading Pinocchio (about 0.5 s)
+    from qpflip.config import RobotConfig
+    from qpflip.servo.robot import FingerRobot
 
 LOOPBACK_PORT_GROUP = "loopback_ports"
 LOOPBACK_PORT_FILES = frozenset(
@@ -78,11 +81,15 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 @pytest.fixture(scope="session")
 def ur5_config() -> RobotConfig:
+    from qpflip.config import load_robot_config
+
     return load_robot_config()
 
 
 @pytest.fixture(scope="session")
 def ur5_robot(ur5_config: RobotConfig) -> FingerRobot:
+    from qpflip.servo.robot import FingerRobot
+
     return FingerRobot(ur5_config)
 
 

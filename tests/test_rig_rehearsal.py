@@ -34,12 +34,14 @@ def test_stand_in_serves_pad_and_camera_and_prints_the_run_line(tmp_path):
 
 
 def test_short_rehearsal_presses_and_rubs_through_the_real_clients(tmp_path):
-    r = rehearse(RigConfig(book=1, lifetime=60), tmp_path / "run", duration=12.0, timeout=50.0)
+    # 7 s of run: Press settles and Rub starts at about 2.5 s; the adaptive restart follows (Return,
+    # Press, a second Rub from about 5.6 to 6.4 s), so the 1 Hz status line shows Rub at t=3 and 6 s
+    r = rehearse(RigConfig(book=1, lifetime=60), tmp_path / "run", duration=7.0, timeout=50.0)
     assert r.rc == 1, r.stdout + r.stderr[-2000:]  # ends on --duration: "timeout"
     assert r.summary["outcome"] == "timeout", r.summary
     assert {"press", "rub"} <= set(r.stages), r.stages
     assert np.nanmax(r.column("p_s")) > 1000  # the simulated pad felt the press through the websocket
-    assert r.summary["camera"]["frames"] > 100  # ~30 fps over OpenCV for ~15 s
+    assert r.summary["camera"]["frames"] > 100  # ~30 fps over OpenCV for the 7 s of the run
     assert r.summary["camera"]["errors"] == 0
     kinds = [e["kind"] for e in r.events]
     assert "speedj_started" in kinds and "protective_stop" not in kinds
