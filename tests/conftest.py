@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import pytest
 
 if TYPE_CHECKING:  # imported in the fixtures: the xdist controller, which loads this file but runs
-    # no test, starts its workers without first loading Pinocchio (about 0.5 s)
+    # no test, starts its workers without first loading Pinocchio (about 0.3 s)
     from qpflip.config import RobotConfig
     from qpflip.servo.robot import FingerRobot
 
