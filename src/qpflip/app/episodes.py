@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from qpflip.app.plots import plot_first_three_stages
+from qpflip.app.figure_jobs import FigureJobs
+from qpflip.app.plots import LogColumns, plot_first_three_stages
 from qpflip.backends.base import Backend
 from qpflip.backends.sim import SimBackend, SimConfig
 from qpflip.config import RobotConfig, load_robot_config
@@ -129,13 +131,35 @@ def run_sim_episode(
     return SimEpisode(book, result, backend, summarize(book, result, robot, stage_config))
 
 
-def write_episode(episode: SimEpisode, folder: str | Path, stem: str = "episode") -> dict[str, Path]:
-    """Episode log (CSV), events and summary (JSON), and the Fig. 4.2 analogue (PNG)."""
-    folder = Path(folder)
+def write_episode(
+    episode: SimEpisode, folder: str | Path, stem: str = "episode", figures: FigureJobs | None = None
+) -> dict[str, Path]:
+    """Episode log (CSV), events and summary (JSON), and the Fig. 4.2 analogue (PNG).
+
+    Args:
+        episode: The episode (its summary is merged into the log's first).
+        folder: Existing output folder.
+        stem: File name stem.
+        figures: Where the figure is drawn (:class:`~qpflip.app.figure_jobs.FigureJobs`; by
+            default in this process). A worker draws it while the CSV and JSON are written.
+
+    Returns:
+        ``{"log", "events", "summary", "figure"}`` -> path, every file written.
+    """
+    return resolve_paths(_write_episode(episode, Path(folder), stem, figures or FigureJobs()))
+
+
+def _write_episode(
+    episode: SimEpisode, folder: Path, stem: str, figures: FigureJobs
+) -> dict[str, Path | Future[Path]]:
+    """:func:`write_episode` with the figure left as a future: submitted first, so that a worker
+    draws it while this process writes the CSV and JSON."""
     episode.log.summary.update(episode.summary)
-    paths = episode.log.save(folder, stem)
     title = episode_title(episode.summary)
-    paths["figure"] = plot_first_three_stages(episode.log, folder / f"{stem}.png", title=title)
+    columns = LogColumns.of(episode.log)  # the figure's columns, not the whole log, to a worker
+    figure = figures.submit(plot_first_three_stages, columns, folder / f"{stem}.png", title=title)
+    paths: dict[str, Path | Future[Path]] = dict(episode.log.save(folder, stem))
+    paths["figure"] = figure
     return paths
 
 
@@ -273,23 +297,45 @@ def summarize_shape(log: EpisodeLog, row: Table2Row) -> dict[str, Any]:
     return out
 
 
-def write_shape_episode(episode: SimEpisode, folder: str | Path, stem: str) -> dict[str, Path]:
+def write_shape_episode(
+    episode: SimEpisode, folder: str | Path, stem: str, figures: FigureJobs | None = None
+) -> dict[str, Path]:
     """The episode's files (:func:`~qpflip.app.episodes.write_episode`) and, when Shape Control
     ran, the Fig. 5.1 analogue (``<stem>_shape.png``: Theta and X_c against time, the last camera
-    frame with its fit)."""
-    from qpflip.vision.debug import draw_shape_debug
+    frame with its fit). ``figures`` as in :func:`write_episode` (two figures: two workers draw
+    them side by side)."""
+    return resolve_paths(submit_episode_files(episode, folder, stem, figures or FigureJobs(), shape=True))
 
-    paths = write_episode(episode, folder, stem)
-    s, sensor = episode.summary["shape"], episode.shape_sensor
-    if not s["frames"]:  # Shape Control never ran (or saw no frame): no empty figure
-        return paths
-    frame = None
-    if sensor is not None and sensor.last_image is not None:
-        frame = draw_shape_debug(sensor.last_image, sensor.last_detection, sensor.last)
-    paths["shape_figure"] = plot_shape_figure(
-        episode.log, s, Path(folder) / f"{stem}_shape.png", episode.book.name, frame
-    )
+
+def submit_episode_files(
+    episode: SimEpisode, folder: str | Path, stem: str, figures: FigureJobs, shape: bool = False
+) -> dict[str, Path | Future[Path]]:
+    """:func:`write_episode` (``shape`` False) or :func:`write_shape_episode` (True) with each
+    figure left as a future of its path: the figures are submitted first, then the CSV and JSON
+    written here, so that workers draw while this process writes, and, if the caller resolves
+    the futures later (``Future.result()``), while it runs the next episode."""
+    folder = Path(folder)
+    shape_figure: Future[Path] | None = None
+    s = episode.summary.get("shape") if shape else None
+    if s and s["frames"]:  # Shape Control ran and saw frames (else no empty figure)
+        from qpflip.app.plots import plot_shape_control
+        from qpflip.vision.debug import draw_shape_debug
+
+        sensor, frame = episode.shape_sensor, None
+        if sensor is not None and sensor.last_image is not None:
+            frame = draw_shape_debug(sensor.last_image, sensor.last_detection, sensor.last)
+        args = shape_figure_args(episode.log, s, folder / f"{stem}_shape.png", episode.book.name, frame)
+        shape_figure = figures.submit(plot_shape_control, *args)
+    paths = _write_episode(episode, folder, stem, figures)
+    if shape_figure is not None:
+        paths["shape_figure"] = shape_figure
     return paths
+
+
+def resolve_paths(paths: dict[str, Path | Future[Path]]) -> dict[str, Path]:
+    """Every path of :func:`submit_episode_files`, each figure's once it is written (a worker's
+    exception is raised here)."""
+    return {k: v.result() if isinstance(v, Future) else v for k, v in paths.items()}
 
 
 def plot_shape_figure(
@@ -299,6 +345,14 @@ def plot_shape_figure(
     (:func:`summarize_shape`), with the camera frame when there is one (a replot has none)."""
     from qpflip.app.plots import plot_shape_control
 
+    return plot_shape_control(*shape_figure_args(log, shape, path, name, frame))
+
+
+def shape_figure_args(
+    log: EpisodeLog, shape: dict[str, Any], path: str | Path, name: str, frame: np.ndarray | None = None
+) -> tuple[Any, ...]:
+    """The arguments of :func:`qpflip.app.plots.plot_shape_control` for :func:`plot_shape_figure`
+    (plain arrays and values: what a figure worker is sent instead of the whole log)."""
     t, theta, x_c = shape_series(log)
     reached = shape["reached_s"]
     reached_ok = reached is not None and math.isfinite(reached)
@@ -307,7 +361,7 @@ def plot_shape_figure(
         f"{name}: target ({shape['theta_des']:g} deg, {shape['x_c_des']:g} px), {verdict}, "
         f"{'pass' if shape['pass'] else 'FAIL'}"
     )
-    return plot_shape_control(
+    return (
         t,
         theta,
         x_c,

@@ -9,11 +9,42 @@ and the camera frame with the fitted curve.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from qpflip.control.log import EpisodeLog
+FIG42_COLUMNS = ("t", "stage", "p_s", "p_des", "p_dif", "alpha", "finger_z", "mu", "delta_alpha")
+"""The log columns :func:`plot_first_three_stages` reads."""
+
+
+class ColumnSource(Protocol):
+    """Anything with named columns: an :class:`~qpflip.control.log.EpisodeLog`, or :class:`LogColumns`."""
+
+    def column(self, name: str) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class LogColumns:
+    """Some columns of an episode log, as arrays by name: what a figure worker is sent instead of
+    the whole log (a few arrays pickle in milliseconds, and the worker need not import the
+    control layer to read them)."""
+
+    columns: dict[str, np.ndarray]
+
+    @classmethod
+    def of(cls, log: ColumnSource, names: tuple[str, ...] = FIG42_COLUMNS) -> LogColumns:
+        """The columns ``names`` of ``log``."""
+        return cls({name: log.column(name) for name in names})
+
+    def column(self, name: str) -> np.ndarray:
+        """One column (KeyError naming the columns held, for one not taken)."""
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise KeyError(f"column {name!r} was not taken (held: {sorted(self.columns)})") from None
+
 
 STAGE_COLOURS = {
     "press": "#dbe9f6",
@@ -96,8 +127,9 @@ def _twin(ax, t, y, label, colour):
     return other
 
 
-def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") -> Path:
-    """Write the Fig. 4.2 analogue as a PNG and return its path."""
+def plot_first_three_stages(log: ColumnSource, path: str | Path, title: str = "") -> Path:
+    """Write the Fig. 4.2 analogue as a PNG and return its path (``log``: an episode log, or its
+    :data:`FIG42_COLUMNS` as :class:`LogColumns`)."""
     import matplotlib
 
     matplotlib.use("Agg")

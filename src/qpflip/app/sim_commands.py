@@ -7,6 +7,8 @@ import argparse
 import math
 from pathlib import Path
 
+from qpflip.app.figure_jobs import FigureJobs
+
 
 def _progress(label: str, quiet: bool):
     """A progress callback on simulated seconds (tenths), and a function that ends the bar."""
@@ -31,14 +33,28 @@ def _sim_episode(
     stage_config,
     label: str,
     shape_target=None,
+    figures: FigureJobs | None = None,
 ):
     """One simulated episode with progress, written to ``out``. With ``shape_target`` (a
-    :class:`~qpflip.app.episodes.Table2Row`) Shape Control runs with the camera to its target."""
+    :class:`~qpflip.app.episodes.Table2Row`) Shape Control runs with the camera to its target.
+
+    ``figures`` draws the figures (:class:`~qpflip.app.figure_jobs.FigureJobs`, whose workers a
+    command starts before its first episode); the returned paths then hold a future for each
+    figure, which the command resolves (:func:`~qpflip.app.episodes.resolve_paths`) when it needs
+    them, so that the next episode can run meanwhile. Without ``figures`` the figures are drawn
+    here, by workers started now (:meth:`FigureJobs.auto`), and every path is a written file.
+    """
     from qpflip.app.cli_args import stage_file_text
-    from qpflip.app.episodes import run_shape_episode, run_sim_episode, write_episode, write_shape_episode
+    from qpflip.app.episodes import resolve_paths, run_shape_episode, run_sim_episode, submit_episode_files
     from qpflip.backends.sim import SimConfig
     from qpflip.control.controller import ControllerConfig
 
+    if figures is None:
+        with FigureJobs.auto(1 if shape_target is None else 2) as jobs:
+            episode, paths = _sim_episode(
+                book, out, stem, args, robot, stage_config, label, shape_target, figures=jobs
+            )
+            return episode, resolve_paths(paths)
     update, finish = _progress(label, args.quiet)
     common = dict(
         robot=robot,
@@ -53,8 +69,7 @@ def _sim_episode(
         episode = run_shape_episode(shape_target, **common)
     finish()
     episode.summary["stage_file"] = stage_file_text(args)
-    write = write_episode if shape_target is None else write_shape_episode
-    return episode, write(episode, out, stem)
+    return episode, submit_episode_files(episode, out, stem, figures, shape=shape_target is not None)
 
 
 def _exit_code(episode, ok: bool) -> int:
@@ -112,14 +127,19 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 def _cmd_table1(args: argparse.Namespace) -> int:
     from qpflip.app.cli_args import load_robot, load_stages, output_folder
-    from qpflip.app.episodes import TABLE1_TOLERANCE
+    from qpflip.app.episodes import TABLE1_TOLERANCE, resolve_paths
     from qpflip.sim.books import BOOKS
 
     robot, stages = load_robot(args), load_stages(args)
     rows = []
-    with output_folder(args) as out:
+    # One figure worker for the seven books: each book's figure is drawn while the next one runs.
+    with output_folder(args) as out, FigureJobs.auto(1) as figures:
+        pending = []
         for n, book in BOOKS.items():
-            episode, _ = _sim_episode(book, out, book.name, args, robot, stages, f"book {n}/7")
+            episode, paths = _sim_episode(
+                book, out, book.name, args, robot, stages, f"book {n}/7", figures=figures
+            )
+            pending.append(paths)
             s = episode.summary
             if s["outcome"] == "interrupted":
                 return _exit_code(episode, False)
@@ -166,6 +186,8 @@ def _cmd_table1(args: argparse.Namespace) -> int:
             "joint_limit_violations",
             "pass",
         ]
+        for paths in pending:  # every figure written (a worker's error is raised here)
+            resolve_paths(paths)
         _write_table(out, "table1", "Table I in simulation", header, rows, csv_header)
     return 0 if all(r[-1] == "pass" for r in rows) else 1
 
@@ -179,7 +201,7 @@ def _fmt(value, spec: str) -> str:
 
 def _cmd_table2(args: argparse.Namespace) -> int:
     from qpflip.app.cli_args import load_robot, load_stages, output_folder
-    from qpflip.app.episodes import REACH_LIMIT_S, TABLE2_ROWS
+    from qpflip.app.episodes import REACH_LIMIT_S, TABLE2_ROWS, resolve_paths
     from qpflip.sim.books import get_book
 
     robot, stages = load_robot(args), load_stages(args)
@@ -196,8 +218,9 @@ def _cmd_table2(args: argparse.Namespace) -> int:
         "limit violations",
         "pass",
     ]
-    rows = []
-    with output_folder(args) as out:
+    rows, done = [], []
+    # Two figure workers for the command: a row's two figures are drawn while the next row runs.
+    with output_folder(args) as out, FigureJobs.auto(2) as figures:
         for k, row in enumerate(TABLE2_ROWS, 1):
             book = get_book(row.book)
             episode, paths = _sim_episode(
@@ -209,6 +232,7 @@ def _cmd_table2(args: argparse.Namespace) -> int:
                 stages,
                 f"row {k}/{len(TABLE2_ROWS)} {book.name}",
                 shape_target=row,
+                figures=figures,
             )
             s, sh = episode.summary, episode.summary["shape"]
             if s["outcome"] == "interrupted":
@@ -229,10 +253,11 @@ def _cmd_table2(args: argparse.Namespace) -> int:
                     "pass" if ok else "FAIL",
                 ]
             )
-            print(
-                f"  {book.name}: {s['outcome']} - {s['reason']}; "
-                f"files: {', '.join(str(p) for p in paths.values())}"
-            )
+            done.append((book.name, s, paths))
+        for name, s, paths in done:  # once its figures are written
+            written = resolve_paths(paths)
+            files = ", ".join(str(p) for p in written.values())
+            print(f"  {name}: {s['outcome']} - {s['reason']}; files: {files}")
         _write_table(out, "table2", "Table II in simulation", header, rows)
     return 0 if all(r[-1] == "pass" for r in rows) else 1
 

@@ -19,7 +19,8 @@ Two families, both inextensible and weightless (docs/page_model.md sec. 3):
   (alpha, phi_t) -> tip position / s_tip and tip angle, built once by RK4, is inverted by Newton.
 
 Everything here is pure numpy; tables are built lazily once per process (``functools.cache``)
-and are read-only.
+and are read-only. The cantilever table's RK4 grid is also kept on disk once computed
+(:mod:`qpflip.sim.grid_cache`), so that later processes read it instead of integrating again.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from functools import cache
 import numpy as np
 
 from qpflip.errors import ConfigError
+from qpflip.sim.grid_cache import cached_grid
 
 #: Largest modulus of the hump table: beyond k ~ 0.909 the chord is zero and the loop closes.
 HUMP_K_MAX = 0.9
@@ -197,7 +199,8 @@ class CantileverTable:
     def __init__(self, alpha_max: float = 80.0, n_alpha: int = 241, n_phi: int = 181) -> None:
         self.alpha = np.linspace(0.0, alpha_max, n_alpha)
         self.phi = np.linspace(0.0, np.pi, n_phi)
-        y, z, th, kappa = _cantilever_grid_split(self.alpha, self.phi)
+        # the grid from the disk cache when a process has computed it before (sim/grid_cache.py)
+        y, z, th, kappa = cached_grid("cantilever", _cantilever_grid_split, self.alpha, self.phi)
         self.y, self.z, self.theta, self.root_curvature = y, z, th, kappa
         self._da = float(self.alpha[1] - self.alpha[0])
         self._dp = float(self.phi[1] - self.phi[0])

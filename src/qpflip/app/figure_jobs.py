@@ -1,0 +1,111 @@
+"""Figures drawn in worker processes while the main process goes on (issue 15).
+
+A command that ends with figures (``qpflip demo``, ``sim``, ``table2``) spends ~0.6 s importing
+matplotlib and ~0.7-1.2 s drawing each figure, after its episode, on one core. With
+:meth:`FigureJobs.auto`, worker processes are started *before* the episode: they import
+matplotlib on the second core while the episode runs on the first, and draw the figures while
+the main process writes the CSV and JSON files. On one core, or in a process that has already
+imported matplotlib (the import is then paid), the figures are drawn in the process, in order.
+
+The figures are the same either way: a worker calls the very plotting function with the same
+(pickled) arguments, in a fresh process with matplotlib's Agg backend and default settings
+(``tests/test_figure_jobs.py`` compares the PNG bytes).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import sys
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+__all__ = ["FigureJobs", "available_cpus"]
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _prepare_worker() -> None:
+    """Worker initializer: ignore Ctrl-C (the main process handles it and shuts the workers
+    down), then import matplotlib (Agg) and the plotting modules ahead of the first figure."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # the ~0.6 s import, done while the episode runs
+
+    import qpflip.app.plots  # noqa: F401  (the plotting functions and their imports)
+
+
+def _ready() -> int:
+    return os.getpid()
+
+
+class FigureJobs:
+    """Runs figure functions in ``workers`` spawned processes, or in this process if 0.
+
+    Use as a context manager around the episode and the writing of its files: the workers start
+    (and import matplotlib) on entry; :meth:`submit` hands a figure to them and returns a
+    :class:`~concurrent.futures.Future` of its path; the exit waits for every figure, or, when
+    the block raised (Ctrl-C included), cancels the figures not started and ends the workers.
+
+    Args:
+        workers: Worker processes (0: draw each figure in this process, at :meth:`submit`).
+
+    Raises:
+        ValueError: ``workers`` < 0.
+    """
+
+    def __init__(self, workers: int = 0) -> None:
+        if workers < 0:
+            raise ValueError(f"workers must be >= 0, got {workers}")
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    @classmethod
+    def auto(cls, figures: int) -> FigureJobs:
+        """Up to ``figures`` workers when a second CPU is free to take them and matplotlib is not
+        yet imported here; otherwise none (module doc)."""
+        if figures <= 0 or available_cpus() < 2 or "matplotlib.pyplot" in sys.modules:
+            return cls(0)
+        return cls(figures)
+
+    def __enter__(self) -> FigureJobs:
+        if self.workers and self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_prepare_worker,
+            )
+            for _ in range(self.workers):  # one start-up job per worker: all of them start now
+                self._pool.submit(_ready)
+        return self
+
+    def submit(self, draw: Callable[..., Path], *args: Any, **kwargs: Any) -> Future[Path]:
+        """Draw one figure: ``draw(*args, **kwargs)`` (a module-level function returning the
+        written path; its arguments are pickled to a worker). In-process jobs run now, and their
+        exception is raised here; a worker's is raised by ``Future.result()``."""
+        if self._pool is not None:
+            return self._pool.submit(draw, *args, **kwargs)
+        future: Future[Path] = Future()
+        future.set_result(draw(*args, **kwargs))
+        return future
+
+    def close(self, cancel: bool = False) -> None:
+        """Wait for the figures (or, with ``cancel``, for only those already being drawn) and end
+        the workers (idempotent)."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=cancel)
+
+    def __exit__(self, exc_type: object, *rest: object) -> None:
+        self.close(cancel=exc_type is not None)
