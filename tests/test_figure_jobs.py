@@ -4,7 +4,10 @@ workers would not pay."""
 
 from __future__ import annotations
 
+import importlib.machinery
 import sys
+import types
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
@@ -84,3 +87,34 @@ def test_auto_draws_in_process_on_one_cpu_or_once_matplotlib_is_loaded(monkeypat
 def test_negative_workers_are_refused():
     with pytest.raises(ValueError, match="workers must be >= 0"):
         FigureJobs(-1)
+
+
+def test_auto_keeps_figures_in_process_under_a_script_that_may_not_guard_its_main(monkeypatch):
+    monkeypatch.setattr(figure_jobs, "available_cpus", lambda: 2)
+    monkeypatch.delitem(sys.modules, "matplotlib.pyplot", raising=False)
+    script = types.ModuleType("__main__")
+    script.__file__ = "/home/user/flip_books.py"
+    script.__spec__ = None
+    monkeypatch.setitem(sys.modules, "__main__", script)
+    assert FigureJobs.auto(2).workers == 0
+    script.__file__ = "/venv/bin/qpflip"  # the console script pip writes (guarded)
+    assert FigureJobs.auto(2).workers == 2
+    script.__spec__ = importlib.machinery.ModuleSpec("qpflip.app.cli", None)  # python -m
+    script.__file__ = "/home/user/flip_books.py"
+    assert FigureJobs.auto(2).workers == 2
+
+
+class _BrokenPool:
+    def submit(self, *args, **kwargs):
+        raise BrokenProcessPool("a worker died")
+
+    def shutdown(self, wait=True, cancel_futures=False):
+        self.shut = (wait, cancel_futures)
+
+
+def test_figures_are_drawn_here_once_the_workers_are_gone(tmp_path):
+    jobs = FigureJobs(0)
+    jobs._pool = broken = _BrokenPool()  # as if a worker had died
+    future = jobs.submit(plot_shape_control, *shape_args(tmp_path / "s.png"))
+    assert future.done() and future.result() == tmp_path / "s.png" and (tmp_path / "s.png").is_file()
+    assert jobs._pool is None and broken.shut == (False, True)

@@ -20,6 +20,7 @@ import signal
 import sys
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,17 @@ def _prepare_worker() -> None:
     import matplotlib.pyplot  # the ~0.6 s import, done while the episode runs
 
     import qpflip.app.plots  # noqa: F401  (the plotting functions and their imports)
+
+
+def _main_reimport_is_safe() -> bool:
+    """True if a spawned process may import ``__main__`` again without running anything: it was
+    run as a module (``python -m``), or it is the ``qpflip`` console script pip writes (which
+    calls ``main()`` under ``if __name__ == "__main__"``), or there is none (an interpreter)."""
+    main = sys.modules.get("__main__")
+    if main is None or getattr(main, "__spec__", None) is not None:
+        return True
+    path = getattr(main, "__file__", None)
+    return path is None or Path(path).name == "qpflip"
 
 
 def _ready() -> int:
@@ -73,11 +85,17 @@ class FigureJobs:
 
     @classmethod
     def auto(cls, figures: int) -> FigureJobs:
-        """Up to ``figures`` workers when a second CPU is free to take them and matplotlib is not
-        yet imported here; otherwise none (module doc)."""
+        """``figures`` workers when a second CPU is free to take them, matplotlib is not yet
+        imported here, and the main module can be imported again safely; otherwise none.
+
+        A spawned worker imports the main module again (Python's "safe importing of main module"
+        rule): that is safe for ``python -m qpflip...`` and for the installed ``qpflip`` command,
+        whose script guards its call; a script of the user's, which may not, gets the figures
+        drawn in its own process.
+        """
         if figures <= 0 or available_cpus() < 2 or "matplotlib.pyplot" in sys.modules:
             return cls(0)
-        return cls(figures)
+        return cls(figures if _main_reimport_is_safe() else 0)
 
     def __enter__(self) -> FigureJobs:
         if self.workers and self._pool is None:
@@ -93,9 +111,14 @@ class FigureJobs:
     def submit(self, draw: Callable[..., Path], *args: Any, **kwargs: Any) -> Future[Path]:
         """Draw one figure: ``draw(*args, **kwargs)`` (a module-level function returning the
         written path; its arguments are pickled to a worker). In-process jobs run now, and their
-        exception is raised here; a worker's is raised by ``Future.result()``."""
+        exception is raised here; a worker's is raised by ``Future.result()``. If the workers are
+        gone (one died or could not start), this and later figures are drawn in this process."""
         if self._pool is not None:
-            return self._pool.submit(draw, *args, **kwargs)
+            try:
+                return self._pool.submit(draw, *args, **kwargs)
+            except BrokenProcessPool:  # a worker died (or could not start): draw here from now on
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
         future: Future[Path] = Future()
         future.set_result(draw(*args, **kwargs))
         return future
