@@ -18,6 +18,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -45,6 +46,12 @@ def _prepare_worker() -> None:
     import matplotlib.pyplot  # the ~0.6 s import, done while the episode runs
 
     import qpflip.app.plots  # noqa: F401  (the plotting functions and their imports)
+
+
+def _start_method() -> str:
+    """``"fork"`` on Linux while this process runs a single thread (the workers then inherit its
+    imports: numpy, qpflip; ~0.6 s each not paid again), else ``"spawn"``."""
+    return "fork" if sys.platform.startswith("linux") and threading.active_count() == 1 else "spawn"
 
 
 def _main_reimport_is_safe() -> bool:
@@ -88,20 +95,21 @@ class FigureJobs:
         """``figures`` workers when a second CPU is free to take them, matplotlib is not yet
         imported here, and the main module can be imported again safely; otherwise none.
 
-        A spawned worker imports the main module again (Python's "safe importing of main module"
-        rule): that is safe for ``python -m qpflip...`` and for the installed ``qpflip`` command,
-        whose script guards its call; a script of the user's, which may not, gets the figures
-        drawn in its own process.
+        Workers are forked where that is safe (Linux, one thread: they inherit this process's
+        imports), else spawned; a spawned worker imports the main module again (Python's "safe
+        importing of main module" rule): that is safe for ``python -m qpflip...`` and for the
+        installed ``qpflip`` command, whose script guards its call; a script of the user's, which
+        may not, gets the figures drawn in its own process.
         """
         if figures <= 0 or available_cpus() < 2 or "matplotlib.pyplot" in sys.modules:
             return cls(0)
-        return cls(figures if _main_reimport_is_safe() else 0)
+        return cls(figures if _start_method() == "fork" or _main_reimport_is_safe() else 0)
 
     def __enter__(self) -> FigureJobs:
         if self.workers and self._pool is None:
             self._pool = ProcessPoolExecutor(
                 max_workers=self.workers,
-                mp_context=multiprocessing.get_context("spawn"),
+                mp_context=multiprocessing.get_context(_start_method()),
                 initializer=_prepare_worker,
             )
             for _ in range(self.workers):  # one start-up job per worker: all of them start now
