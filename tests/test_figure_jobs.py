@@ -89,13 +89,16 @@ def test_negative_workers_are_refused():
         FigureJobs(-1)
 
 
-def test_auto_keeps_figures_in_process_under_a_script_that_may_not_guard_its_main(monkeypatch):
+def test_auto_spawns_no_worker_under_a_script_that_may_not_guard_its_main(monkeypatch):
     monkeypatch.setattr(figure_jobs, "available_cpus", lambda: 2)
     monkeypatch.delitem(sys.modules, "matplotlib.pyplot", raising=False)
     script = types.ModuleType("__main__")
     script.__file__ = "/home/user/flip_books.py"
     script.__spec__ = None
     monkeypatch.setitem(sys.modules, "__main__", script)
+    monkeypatch.setattr(figure_jobs, "_start_method", lambda: "fork")
+    assert FigureJobs.auto(2).workers == 2  # forked workers do not import __main__ again
+    monkeypatch.setattr(figure_jobs, "_start_method", lambda: "spawn")
     assert FigureJobs.auto(2).workers == 0
     script.__file__ = "/venv/bin/qpflip"  # the console script pip writes (guarded)
     assert FigureJobs.auto(2).workers == 2
