@@ -100,9 +100,17 @@ STAGE_LABELS = {
 }
 
 
-def _save(fig, path: str | Path, title: str, top: float = 1.0) -> Path:
-    """Title, lay out (the axes below ``top``, a fraction of the height), write as PNG at the
-    figure's own dpi, close.
+FIG42_MARGINS = {"left": 0.093, "right": 0.905, "bottom": 0.058, "top": 0.883, "hspace": 0.13}
+"""Fig. 4.2's subplot parameters, fixed: what ``tight_layout`` chose for the demo and Table II
+logs of books 1 and 3 and a ``qpflip sim`` log of book 3 (left 0.0926, right 0.9149-0.9255,
+bottom 0.0581, top 0.8833, hspace 0.104-0.129), widened by about one tick character on the right.
+The layout pass measured every tick label by drawing the axes once more: ~0.4 s of the ~0.9 s
+figure (issue 15)."""
+
+
+def _save(fig, path: str | Path, title: str, top: float = 1.0, margins: dict | None = None) -> Path:
+    """Title, lay out (the axes below ``top``, a fraction of the height; or at the fixed
+    ``margins``, subplot parameters), write as PNG at the figure's own dpi, close.
 
     The figure is created at the dpi it is written at: the layout pass then measures the text at
     that resolution and the drawing reuses those measurements (~0.3 s less per figure than a
@@ -111,7 +119,10 @@ def _save(fig, path: str | Path, title: str, top: float = 1.0) -> Path:
     import matplotlib.pyplot as plt
 
     fig.suptitle(title)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
+    if margins is None:
+        fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
+    else:
+        fig.subplots_adjust(**margins)
     path = Path(path)
     # zlib level 1: the same pixels as the default level 6, written ~4x faster (files ~1.5x larger)
     fig.savefig(path, dpi=fig.dpi, pil_kwargs={"compress_level": 1})
@@ -169,7 +180,7 @@ def plot_first_three_stages(log: ColumnSource, path: str | Path, title: str = ""
         title="stage (background shading)",
         title_fontsize=8,
     )
-    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", top=0.93)
+    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", margins=FIG42_MARGINS)
 
 
 def plot_shape_control(
