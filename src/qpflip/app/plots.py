@@ -9,11 +9,42 @@ and the camera frame with the fitted curve.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from qpflip.control.log import EpisodeLog
+FIG42_COLUMNS = ("t", "stage", "p_s", "p_des", "p_dif", "alpha", "finger_z", "mu", "delta_alpha")
+"""The log columns :func:`plot_first_three_stages` reads."""
+
+
+class ColumnSource(Protocol):
+    """Anything with named columns: an :class:`~qpflip.control.log.EpisodeLog`, or :class:`LogColumns`."""
+
+    def column(self, name: str) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class LogColumns:
+    """Some columns of an episode log, as arrays by name: what a figure worker is sent instead of
+    the whole log (a few arrays pickle in milliseconds, and the worker need not import the
+    control layer to read them)."""
+
+    columns: dict[str, np.ndarray]
+
+    @classmethod
+    def of(cls, log: ColumnSource, names: tuple[str, ...] = FIG42_COLUMNS) -> LogColumns:
+        """The columns ``names`` of ``log``."""
+        return cls({name: log.column(name) for name in names})
+
+    def column(self, name: str) -> np.ndarray:
+        """One column (KeyError naming the columns held, for one not taken)."""
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise KeyError(f"column {name!r} was not taken (held: {sorted(self.columns)})") from None
+
 
 STAGE_COLOURS = {
     "press": "#dbe9f6",
@@ -69,9 +100,17 @@ STAGE_LABELS = {
 }
 
 
-def _save(fig, path: str | Path, title: str, top: float = 1.0) -> Path:
-    """Title, lay out (the axes below ``top``, a fraction of the height), write as PNG at the
-    figure's own dpi, close.
+FIG42_MARGINS = {"left": 0.093, "right": 0.905, "bottom": 0.058, "top": 0.883, "hspace": 0.13}
+"""Fig. 4.2's subplot parameters, fixed: what ``tight_layout`` chose for the demo and Table II
+logs of books 1 and 3 and a ``qpflip sim`` log of book 3 (left 0.0926, right 0.9149-0.9255,
+bottom 0.0581, top 0.8833, hspace 0.104-0.129), widened by about one tick character on the right.
+The layout pass measured every tick label by drawing the axes once more: ~0.4 s of the ~0.9 s
+figure (issue 15)."""
+
+
+def _save(fig, path: str | Path, title: str, top: float = 1.0, margins: dict | None = None) -> Path:
+    """Title, lay out (the axes below ``top``, a fraction of the height; or at the fixed
+    ``margins``, subplot parameters), write as PNG at the figure's own dpi, close.
 
     The figure is created at the dpi it is written at: the layout pass then measures the text at
     that resolution and the drawing reuses those measurements (~0.3 s less per figure than a
@@ -80,7 +119,10 @@ def _save(fig, path: str | Path, title: str, top: float = 1.0) -> Path:
     import matplotlib.pyplot as plt
 
     fig.suptitle(title)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
+    if margins is None:
+        fig.tight_layout(rect=(0.0, 0.0, 1.0, top))
+    else:
+        fig.subplots_adjust(**margins)
     path = Path(path)
     # zlib level 1: the same pixels as the default level 6, written ~4x faster (files ~1.5x larger)
     fig.savefig(path, dpi=fig.dpi, pil_kwargs={"compress_level": 1})
@@ -96,8 +138,9 @@ def _twin(ax, t, y, label, colour):
     return other
 
 
-def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") -> Path:
-    """Write the Fig. 4.2 analogue as a PNG and return its path."""
+def plot_first_three_stages(log: ColumnSource, path: str | Path, title: str = "") -> Path:
+    """Write the Fig. 4.2 analogue as a PNG and return its path (``log``: an episode log, or its
+    :data:`FIG42_COLUMNS` as :class:`LogColumns`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -137,7 +180,7 @@ def plot_first_three_stages(log: EpisodeLog, path: str | Path, title: str = "") 
         title="stage (background shading)",
         title_fontsize=8,
     )
-    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", top=0.93)
+    return _save(fig, path, title or "Press, Rub, Up (paper Fig. 4.2 analogue)", margins=FIG42_MARGINS)
 
 
 def plot_shape_control(
