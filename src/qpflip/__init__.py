@@ -8,7 +8,9 @@ The public API is what ``__all__`` lists; everything else is reached through its
 (``qpflip.servo``, ``qpflip.control``, ``qpflip.backends``, ``qpflip.sim``, ``qpflip.vision``).
 """
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from qpflip._exports import lazy_exports
 
 if TYPE_CHECKING:
     from qpflip.config import RobotConfig, load_robot_config
@@ -73,22 +75,7 @@ _SUBMODULES = frozenset(
 )
 
 
-def __getattr__(name: str) -> Any:
-    import importlib
-
-    module = _LAZY.get(name)
-    if module is None:
-        if name not in _SUBMODULES:
-            raise AttributeError(f"module 'qpflip' has no attribute {name!r}")
-        return importlib.import_module(f"qpflip.{name}")  # ``qpflip.servo`` after ``import qpflip``
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
-
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, _SUBMODULES)
 
 __version__ = "0.1.0"
 
