@@ -252,16 +252,22 @@ def test_realsense_rgb8_is_converted_and_global_time_mapped():
     clock = _Clock(-20.0)
     cam = RealSenseCamera(320, 240, 30, sensor=sensor, clock=clock, first_frame_timeout=3.0)
     img = _image(3, 320, 240)
-    _start_with(
-        cam,
-        lambda: _push(sensor, profile, img[:, :, ::-1].copy(), time.time() * 1000.0 - 40.0, 1, "global_time"),
-    )
+    pushed: list[float] = []
+
+    def push() -> None:
+        pushed.append(time.time())
+        _push(sensor, profile, img[:, :, ::-1].copy(), pushed[-1] * 1000.0 - 40.0, 1, "global_time")
+
+    _start_with(cam, push)
     try:
         f = cam.latest_frame()
+        delivery = time.time() - pushed[-1]  # bounds push -> mapping, however loaded the machine
     finally:
         cam.close()
     assert f is not None and np.array_equal(f.image, img)
-    assert f.t == pytest.approx(f.arrival_t - 0.04, abs=0.03)  # 40 ms before it arrived, on the given clock
+    # Stamped 40 ms before it was pushed, on the host clock: mapped onto the given clock, that is
+    # 40 ms plus the delivery delay (>= 0, <= ``delivery``) before it arrived.
+    assert f.arrival_t - 0.04 - delivery - 0.005 <= f.t <= f.arrival_t - 0.04 + 0.005
     assert abs(f.t - clock()) < 1.0
 
 
