@@ -4,9 +4,8 @@ workers would not pay."""
 
 from __future__ import annotations
 
-import importlib.machinery
 import sys
-import types
+import threading
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
@@ -89,22 +88,26 @@ def test_negative_workers_are_refused():
         FigureJobs(-1)
 
 
-def test_auto_spawns_no_worker_under_a_script_that_may_not_guard_its_main(monkeypatch):
+def test_auto_never_spawns_workers_it_cannot_fork(monkeypatch):
     monkeypatch.setattr(figure_jobs, "available_cpus", lambda: 2)
     monkeypatch.delitem(sys.modules, "matplotlib.pyplot", raising=False)
-    script = types.ModuleType("__main__")
-    script.__file__ = "/home/user/flip_books.py"
-    script.__spec__ = None
-    monkeypatch.setitem(sys.modules, "__main__", script)
     monkeypatch.setattr(figure_jobs, "_start_method", lambda: "fork")
-    assert FigureJobs.auto(2).workers == 2  # forked workers do not import __main__ again
-    monkeypatch.setattr(figure_jobs, "_start_method", lambda: "spawn")
+    assert FigureJobs.auto(2).workers == 2
+    monkeypatch.setattr(figure_jobs, "_start_method", lambda: "spawn")  # threads, or not Linux
     assert FigureJobs.auto(2).workers == 0
-    script.__file__ = "/venv/bin/qpflip"  # the console script pip writes (guarded)
-    assert FigureJobs.auto(2).workers == 2
-    script.__spec__ = importlib.machinery.ModuleSpec("qpflip.app.cli", None)  # python -m
-    script.__file__ = "/home/user/flip_books.py"
-    assert FigureJobs.auto(2).workers == 2
+
+
+def test_the_start_method_is_fork_only_while_single_threaded():
+    stop = threading.Event()
+    helper = threading.Thread(target=stop.wait)
+    helper.start()
+    try:
+        assert figure_jobs._start_method() == "spawn"
+    finally:
+        stop.set()
+        helper.join()
+    expected = "fork" if sys.platform.startswith("linux") and threading.active_count() == 1 else "spawn"
+    assert figure_jobs._start_method() == expected
 
 
 class _BrokenPool:

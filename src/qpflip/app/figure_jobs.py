@@ -4,11 +4,13 @@ A command that ends with figures (``qpflip demo``, ``sim``, ``table2``) spends ~
 matplotlib and ~0.7-1.2 s drawing each figure, after its episode, on one core. With
 :meth:`FigureJobs.auto`, worker processes are started *before* the episode: they import
 matplotlib on the second core while the episode runs on the first, and draw the figures while
-the main process writes the CSV and JSON files. On one core, or in a process that has already
-imported matplotlib (the import is then paid), the figures are drawn in the process, in order.
+the main process writes the CSV and JSON files. The workers are forked (Linux, while the
+process runs one thread), so they inherit its imports. On one core, where it cannot fork, or in
+a process that has already imported matplotlib (the import is then paid), the figures are drawn
+in the process, in order.
 
 The figures are the same either way: a worker calls the very plotting function with the same
-(pickled) arguments, in a fresh process with matplotlib's Agg backend and default settings
+(pickled) arguments, with matplotlib's Agg backend and default settings
 (``tests/test_figure_jobs.py`` compares the PNG bytes).
 """
 
@@ -54,23 +56,13 @@ def _start_method() -> str:
     return "fork" if sys.platform.startswith("linux") and threading.active_count() == 1 else "spawn"
 
 
-def _main_reimport_is_safe() -> bool:
-    """True if a spawned process may import ``__main__`` again without running anything: it was
-    run as a module (``python -m``), or it is the ``qpflip`` console script pip writes (which
-    calls ``main()`` under ``if __name__ == "__main__"``), or there is none (an interpreter)."""
-    main = sys.modules.get("__main__")
-    if main is None or getattr(main, "__spec__", None) is not None:
-        return True
-    path = getattr(main, "__file__", None)
-    return path is None or Path(path).name == "qpflip"
-
-
 def _ready() -> int:
     return os.getpid()
 
 
 class FigureJobs:
-    """Runs figure functions in ``workers`` spawned processes, or in this process if 0.
+    """Runs figure functions in ``workers`` processes (forked where :func:`_start_method` allows,
+    else spawned), or in this process if 0.
 
     Use as a context manager around the episode and the writing of its files: the workers start
     (and import matplotlib) on entry; :meth:`submit` hands a figure to them and returns a
@@ -92,18 +84,18 @@ class FigureJobs:
 
     @classmethod
     def auto(cls, figures: int) -> FigureJobs:
-        """``figures`` workers when a second CPU is free to take them, matplotlib is not yet
-        imported here, and the main module can be imported again safely; otherwise none.
+        """``figures`` workers when they can be forked (Linux, this process single-threaded: they
+        inherit its imports), a second CPU is free to take them and matplotlib is not yet
+        imported here; otherwise none.
 
-        Workers are forked where that is safe (Linux, one thread: they inherit this process's
-        imports), else spawned; a spawned worker imports the main module again (Python's "safe
-        importing of main module" rule): that is safe for ``python -m qpflip...`` and for the
-        installed ``qpflip`` command, whose script guards its call; a script of the user's, which
-        may not, gets the figures drawn in its own process.
+        A spawned worker would import numpy, Pinocchio, qpflip and matplotlib afresh (~1.5-2 s of
+        CPU each, about what it saves) and the main module again (Python's "safe importing of
+        main module" rule), so :meth:`auto` never spawns; ``FigureJobs(n)`` does where it cannot
+        fork.
         """
         if figures <= 0 or available_cpus() < 2 or "matplotlib.pyplot" in sys.modules:
             return cls(0)
-        return cls(figures if _start_method() == "fork" or _main_reimport_is_safe() else 0)
+        return cls(figures if _start_method() == "fork" else 0)
 
     def __enter__(self) -> FigureJobs:
         if self.workers and self._pool is None:
