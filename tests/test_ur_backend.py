@@ -102,6 +102,18 @@ def test_p_controller_tracks_a_joint_target(
     )
 
 
+def test_the_watchdog_budget_is_the_callers_after_connecting(fake: Callable[..., FakeUR]) -> None:
+    """The 10 Hz watchdog is armed at the end of connecting: a caller that takes 60 ms before its
+    first command (building its servo, say) is not stopped. Armed before the stream-period check
+    (~96 ms of packages at 125 Hz, no input sent), it left a CB3 caller ~4 ms."""
+    controller = fake(version=CB3)
+    with URBackend(URConfig(host=HOST)) as backend:
+        time.sleep(0.06)
+        result = run_loop(backend, lambda obs: np.zeros(6), duration=0.2)
+    assert result.ok, result.reason
+    assert "watchdog_fired" not in controller.event_kinds(), controller.events()
+
+
 @pytest.mark.parametrize("version, period", [(CB3, 0.008), (E_SERIES, 0.002)])
 def test_each_cycle_reads_a_new_data_package(
     fake: Callable[..., FakeUR], version: tuple, period: float

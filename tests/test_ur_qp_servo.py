@@ -95,12 +95,18 @@ class ServoRun:
 
 
 def run_servo(
-    robot_config: RobotConfig, robot: FingerRobot, schedule: Callable[[float], TaskReferences]
+    robot_config: RobotConfig,
+    robot: FingerRobot,
+    schedule: Callable[[float], TaskReferences],
+    period: float,
 ) -> ServoRun:
-    """Connect, servo for DURATION s through ``run_loop``, check every command, stop, close."""
+    """Build the servo, connect, servo for DURATION s through ``run_loop``, check every command,
+    stop, close. The servo is built first (as ``qpflip run`` does): the 10 Hz RTDE watchdog
+    counts from the connection to the first command."""
+    config = robot_config.with_period(period)
+    servo = QPServo(config, robot=robot)
     with URBackend(ur_config_from_robot(robot_config, HOST)) as backend:
-        config = robot_config.with_period(backend.period)
-        servo = QPServo(config, robot=robot)
+        assert backend.period == period, (backend.period, period)
         run = ServoRun(
             config, LoopResult(), dict.fromkeys(("velocity", "acceleration", "position", "recovery"), 0)
         )
@@ -159,7 +165,7 @@ def tracking_schedule(t: float) -> TaskReferences:
 @pytest.mark.parametrize("version, period", VERSIONS)
 def test_qp_servo_tracks_a_finger_twist_on_the_fake_ur(fake, ur5_config, ur5_robot, version, period) -> None:
     controller = fake(fake_config_for(ur5_config, version))
-    run = run_servo(ur5_config, ur5_robot, tracking_schedule)
+    run = run_servo(ur5_config, ur5_robot, tracking_schedule, period)
     assert_safe_run(run, controller, period)
     assert run.statuses["ok"] == run.result.cycles  # unconstrained: far from every limit
     assert run.position_bound_cycles == 0
@@ -184,7 +190,7 @@ def test_qp_servo_holds_a_joint_at_its_limit_on_the_fake_ur(
     fake, ur5_config, ur5_robot, version, period
 ) -> None:
     controller = fake(fake_config_for(ur5_config, version))
-    run = run_servo(ur5_config, ur5_robot, lambda t: LIMIT_DRIVE)
+    run = run_servo(ur5_config, ur5_robot, lambda t: LIMIT_DRIVE, period)
     assert_safe_run(run, controller, period)
     lim = run.config.limits
     q_lo, q_hi = lim.q_min + lim.position_margin, lim.q_max - lim.position_margin

@@ -97,12 +97,16 @@ class URBackend:
                 self._rtde_c = rtde_control.RTDEControlInterface(host)
         except RuntimeError as e:
             raise URConnectionError(f"ur_rtde could not connect to {host}: {e}") from e
-        if self._rtde_c is not None and not self._rtde_c.setWatchdog(self.config.watchdog_min_frequency):
-            raise URConnectionError(f"{host} did not accept the RTDE watchdog")
         self._check_stream_period()
         _, fault = self._diagnose()
         if fault is not None:
             raise URConnectionError(f"{host} is not ready to move: {fault.reason}")
+        # Armed last: the stream-period window (up to 12 packages, ~96 ms at 125 Hz) sends no
+        # input, and the 10 Hz watchdog counts from here to the first command (issue 15: armed
+        # before the window, a CB3 run had ~4 ms left for the caller and was stopped on a
+        # loaded host). No motion can have been commanded before this point.
+        if self._rtde_c is not None and not self._rtde_c.setWatchdog(self.config.watchdog_min_frequency):
+            raise URConnectionError(f"{host} did not accept the RTDE watchdog")
 
     def _check_stream_period(self, window: float = 0.2) -> None:
         """Measure the period ur_rtde streams at (timestamp steps); it must match the version.
