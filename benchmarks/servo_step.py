@@ -15,6 +15,8 @@ others in blocks of 250 cycles on the same inputs, so their medians compare with
   (lazily, from what the record keeps); *step + full diagnostics* also reads both every cycle;
 - *before*: the same step of the servo at git ``BASE_REF`` (the commit before issue 15's
   speed work), imported from the repository's history into a private package (if git is there);
+- *pure-Python path*: the current step with ``compiled=False``, i.e. without the compiled kernel
+  (``qpflip.servo._kernel``), which gives the same commands bit for bit;
 - *solve*: the solver call inside the step (update + solve of the persistent workspace);
 - *floor*: a bare, stateless ``daqp.solve`` on the same (H, f, lb, ub), outside qpflip;
 - *pink*: ``pink.solve_ik`` on the equivalent weighted frame task (target = pose * exp(xi* dt),
@@ -41,7 +43,7 @@ import numpy as np
 
 from qpflip.app.timing import TimingStats, markdown_table
 from qpflip.config import RobotConfig, load_robot_config
-from qpflip.servo.qp import QPServo
+from qpflip.servo.qp import KERNEL_AVAILABLE, QPServo
 from qpflip.servo.solvers import NATIVE_SOLVERS
 from qpflip.servo.tasks import TaskReferences
 
@@ -90,6 +92,8 @@ def time_servo(config: RobotConfig, solver: str, inputs, block: int = 250) -> di
     old = load_servo_at(BASE_REF, "qpflip_base")
     if old is not None:
         variants.append(("before", old(config, solver=solver), False))
+    if KERNEL_AVAILABLE:
+        variants.append(("python", QPServo(config, solver=solver, compiled=False), False))
     variants.append(("step", QPServo(config, solver=solver), False))
     variants.append(("full", QPServo(config, solver=solver), True))
     n = len(inputs)
@@ -292,6 +296,13 @@ def time_interleaved(
             QPServo(config.with_constraints(table), robot=robot.clone(), solver=solver),
         )
     )
+    if KERNEL_AVAILABLE:
+        variants.append(
+            (
+                f"{len(table)} half-spaces, pure-Python path (compiled=False)",
+                QPServo(config.with_constraints(table), robot=robot.clone(), solver=solver, compiled=False),
+            )
+        )
     times = {label: np.empty(len(inputs)) for label, _ in variants}
     active = dict.fromkeys(times, 0)
     gc.collect()
@@ -331,7 +342,7 @@ def run(
     rows, medians = [], {}
     header = ["what", "median us", "p95 us", "p99 us", "max us", "> 2 ms", "> 8 ms"]
     daqp_qps = None
-    ratios = []
+    ratios, kernel_ratios = [], []
     for name in solvers:
         print(f"timing {name} (before / step / step + full diagnostics, interleaved) ...", file=sys.stderr)
         series = time_servo(config, name, inputs)
@@ -339,6 +350,7 @@ def run(
             daqp_qps = series["qps"]
         labels = (
             ("before", f"{name}: whole step, before ({BASE_REF})"),
+            ("python", f"{name}: whole step, pure-Python path (compiled=False)"),
             ("step", f"{name}: whole step (lazy diagnostics)"),
             ("full", f"{name}: whole step + full diagnostics (residual, binding)"),
             ("solve", f"{name}: solve only"),
@@ -350,6 +362,8 @@ def run(
                 rows.append([label] + stats.row())
         if "before" in series:
             ratios.append((name, float(np.median(series["step"]) / np.median(series["before"]))))
+        if "python" in series:
+            kernel_ratios.append((name, float(np.median(series["step"]) / np.median(series["python"]))))
     if daqp_qps is not None:
         stats = TimingStats.from_seconds(time_floor(daqp_qps))
         medians["floor"] = stats.median_us
@@ -363,7 +377,9 @@ def run(
     lines = [
         f"Servo step, {steps} cycles, period {period * 1e3:g} ms, UR5 + finger, {len(inputs)} QPs per solver "
         "(whole step: ServoDiagnostics with residual/binding computed on request; "
-        "'+ full diagnostics' reads both every cycle)",
+        "'+ full diagnostics' reads both every cycle; compiled kernel: "
+        + ("built" if KERNEL_AVAILABLE else "NOT built, every step is the pure-Python path")
+        + ")",
         "",
         markdown_table(header, rows),
         "",
@@ -401,6 +417,10 @@ def run(
     step = medians.get("daqp: whole step (lazy diagnostics)")
     for name, ratio in ratios:
         lines.append(f"- {name} whole step / before ({BASE_REF}), medians, same run: {ratio:.3f}x")
+    for name, ratio in kernel_ratios:
+        lines.append(
+            f"- {name} whole step / pure-Python path (compiled=False), medians, same run: {ratio:.3f}x"
+        )
     if step is not None and "floor" in medians:
         lines.append(f"- daqp whole step / bare solve (floor), medians: {step / medians['floor']:.2f}x")
         full_step = medians.get("daqp: whole step + full diagnostics (residual, binding)")

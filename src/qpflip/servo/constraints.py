@@ -55,6 +55,11 @@ from qpflip.config import NQ, ConstraintConfig, LimitsConfig
 from qpflip.errors import ConfigError
 from qpflip.servo.robot import FingerRobot
 
+try:  # the compiled kernel (servo/_kernel.c); optional, see servo/qp.py
+    from qpflip.servo._kernel import activation_holds as _activation_holds
+except ImportError:  # pragma: no cover - where the extension was not built
+    _activation_holds = None  # type: ignore[assignment]
+
 _LWA = pin.LOCAL_WORLD_ALIGNED
 INACTIVE_H = 1.0
 """``h`` of an unused row (its ``G`` row is zero: ``0 <= 1`` never binds)."""
@@ -274,6 +279,8 @@ class ConstraintStack:
         constraints: The constraints (one row each, in this order).
         limits: Joint limits (for the static worst-case step of the screening).
         dt: Control period [s].
+        compiled: Run the activation test in the compiled kernel when it was built (the same
+            test and result; :mod:`qpflip.servo.qp`).
 
     Attributes:
         G, h: (m, 6) and (m,) rows of the last :meth:`update`; unused rows are ``0 <= 1``.
@@ -291,7 +298,15 @@ class ConstraintStack:
     HEADROOM = 1.1
     _RATE_MARGIN = 1.0 + 1e-6  # on the reach bound r: covers rounding and the braking SAFETY
 
-    def __init__(self, constraints: list[ScalarConstraint], limits: LimitsConfig, dt: float) -> None:
+    def __init__(
+        self,
+        constraints: list[ScalarConstraint],
+        limits: LimitsConfig,
+        dt: float,
+        *,
+        compiled: bool = False,
+    ) -> None:
+        self.compiled = compiled and _activation_holds is not None
         self.constraints = list(constraints)
         self.names = [c.name for c in self.constraints]
         m = len(self.constraints)
@@ -347,6 +362,10 @@ class ConstraintStack:
         Returns:
             ``any_active``. Conflicting rows are in :attr:`conflicts`.
         """
+        if self.compiled:  # the same test in one compiled call (servo/_kernel.c)
+            if _activation_holds(q, self._q_ref, self._delta2, self._weights, lb, ub):
+                return False
+            return self._evaluate(robot, J_finger, q, lb, ub)
         dq = np.subtract(q, self._q_ref, self._dq)
         if dq.dot(dq) <= self._delta2:
             s = np.maximum(np.negative(lb, out=self._s), ub, out=self._s)  # max |qd_i| over the box

@@ -109,6 +109,14 @@ class ServoDiagnostics:
         return joints + list(self._cartesian) if self._cartesian else joints
 
 
+try:  # the compiled kernel (servo/_kernel.c); optional: the pure-Python path gives the same bits
+    from qpflip.servo import _kernel
+except ImportError:  # pragma: no cover - exercised where the extension was not built
+    _kernel = None  # type: ignore[assignment]
+
+KERNEL_AVAILABLE: bool = _kernel is not None
+"""Whether the servo step's compiled kernel was built (``pip install`` compiles it; optional)."""
+
 _F64 = np.dtype(np.float64)
 _SHAPE = (NQ,)
 _LOCAL = pin.LOCAL
@@ -131,10 +139,20 @@ class QPServo:
         config: Robot description (limits, weights, period, solver name).
         robot: Kinematics to use (built from ``config`` if omitted).
         solver: Solver name overriding ``config.servo.solver``.
+        compiled: Use the compiled kernel for the step's array work (default: when it was built).
+            ``False`` runs the pure-Python path, which gives the same results bit for bit.
+
+    Raises:
+        RuntimeError: ``compiled=True`` and the kernel was not built.
     """
 
     def __init__(
-        self, config: RobotConfig, robot: FingerRobot | None = None, solver: str | None = None
+        self,
+        config: RobotConfig,
+        robot: FingerRobot | None = None,
+        solver: str | None = None,
+        *,
+        compiled: bool | None = None,
     ) -> None:
         self.config = config
         self.robot = robot if robot is not None else FingerRobot(config)
@@ -145,10 +163,8 @@ class QPServo:
         #   M = [ W^(1/2) J     | -W^(1/2) xi             ]   (FingerTwistTask, 6 rows)
         #       [ c I           | -(rho K / c)(q_nom - q) ]   (RegularisationTask, 6 rows, c^2 = lambda + rho)
         # so that G = M'M holds H = G[:6, :6] and f = G[:6, 6] after one Gram product.
-        self.tasks: tuple[Task, ...] = (
-            FingerTwistTask(config.servo.task_weights),
-            RegularisationTask(config),
-        )
+        twist = FingerTwistTask(config.servo.task_weights)
+        self.tasks: tuple[Task, ...] = (twist, RegularisationTask(config))
         # One buffer holds M (Fortran order: its last column is contiguous, at the end of M) and,
         # right after it, the joint box's affine rows: one matrix-vector product per cycle on the
         # state s = [q; qd_prev; V_t; V_v; omega_x; 1] writes M's last column and the box rows.
@@ -185,12 +201,38 @@ class QPServo:
         self._f = np.empty(NQ)
         self._no_conflict = np.zeros(NQ, dtype=bool)
         self._no_conflict.setflags(write=False)
+        if compiled and _kernel is None:
+            raise RuntimeError(
+                "qpflip.servo._kernel was not built: reinstall qpflip with a C compiler "
+                "(pip install -e .), or pass compiled=None/False for the pure-Python path"
+            )
+        self.compiled = _kernel is not None and compiled is not False
+        self._kernel = (
+            _kernel.StepKernel(
+                self._state,
+                self._affine,
+                self._out,
+                self.box._clip_lo,
+                self.box._clip_hi,
+                self._buffer[:size],
+                rows,
+                twist.sqrt_w,
+                self._G,
+                self._H,
+                self._f,
+            )
+            if self.compiled
+            else None
+        )
         # Cartesian constraints of the robot file: None when there are none (the box QP, always).
         self._last_result = SolveResult(np.zeros(NQ), True, 0.0)
         self._elastic_solver: QPSolver | None = None
         self.constraints: ConstraintStack | None = (
             ConstraintStack(
-                [make_constraint(c, self.robot) for c in config.constraints], config.limits, self.dt
+                [make_constraint(c, self.robot) for c in config.constraints],
+                config.limits,
+                self.dt,
+                compiled=self.compiled,
             )
             if config.constraints
             else None
@@ -244,42 +286,19 @@ class QPServo:
         status = ServoStatus.OK
         if not refs.is_finite():
             refs, status = STOP, ServoStatus.NONFINITE_REFERENCE
-        s = self._state
-        s[:NQ] = q
-        s[NQ : 2 * NQ] = qd_prev
-        s[12] = refs.v_t
-        s[13] = refs.v_v
-        s[14] = refs.omega_x
+        kernel = self._kernel
+        if kernel is not None:
+            lb, ub, J = self._prepare_compiled(kernel, q, qd_prev, refs, jacobian)
+        else:
+            lb, ub, J = self._prepare(q, qd_prev, refs, jacobian)
         box = self.box
-        if not math.isfinite(s.dot(s)):  # before the product (an inf times its zeros: a warning)
-            box.compute(q, qd_prev)  # raises NonFiniteInputError, with the box's message
-        self._affine.dot(s, self._out)  # M's last column and the joint box's rows, one product
-        # box.finish(q, qd_prev), its fast path inlined: clip to the velocity caps, then the slack test.
-        bounds = box._flat_bounds
-        _clip(bounds, box._clip_lo, box._clip_hi, bounds)
-        slack = box._slack
-        if slack[slack.argmin()] >= 0.0 and not box.any_conflict:
-            lb, ub = box.lb, box.ub
-        else:
-            lb, ub = box.finish(q, qd_prev)  # (clipping again changes nothing)
-        if jacobian is None:  # robot.jacobian_unchecked without the frame placement (unused here)
-            robot = self.robot
-            model, data = robot.model, robot.data
-            _computeJointJacobians(model, data, q)
-            J = _getFrameJacobian(model, data, robot.finger_id, _LOCAL)
-        else:
-            J = jacobian
-        for fill, block in self._matrix_fills:
-            fill(block, J)
-        self._MT.dot(self._M, self._G)  # self._gram(), inlined
         H, f = self._H, self._f
-        H[...] = self._G_H
-        f[...] = self._G_f
         stack = self.constraints
         if stack is None or not stack.update(self.robot, J, q, lb, ub):
             result = self.solver.solve_box(H, f, lb, ub)  # the fast path: no row can bind
             if result.ok:  # project onto the box: no solver tolerance can leak into a violation
-                qd = _clip(result.x, lb, ub)
+                # (the compiled clip works in place: the solver's x is a new array every solve)
+                qd = _clip(result.x, lb, ub) if kernel is None else _kernel.clip(result.x, lb, ub)
                 if status is ServoStatus.OK and box.any_conflict:
                     status = ServoStatus.CONFLICT
             else:  # the box point closest to rest: the hardest allowed deceleration
@@ -309,6 +328,70 @@ class QPServo:
             cartesian,
         )
         return qd, diag
+
+    def _jacobian(self, q: np.ndarray) -> np.ndarray:
+        """F's LOCAL Jacobian at ``q`` (``robot.jacobian_unchecked`` without the frame placement,
+        unused here); leaves ``robot.data`` at ``q`` for the Cartesian constraints."""
+        robot = self.robot
+        model, data = robot.model, robot.data
+        _computeJointJacobians(model, data, q)
+        return _getFrameJacobian(model, data, robot.finger_id, _LOCAL)
+
+    def _prepare(
+        self, q: np.ndarray, qd_prev: np.ndarray, refs: TaskReferences, jacobian: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The box ``(lb, ub)``, the Jacobian and the cost in ``H``, ``f``: the pure-Python path."""
+        s = self._state
+        s[:NQ] = q
+        s[NQ : 2 * NQ] = qd_prev
+        s[12] = refs.v_t
+        s[13] = refs.v_v
+        s[14] = refs.omega_x
+        box = self.box
+        if not math.isfinite(s.dot(s)):  # before the product (an inf times its zeros: a warning)
+            box.compute(q, qd_prev)  # raises NonFiniteInputError, with the box's message
+        self._affine.dot(s, self._out)  # M's last column and the joint box's rows, one product
+        # box.finish(q, qd_prev), its fast path inlined: clip to the velocity caps, then the slack test.
+        bounds = box._flat_bounds
+        _clip(bounds, box._clip_lo, box._clip_hi, bounds)
+        slack = box._slack
+        if slack[slack.argmin()] >= 0.0 and not box.any_conflict:
+            lb, ub = box.lb, box.ub
+        else:
+            lb, ub = box.finish(q, qd_prev)  # (clipping again changes nothing)
+        J = self._jacobian(q) if jacobian is None else jacobian
+        for fill, block in self._matrix_fills:
+            fill(block, J)
+        self._MT.dot(self._M, self._G)  # self._gram(), inlined
+        self._H[...] = self._G_H
+        self._f[...] = self._G_f
+        return lb, ub, J
+
+    def _prepare_compiled(
+        self,
+        kernel: _kernel.StepKernel,
+        q: np.ndarray,
+        qd_prev: np.ndarray,
+        refs: TaskReferences,
+        jacobian: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_prepare` with its array work in the compiled kernel: the same operations in the
+        same order (servo/_kernel.c), so the same bits (tests/test_servo_kernel.py)."""
+        box = self.box
+        v_t, v_v, omega_x = refs.v_t, refs.v_v, refs.omega_x
+        code = kernel.prepare(q, qd_prev, v_t, v_v, omega_x, True)  # state, product, clip, slack test
+        if code < 0:  # the state is not finite (or its square overflows): the box raises if not finite
+            box.compute(q, qd_prev)
+            code = kernel.prepare(q, qd_prev, v_t, v_v, omega_x, False)
+        if code == 0 and not box.any_conflict:
+            lb, ub = box.lb, box.ub
+        else:
+            lb, ub = box.finish(q, qd_prev)
+        J = self._jacobian(q) if jacobian is None else jacobian
+        kernel.fill(J)  # W^(1/2) J into the stack
+        self._MT.dot(self._M, self._G)  # numpy's Gram product, as in the Python path (same bits)
+        kernel.hf()  # H and f out of G
+        return lb, ub, J
 
     ELASTIC_WEIGHT = 1e4
     """Weight of the squared row violations in the elastic QP, per (m/s)^2 and divided by

@@ -131,6 +131,7 @@ class FingerTwistTask(Task):
 
     def __init__(self, weights: np.ndarray) -> None:
         sqrt_w = np.sqrt(np.asarray(weights, dtype=float))
+        self.sqrt_w = np.ascontiguousarray(sqrt_w)  # (6,) W^(1/2): the compiled kernel's copy of the rows
         self._sqrt_w_col = sqrt_w[:, None]
         # W^(1/2) as a full (6, 6) array and a contiguous scratch: a ufunc writing into a strided
         # view of the stack is ~2x slower than into contiguous memory plus one strided copy.

@@ -1,0 +1,305 @@
+/* qpflip.servo._kernel: the servo step's array work in one compiled call per piece (issue 15).
+ *
+ * QPServo.step (servo/qp.py) does, per cycle, ~15 small numpy calls on 6- to 36-element arrays:
+ * the state vector, one affine product (the stack's last column and the joint box's rows), the
+ * velocity clip, the slack test, the W^(1/2) J block, the H and f copies, the Cartesian rows'
+ * activation test and the final projection onto the box. Each is ~0.5-1.5 us of interpreter and
+ * ufunc dispatch for a few nanoseconds of arithmetic. This module does the same arithmetic, in the
+ * same order, in three calls on buffers the servo owns (docs/benchmarks.md, "Compiled kernel").
+ *
+ * The pure-Python path in servo/qp.py stays: it is used when this module was not built, and it is
+ * the oracle of tests/test_servo_kernel.py, which requires bit-identical commands and boxes.
+ *
+ * Exactness: every value this module computes is either one IEEE operation per element (products,
+ * clips, copies) or a sum whose only nonzero terms are one product and one constant, which any
+ * order of summation rounds the same way (the box rows and the stack's last column; see
+ * docs/benchmarks.md). The slack rows and the activation test's two dot products are sums of
+ * more terms: they only decide which path is taken, and both paths give the same box. The file
+ * is compiled with -ffp-contract=off so that no multiply-add is fused.
+ *
+ * No numpy C API: the arrays come in through the buffer protocol, checked once (float64,
+ * contiguous, the expected size) when the kernel is built; per call, only q, qd_prev, J, x, lb, ub
+ * are read through it.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define NQ 6
+#define NBOUNDS (2 * NQ)
+#define STATE 16 /* [q; qd_prev; V_t; V_v; omega_x; 1] */
+
+typedef struct {
+    PyObject_HEAD
+    Py_buffer views[10]; /* one per buffer kept by __init__ */
+    int nviews;
+    double *state;    /* (16,) */
+    double *affine;   /* (R, 16), C order */
+    double *out;      /* (R,): the stack's last column (rows), then the box rows */
+    double *clip_lo;  /* (12,) */
+    double *clip_hi;  /* (12,) */
+    double *stack;    /* (7 * rows,): the least-squares stack M, Fortran order */
+    double *sqrt_w;   /* (6,) */
+    double *gram;     /* (7, 7), C order: G = M'M */
+    double *H;        /* (6, 6), C order */
+    double *f;        /* (6,) */
+    Py_ssize_t R;     /* rows of the affine map */
+    Py_ssize_t rows;  /* rows of the stack */
+} StepKernel;
+
+/* A writable or read-only float64 buffer of exactly `n` elements, C-contiguous. */
+static int get_vector(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable, const char *name) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0) {
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous%s float64 array", name,
+                     writable ? ", writable" : "");
+        return -1;
+    }
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0 ||
+        view->len != n * 8) {
+        PyErr_Format(PyExc_ValueError, "%s must hold %zd float64 values, got %zd bytes of format %s",
+                     name, n, view->len, view->format ? view->format : "?");
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+static void StepKernel_dealloc(StepKernel *self) {
+    for (int i = 0; i < self->nviews; i++) PyBuffer_Release(&self->views[i]);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static double *keep(StepKernel *self, PyObject *obj, Py_ssize_t n, int writable, const char *name) {
+    Py_buffer *view = &self->views[self->nviews];
+    if (get_vector(obj, view, n, writable, name) < 0) return NULL;
+    self->nviews++;
+    return (double *)view->buf;
+}
+
+static int StepKernel_init(StepKernel *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"state", "affine", "out", "clip_lo", "clip_hi", "stack", "rows",
+                             "sqrt_w", "gram", "H", "f", NULL};
+    PyObject *state, *affine, *out, *lo, *hi, *stack, *sqrt_w, *gram, *H, *f;
+    Py_ssize_t rows;
+    if (self->nviews) {
+        PyErr_SetString(PyExc_RuntimeError, "StepKernel is already initialised");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOnOOOO", kwlist, &state, &affine, &out, &lo,
+                                     &hi, &stack, &rows, &sqrt_w, &gram, &H, &f))
+        return -1;
+    Py_buffer probe;
+    if (PyObject_GetBuffer(out, &probe, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    Py_ssize_t R = probe.len / 8;
+    PyBuffer_Release(&probe);
+    if (rows < NQ || R < rows + NBOUNDS) {
+        PyErr_Format(PyExc_ValueError, "bad sizes: rows=%zd, affine rows=%zd", rows, R);
+        return -1;
+    }
+    self->R = R;
+    self->rows = rows;
+    if (!(self->state = keep(self, state, STATE, 1, "state")) ||
+        !(self->affine = keep(self, affine, R * STATE, 0, "affine")) ||
+        !(self->out = keep(self, out, R, 1, "out")) ||
+        !(self->clip_lo = keep(self, lo, NBOUNDS, 0, "clip_lo")) ||
+        !(self->clip_hi = keep(self, hi, NBOUNDS, 0, "clip_hi")) ||
+        !(self->stack = keep(self, stack, (NQ + 1) * rows, 1, "stack")) ||
+        !(self->sqrt_w = keep(self, sqrt_w, NQ, 0, "sqrt_w")) ||
+        !(self->gram = keep(self, gram, (NQ + 1) * (NQ + 1), 0, "gram")) ||
+        !(self->H = keep(self, H, NQ * NQ, 1, "H")) || !(self->f = keep(self, f, NQ, 1, "f")))
+        return -1;
+    return 0;
+}
+
+/* numpy's clip of one float64, bit for bit (signed zeros included): _NPY_MIN(_NPY_MAX(x, lo), hi),
+ * where _NPY_MAX(a, b) = isnan(a) ? a : (a > b ? a : b) and _NPY_MIN(a, b) = isnan(a) ? a : (a < b ? a : b). */
+static inline double np_clip(double x, double lo, double hi) {
+    double m = isnan(x) ? x : (x > lo ? x : lo);
+    return isnan(m) ? m : (m < hi ? m : hi);
+}
+
+/* Read a (6,) float64 vector of any stride into `dst`. */
+static int read6(PyObject *obj, double *dst, const char *name) {
+    Py_buffer view;
+    if (PyObject_GetBuffer(obj, &view, PyBUF_STRIDED_RO | PyBUF_FORMAT) < 0) return -1;
+    if (view.ndim != 1 || view.shape[0] != NQ || view.itemsize != 8 || strcmp(view.format, "d") != 0) {
+        PyBuffer_Release(&view);
+        PyErr_Format(PyExc_ValueError, "%s must be a (6,) float64 array", name);
+        return -1;
+    }
+    const char *p = (const char *)view.buf;
+    for (int i = 0; i < NQ; i++) dst[i] = *(const double *)(p + i * view.strides[0]);
+    PyBuffer_Release(&view);
+    return 0;
+}
+
+/* prepare(q, qd_prev, v_t, v_v, omega_x, check) -> int
+ * Writes the state; with check, returns -1 (nothing else done) if its squared norm is not finite;
+ * then out = affine @ state, the 12 box rows clipped to [clip_lo, clip_hi], and returns 0 if every
+ * slack row is >= 0 (the box is final) or 1 (the caller finishes it near the limits). */
+static PyObject *StepKernel_prepare(StepKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "prepare(q, qd_prev, v_t, v_v, omega_x, check)");
+        return NULL;
+    }
+    double *s = self->state;
+    if (read6(args[0], s, "q") < 0 || read6(args[1], s + NQ, "qd_prev") < 0) return NULL;
+    double v[3];
+    for (int i = 0; i < 3; i++) {
+        v[i] = PyFloat_AsDouble(args[2 + i]);
+        if (v[i] == -1.0 && PyErr_Occurred()) return NULL;
+    }
+    s[12] = v[0];
+    s[13] = v[1];
+    s[14] = v[2];
+    if (PyObject_IsTrue(args[5])) {
+        double ss = 0.0;
+        for (int j = 0; j < STATE; j++) ss += s[j] * s[j];
+        if (!isfinite(ss)) return PyLong_FromLong(-1);
+    }
+    const double *A = self->affine;
+    double *out = self->out;
+    for (Py_ssize_t r = 0; r < self->R; r++) {
+        const double *a = A + r * STATE;
+        double acc = 0.0;
+        for (int j = 0; j < STATE; j++) acc += a[j] * s[j];
+        out[r] = acc;
+    }
+    double *b = out + self->rows;
+    for (int i = 0; i < NBOUNDS; i++)
+        b[i] = np_clip(b[i], self->clip_lo[i], self->clip_hi[i]);
+    for (Py_ssize_t r = self->rows + NBOUNDS; r < self->R; r++)
+        if (!(out[r] >= 0.0)) return PyLong_FromLong(1);
+    return PyLong_FromLong(0);
+}
+
+/* fill(J): the stack's block W^(1/2) J (rows 0..5, columns 0..5), J a (6, 6) float64 array of any
+ * strides. */
+static PyObject *StepKernel_fill(StepKernel *self, PyObject *J) {
+    Py_buffer view;
+    if (PyObject_GetBuffer(J, &view, PyBUF_STRIDED_RO | PyBUF_FORMAT) < 0) return NULL;
+    if (view.ndim != 2 || view.shape[0] != NQ || view.shape[1] != NQ || view.itemsize != 8 ||
+        strcmp(view.format, "d") != 0) {
+        PyBuffer_Release(&view);
+        PyErr_SetString(PyExc_ValueError, "J must be a (6, 6) float64 array");
+        return NULL;
+    }
+    const char *p = (const char *)view.buf;
+    Py_ssize_t s0 = view.strides[0], s1 = view.strides[1], rows = self->rows;
+    for (int j = 0; j < NQ; j++)
+        for (int k = 0; k < NQ; k++)
+            self->stack[j * rows + k] = *(const double *)(p + k * s0 + j * s1) * self->sqrt_w[k];
+    PyBuffer_Release(&view);
+    Py_RETURN_NONE;
+}
+
+/* hf(): H = G[:6, :6] and f = G[:6, 6] into their contiguous buffers. */
+static PyObject *StepKernel_hf(StepKernel *self, PyObject *unused) {
+    const double *G = self->gram;
+    for (int i = 0; i < NQ; i++) {
+        for (int j = 0; j < NQ; j++) self->H[i * NQ + j] = G[i * (NQ + 1) + j];
+        self->f[i] = G[i * (NQ + 1) + NQ];
+    }
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef StepKernel_methods[] = {
+    {"prepare", (PyCFunction)(void (*)(void))StepKernel_prepare, METH_FASTCALL,
+     "prepare(q, qd_prev, v_t, v_v, omega_x, check) -> -1 | 0 | 1 (see the module source)"},
+    {"fill", (PyCFunction)StepKernel_fill, METH_O, "fill(J): the stack's W^(1/2) J block"},
+    {"hf", (PyCFunction)StepKernel_hf, METH_NOARGS, "hf(): H and f from the Gram matrix"},
+    {NULL}};
+
+static PyTypeObject StepKernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "qpflip.servo._kernel.StepKernel",
+    .tp_basicsize = sizeof(StepKernel),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The servo step's array work on the buffers of one QPServo (servo/qp.py).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)StepKernel_init,
+    .tp_dealloc = (destructor)StepKernel_dealloc,
+    .tp_methods = StepKernel_methods,
+};
+
+/* Writable (6,) float64 vector, C-contiguous. */
+static double *vec6_w(PyObject *obj, Py_buffer *view, const char *name) {
+    if (get_vector(obj, view, NQ, 1, name) < 0) return NULL;
+    return (double *)view->buf;
+}
+
+/* clip(x, lb, ub) -> x: x = min(max(x, lb), ub) in place, NaN kept (np.clip's semantics). */
+static PyObject *kernel_clip(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "clip(x, lb, ub)");
+        return NULL;
+    }
+    Py_buffer vx;
+    double *x = vec6_w(args[0], &vx, "x");
+    if (!x) return NULL;
+    double lb[NQ], ub[NQ];
+    if (read6(args[1], lb, "lb") < 0 || read6(args[2], ub, "ub") < 0) {
+        PyBuffer_Release(&vx);
+        return NULL;
+    }
+    for (int i = 0; i < NQ; i++)
+        x[i] = np_clip(x[i], lb[i], ub[i]);
+    PyBuffer_Release(&vx);
+    Py_INCREF(args[0]);
+    return args[0];
+}
+
+/* activation_holds(q, q_ref, delta2, weights, lb, ub) -> bool: |q - q_ref|^2 <= delta2 and
+ * weights . max(-lb, ub) <= 1, the Cartesian rows' activation test (servo/constraints.py). */
+static PyObject *kernel_activation_holds(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "activation_holds(q, q_ref, delta2, weights, lb, ub)");
+        return NULL;
+    }
+    double q[NQ], q_ref[NQ], w[NQ], lb[NQ], ub[NQ];
+    if (read6(args[0], q, "q") < 0 || read6(args[1], q_ref, "q_ref") < 0) return NULL;
+    double delta2 = PyFloat_AsDouble(args[2]);
+    if (delta2 == -1.0 && PyErr_Occurred()) return NULL;
+    double d2 = 0.0;
+    for (int i = 0; i < NQ; i++) {
+        double d = q[i] - q_ref[i];
+        d2 += d * d;
+    }
+    if (!(d2 <= delta2)) Py_RETURN_FALSE;
+    if (read6(args[3], w, "weights") < 0 || read6(args[4], lb, "lb") < 0 || read6(args[5], ub, "ub") < 0)
+        return NULL;
+    double rate = 0.0;
+    for (int i = 0; i < NQ; i++) {
+        double a = -lb[i], s = ub[i];
+        s = (isnan(a) || a > s) ? a : s; /* np.maximum: NaN kept */
+        rate += w[i] * s;
+    }
+    if (rate <= 1.0) Py_RETURN_TRUE;
+    Py_RETURN_FALSE;
+}
+
+static PyMethodDef module_methods[] = {
+    {"clip", (PyCFunction)(void (*)(void))kernel_clip, METH_FASTCALL,
+     "clip(x, lb, ub) -> x, in place (np.clip's semantics)"},
+    {"activation_holds", (PyCFunction)(void (*)(void))kernel_activation_holds, METH_FASTCALL,
+     "activation_holds(q, q_ref, delta2, weights, lb, ub) -> bool"},
+    {NULL}};
+
+static struct PyModuleDef kernel_module = {
+    PyModuleDef_HEAD_INIT, "qpflip.servo._kernel",
+    "The servo step's array work, compiled (servo/_kernel.c; docs/benchmarks.md).", -1,
+    module_methods};
+
+PyMODINIT_FUNC PyInit__kernel(void) {
+    if (PyType_Ready(&StepKernelType) < 0) return NULL;
+    PyObject *m = PyModule_Create(&kernel_module);
+    if (!m) return NULL;
+    Py_INCREF(&StepKernelType);
+    if (PyModule_AddObject(m, "StepKernel", (PyObject *)&StepKernelType) < 0) {
+        Py_DECREF(&StepKernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,38 @@
+"""Types of the compiled kernel ``qpflip.servo._kernel`` (src/qpflip/servo/_kernel.c)."""
+
+import numpy as np
+
+class StepKernel:
+    """The servo step's array work on the buffers of one QPServo (kept for the kernel's life)."""
+
+    def __init__(
+        self,
+        state: np.ndarray,
+        affine: np.ndarray,
+        out: np.ndarray,
+        clip_lo: np.ndarray,
+        clip_hi: np.ndarray,
+        stack: np.ndarray,
+        rows: int,
+        sqrt_w: np.ndarray,
+        gram: np.ndarray,
+        H: np.ndarray,
+        f: np.ndarray,
+    ) -> None: ...
+    def prepare(
+        self, q: np.ndarray, qd_prev: np.ndarray, v_t: float, v_v: float, omega_x: float, check: bool, /
+    ) -> int:
+        """State, ``out = affine @ state``, the box rows clipped; -1 not finite (with ``check``),
+        0 every slack row >= 0, 1 some slack row < 0."""
+    def fill(self, J: np.ndarray, /) -> None:
+        """The stack's ``W^(1/2) J`` block."""
+    def hf(self) -> None:
+        """``H = G[:6, :6]``, ``f = G[:6, 6]``."""
+
+def clip(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, /) -> np.ndarray:
+    """``x`` clipped to ``[lb, ub]`` in place (numpy's clip, bit for bit); returns ``x``."""
+
+def activation_holds(
+    q: np.ndarray, q_ref: np.ndarray, delta2: float, weights: np.ndarray, lb: np.ndarray, ub: np.ndarray, /
+) -> bool:
+    """``|q - q_ref|^2 <= delta2`` and ``weights . max(-lb, ub) <= 1``."""

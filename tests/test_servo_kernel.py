@@ -1,0 +1,178 @@
+"""The servo's compiled kernel (servo/_kernel.c) against its pure-Python path, bit for bit."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qpflip.errors import NonFiniteInputError
+from qpflip.servo import qp
+from qpflip.servo.qp import KERNEL_AVAILABLE, QPServo
+from qpflip.servo.tasks import TaskReferences
+
+needs_kernel = pytest.mark.skipif(not KERNEL_AVAILABLE, reason="qpflip.servo._kernel was not built")
+
+
+def test_the_kernel_is_built_where_ci_requires_it():
+    """.ci/run sets QPFLIP_REQUIRE_KERNEL=1: an install whose C build failed (it is optional, and
+    pip goes on without it) must not pass CI on the slow path unnoticed."""
+    if os.environ.get("QPFLIP_REQUIRE_KERNEL") != "1":
+        pytest.skip("QPFLIP_REQUIRE_KERNEL is not set (only .ci/run requires the compiled kernel)")
+    assert KERNEL_AVAILABLE, "qpflip.servo._kernel did not build: see pip's build output"
+
+
+def _bits(x: np.ndarray) -> bytes:
+    """The exact bytes (signed zeros and NaN payloads included)."""
+    return np.ascontiguousarray(x, dtype=np.float64).tobytes()
+
+
+def _same_step(a: QPServo, b: QPServo, q, qd_prev, refs) -> np.ndarray:
+    qa, da = a.step(q, qd_prev, refs)
+    qb, db = b.step(q, qd_prev, refs)
+    assert _bits(qa) == _bits(qb)
+    assert da.status == db.status
+    assert _bits(da._bounds) == _bits(db._bounds)
+    assert _bits(a._H) == _bits(b._H) and _bits(a._f) == _bits(b._f)
+    assert da.binding == db.binding
+    assert da.constraint_conflicts == db.constraint_conflicts
+    assert _bits(da.conflict) == _bits(db.conflict)
+    if a.constraints is not None:
+        assert b.constraints is not None
+        assert _bits(a.constraints.G) == _bits(b.constraints.G)
+        assert _bits(a.constraints.h) == _bits(b.constraints.h)
+        assert a.constraints.evaluations == b.constraints.evaluations
+    return qa
+
+
+@pytest.fixture(scope="module")
+def pair(ur5_config):
+    """The robot file's servo (its Cartesian half-spaces included), compiled and not."""
+    return QPServo(ur5_config, compiled=True), QPServo(ur5_config, compiled=False)
+
+
+@pytest.fixture(scope="module")
+def box_pair(ur5_config):
+    """The joint limits alone (the box QP every cycle)."""
+    config = ur5_config.with_constraints(())
+    return QPServo(config, compiled=True), QPServo(config, compiled=False)
+
+
+def _references():
+    finite = st.floats(-2.0, 2.0).map(lambda e: 10.0**e) | st.just(0.0) | st.just(-0.0)
+    signed = st.tuples(finite, st.sampled_from([-1.0, 1.0])).map(lambda t: t[0] * t[1] * 0.01)
+    comp = signed | st.sampled_from([np.nan, np.inf, -np.inf])
+    return st.tuples(comp, comp, comp).map(lambda c: TaskReferences(*c))
+
+
+@needs_kernel
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    u=st.lists(st.floats(-0.05, 1.05), min_size=6, max_size=6),
+    v=st.lists(st.floats(-1.2, 1.2) | st.just(-0.0), min_size=6, max_size=6),
+    refs=st.lists(_references(), min_size=1, max_size=4),
+    constraints=st.booleans(),
+)
+def test_compiled_and_python_paths_give_the_same_bits(pair, box_pair, ur5_config, u, v, refs, constraints):
+    """Inside, at and beyond the joint limits, moving up to past the caps, any references (NaN and
+    inf among them): the same command, status, box, cost, rows and diagnostics, for 8 cycles."""
+    a, b = pair if constraints else box_pair
+    lim = ur5_config.limits
+    q = lim.q_min + np.array(u) * (lim.q_max - lim.q_min)
+    qd = np.array(v) * lim.velocity_max
+    for k in range(8):
+        qd_new = _same_step(a, b, q, qd, refs[k % len(refs)])
+        q, qd = q + qd_new * ur5_config.period, qd_new
+
+
+@needs_kernel
+def test_a_closed_loop_near_the_table_gives_the_same_bits(pair, ur5_config):
+    """1500 cycles of a press toward the table planes (rows evaluated and active), both paths."""
+    a, b = pair
+    q, qd = ur5_config.q_nominal.copy(), np.zeros(6)
+    rng = np.random.default_rng(3)
+    for k in range(1500):
+        refs = TaskReferences(0.01 * np.sin(k / 50), -0.02 + 0.01 * rng.normal(), 0.1 * rng.normal())
+        qd_new = _same_step(a, b, q, qd, refs)
+        q, qd = q + qd_new * ur5_config.period, qd_new
+    assert a.constraints is not None and a.constraints.evaluations > 0
+
+
+@needs_kernel
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_joint_inputs_raise_the_same_error(pair, ur5_config, bad):
+    a, b = pair
+    q = ur5_config.q_nominal.copy()
+    q[2] = bad
+    refs = TaskReferences(0.0, 0.0, 0.0)
+    messages = []
+    for servo in (a, b):
+        with pytest.raises(NonFiniteInputError) as err:
+            servo.step(q, np.zeros(6), refs)
+        messages.append(str(err.value))
+        with pytest.raises(NonFiniteInputError):
+            servo.step(ur5_config.q_nominal, q - ur5_config.q_nominal, refs)
+    assert messages[0] == messages[1]
+
+
+@needs_kernel
+def test_huge_joint_inputs_raise_the_same_error(pair, ur5_config):
+    """A state whose square overflows (1e200) is refused by both paths, with the same message."""
+    a, b = pair
+    qd = np.zeros(6)
+    qd[0] = 1e200
+    messages = []
+    for servo in (a, b):
+        with pytest.raises(NonFiniteInputError, match="huge") as err, pytest.warns(RuntimeWarning):
+            servo.step(ur5_config.q_nominal.copy(), qd, TaskReferences(0.0, 0.0, 0.0))
+        messages.append(str(err.value))
+    assert messages[0] == messages[1]
+
+
+@needs_kernel
+def test_the_kernel_checks_its_arguments():
+    from qpflip.servo import _kernel
+
+    x = np.zeros(6)
+    with pytest.raises(ValueError, match=r"\(6,\) float64"):
+        _kernel.clip(x, np.zeros(5), np.ones(6))
+    with pytest.raises(ValueError, match=r"\(6,\) float64"):
+        _kernel.clip(x, np.zeros(6, dtype=np.float32), np.ones(6))
+    with pytest.raises(TypeError, match="clip"):
+        _kernel.clip(x, x)  # type: ignore[call-arg]
+    with pytest.raises(TypeError, match="writable"):
+        ro = np.zeros(6)
+        ro.setflags(write=False)
+        _kernel.clip(ro, np.zeros(6), np.ones(6))
+    with pytest.raises(ValueError, match="state must hold 16 float64"):
+        _kernel.StepKernel(
+            np.zeros(3), *(np.zeros(40) for _ in range(5)), 12, *(np.zeros(3) for _ in range(4))
+        )
+    with pytest.raises(ValueError, match="bad sizes"):
+        _kernel.StepKernel(*(np.zeros(3) for _ in range(6)), 12, *(np.zeros(3) for _ in range(4)))
+
+
+@needs_kernel
+def test_clip_is_numpys_clip_bit_for_bit():
+    from qpflip.servo import _kernel
+
+    rng = np.random.default_rng(0)
+    special = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e-310])
+    for _ in range(200):
+        x, lo, hi = (rng.choice(np.concatenate([rng.normal(size=6), special]), 6) for _ in range(3))
+        want = np.clip(x, lo, hi)
+        got = _kernel.clip(x.copy(), lo, hi)
+        assert _bits(got) == _bits(want), (x, lo, hi)
+
+
+def test_compiled_true_without_the_kernel_says_how_to_build_it(ur5_config, monkeypatch):
+    monkeypatch.setattr(qp, "_kernel", None)
+    with pytest.raises(RuntimeError, match="pip install -e"):
+        QPServo(ur5_config, compiled=True)
+    servo = QPServo(ur5_config)  # the default falls back to the pure-Python path
+    assert not servo.compiled
+    qd, diag = servo.step(ur5_config.q_nominal, np.zeros(6), TaskReferences(0.01, 0.0, 0.0))
+    assert diag.status == "ok" and np.all(np.isfinite(qd))
