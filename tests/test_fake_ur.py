@@ -147,6 +147,27 @@ def test_process_starts_answers_and_ends() -> None:
     assert fake.returncode == 0
 
 
+def test_late_ticks_count_a_stalled_server() -> None:
+    """The ``late_ticks`` count that excuses skipped packages (test_ur_backend) counts real
+    lateness: 0.1 s with the server process stopped makes its next ticks late."""
+    import signal
+
+    with FakeUR(FakeURConfig(max_lifetime=20)) as fake:
+        assert fake.pid is not None
+        time.sleep(0.05)
+        before = int(fake.state()["late_ticks"])
+        os.kill(fake.pid, signal.SIGSTOP)
+        try:
+            time.sleep(0.1)
+        finally:
+            os.kill(fake.pid, signal.SIGCONT)
+        time.sleep(0.05)
+        late = int(fake.state()["late_ticks"]) - before
+    # 0.1 s at the 500 Hz tick: 50 ticks due; the loop runs at most 10 per wake-up and drops
+    # what is more than 50 ms behind, so ~25 run late. Not more than were due.
+    assert 5 <= late <= 60, late
+
+
 def test_ports_in_use_fail_clearly() -> None:
     blocker = socket.socket()
     blocker.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # TIME_WAIT from other tests

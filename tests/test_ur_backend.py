@@ -119,19 +119,22 @@ def test_each_cycle_reads_a_new_data_package(
     fake: Callable[..., FakeUR], version: tuple, period: float
 ) -> None:
     """1 s of cycles: no package is read twice (a PC-timed loop repeated 5-15 % of them)."""
-    fake(version=version)
+    controller = fake(version=version)
     with URBackend(URConfig(host=HOST)) as backend:
+        late_before = int(controller.state()["late_ticks"])
         result = run_loop(backend, lambda obs: np.zeros(6), duration=1.0)
+        late = int(controller.state()["late_ticks"]) - late_before
     assert result.ok, result.reason
     steps = np.diff(result.arrays()["t"])
     assert result.cycles == round(1.0 / period)
     assert int(np.sum(steps <= 0.0)) == 0, "a data package was read twice"
-    # Skipped packages are not the loop's: ur_rtde keeps only the newest of two buffered
-    # packages, and the fake streams in late bursts when the host is loaded (0-20 a second at
-    # 500 Hz here, and some even for a bare timestamp poller). The bound only catches a loop
-    # that falls behind the stream for good.
+    # Skipped packages: ur_rtde keeps only the newest of the packages buffered, so a package the
+    # fake sent late, in a burst with the next (its process woke up a tick or more late, as on a
+    # loaded host: 0-20 a second at 500 Hz here, up to hundreds in a slow phase of the VM), is
+    # skipped whatever the loop does. Those are excused one for one; the bound catches a loop
+    # that falls behind a stream that is on time.
     skipped = int(np.sum(np.round(steps / period) - 1))
-    assert skipped <= 0.2 * result.cycles, f"{skipped} packages skipped"
+    assert skipped <= 0.2 * result.cycles + late, f"{skipped} packages skipped; the fake sent {late} late"
     assert backend.torn_reads == 0
 
 

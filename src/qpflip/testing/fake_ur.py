@@ -145,7 +145,9 @@ class FakeUR:
 
     # -- inspection ----------------------------------------------------------------------
     def state(self) -> dict[str, object]:
-        """Robot state: q, qd, robot/safety mode, runtime state, motion, watchdog."""
+        """Robot state: q, qd, robot/safety mode, runtime state, motion, watchdog, and
+        ``late_ticks``: how many ticks the server ran a tick or more after they were due (their
+        packages left in a burst; a client keeping the newest package skips one each)."""
         return self._request({"op": "state"})["state"]  # type: ignore[return-value]
 
     def events(self, since: int = 0) -> list[dict[str, object]]:

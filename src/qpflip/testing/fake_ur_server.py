@@ -49,6 +49,11 @@ class FakeURServer:
         self.freeze = self.stall_inputs = False
         self.reopen_at: float | None = None
         self.running = True
+        # Ticks run a whole tick or more after they were due (a late wake-up of this process):
+        # their packages leave in a burst with the next one's, and a client that keeps only the
+        # newest package sees one skipped. Reported in the state, so that a test can tell the
+        # stream's own lateness from a client that falls behind.
+        self.late_ticks = 0
         self._ctrl_buf = bytearray()
         self._ppid = os.getppid()
 
@@ -168,7 +173,8 @@ class FakeURServer:
     def _control(self, req: dict[str, object]) -> dict[str, object]:
         op, value, r = req.get("op"), req.get("value"), self.robot
         if op == "state":
-            return {"ok": True, "state": r.snapshot(), "clients": [c.kind for c in self.conns]}
+            state = {**r.snapshot(), "late_ticks": self.late_ticks}
+            return {"ok": True, "state": state, "clients": [c.kind for c in self.conns]}
         if op == "events":
             since = int(req.get("since", 0))  # type: ignore[call-overload]
             return {"ok": True, "events": r.events[since:]}
@@ -217,6 +223,8 @@ class FakeURServer:
             for _ in range(10):  # catch up after a late wake-up, a bounded number of ticks
                 if now < next_tick:
                     break
+                if now - next_tick >= self.robot.dt:
+                    self.late_ticks += 1
                 self._tick()
                 next_tick += self.robot.dt
             next_tick = max(next_tick, now - 0.05)  # far behind (suspended): do not burst
