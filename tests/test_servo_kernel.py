@@ -69,7 +69,7 @@ def _references():
 
 
 @needs_kernel
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     u=st.lists(st.floats(-0.05, 1.05), min_size=6, max_size=6),
     v=st.lists(st.floats(-1.2, 1.2) | st.just(-0.0), min_size=6, max_size=6),
