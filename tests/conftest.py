@@ -1,7 +1,7 @@
 """Shared fixtures: the bundled UR5 description and kinematics (loaded once per session), and
 the xdist group of the tests that use the fixed loopback ports.
 
-The suite runs on pytest-xdist workers (``-n 2 --dist loadgroup`` in pyproject.toml). ur_rtde
+The suite runs on pytest-xdist workers (``-n 3 --dist loadgroup`` in pyproject.toml). ur_rtde
 connects to the fixed ports 29999/30003/30004, so every test that starts a fake UR controller,
 binds or probes one of those ports, or runs the rig rehearsal is put in the one xdist group
 ``loopback_ports``: xdist runs a group on a single worker, one test after another, so no two of
@@ -68,7 +68,7 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
     """On an xdist worker, a test outside the loopback group runs at a lower CPU priority.
 
     The group's tests are real time (the fake UR streams at 125/500 Hz, its watchdog and the
-    backend's 50 ms stale-data check stop a client that falls behind); the other worker's
+    backend's 50 ms stale-data check stop a client that falls behind); the other workers'
     simulations must not take the CPU from them. xdist hands the group, first in the queue, to
     one worker as a whole, so a worker that reaches a test outside it has run every group test it
     will get: the lower priority (which an unprivileged process cannot undo) never slows one.
