@@ -37,3 +37,19 @@ def test_logged_columns_hold_what_their_names_say() -> None:
             position = robot.finger_pose(q[k]).translation
             np.testing.assert_allclose(finger[k], position, atol=1e-9)
     assert SCALAR_COLUMNS[0] == "t" and len(set(SCALAR_COLUMNS)) == len(SCALAR_COLUMNS)
+
+
+def test_log_rows_are_left_to_the_garbage_collector_as_atoms() -> None:
+    """Every row holds only floats, ints, str and None, so CPython's collector untracks it at
+    its first pass. One tracked value in a row (the servo status as an enum member did this)
+    keeps all rows tracked, and each gen-1 pass walks thousands of them: 6-15 ms inside one
+    control cycle, the simulated episodes' only cycles over 4 ms, and as long on the rig."""
+    import gc
+
+    episode = run_sim_episode(1, controller_config=ControllerConfig(max_duration=3.0))
+    rows = episode.log.rows
+    assert len(rows) > 100
+    gc.collect()
+    tracked = [i for i, row in enumerate(rows) if gc.is_tracked(row)]
+    assert tracked == [], [type(v).__name__ for v in rows[tracked[0]] if gc.is_tracked(v)]
+    assert {type(v) for row in rows for v in row} <= {float, int, str, bool, type(None)}

@@ -344,7 +344,12 @@ class Controller:
             names = diag.binding
             # "i:name" for each binding entry, or None when none binds (the usual cycle)
             binding = ";".join([f"{i}:{b}" for i, b in enumerate(names) if b]) if any(names) else None
-            servo: tuple[Any, ...] = (diag.solve_time * 1e6, diag.step_time * 1e6, diag.status, binding)
+            # The status as its plain str value: a row of floats, str and None is untracked by the
+            # garbage collector at its first pass, while an enum member (an object with a __dict__)
+            # kept every row tracked, and each gen-1 pass then walked thousands of rows: 6-15 ms
+            # inside one cycle, the episodes' only cycles over 4 ms (docs/benchmarks.md).
+            status = diag.status.value
+            servo: tuple[Any, ...] = (diag.solve_time * 1e6, diag.step_time * 1e6, status, binding)
         else:
             servo = _NO_SERVO
         x, y, z = position.tolist() if position is not None else _NO_FINGER
