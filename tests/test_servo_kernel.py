@@ -102,6 +102,23 @@ def test_a_closed_loop_near_the_table_gives_the_same_bits(pair, ur5_config):
 
 
 @needs_kernel
+@pytest.mark.parametrize("solver", ["daqp", "osqp", "proxqp"])
+def test_every_native_solver_gives_the_same_bits_on_both_paths(ur5_config, solver):
+    """300 closed-loop cycles per solver. ProxQP's results.x is a view of its own memory (and
+    its next warm start): the compiled projection must write a new array, never into x."""
+    a = QPServo(ur5_config, solver=solver, compiled=True)
+    b = QPServo(ur5_config, solver=solver, compiled=False)
+    q, qd = ur5_config.q_nominal.copy(), np.zeros(6)
+    kept = []
+    for k in range(300):
+        refs = TaskReferences(0.02 * np.sin(k / 40), -0.01 * np.cos(k / 30), 0.2 * np.sin(k / 25))
+        qd_new = _same_step(a, b, q, qd, refs)
+        kept.append((qd_new, qd_new.copy()))
+        q, qd = q + qd_new * ur5_config.period, qd_new
+    assert all(_bits(x) == _bits(copy) for x, copy in kept)  # no command changed after it was returned
+
+
+@needs_kernel
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_joint_inputs_raise_the_same_error(pair, ur5_config, bad):
     a, b = pair
@@ -138,15 +155,15 @@ def test_the_kernel_checks_its_arguments():
 
     x = np.zeros(6)
     with pytest.raises(ValueError, match=r"\(6,\) float64"):
-        _kernel.clip(x, np.zeros(5), np.ones(6))
+        _kernel.clip(x, np.zeros(5), np.ones(6), np.empty(6))
     with pytest.raises(ValueError, match=r"\(6,\) float64"):
-        _kernel.clip(x, np.zeros(6, dtype=np.float32), np.ones(6))
+        _kernel.clip(x, np.zeros(6, dtype=np.float32), np.ones(6), np.empty(6))
     with pytest.raises(TypeError, match="clip"):
         _kernel.clip(x, x)  # type: ignore[call-arg]
     with pytest.raises(TypeError, match="writable"):
         ro = np.zeros(6)
         ro.setflags(write=False)
-        _kernel.clip(ro, np.zeros(6), np.ones(6))
+        _kernel.clip(x, np.zeros(6), np.ones(6), ro)
     with pytest.raises(ValueError, match="state must hold 16 float64"):
         _kernel.StepKernel(
             np.zeros(3), *(np.zeros(40) for _ in range(5)), 12, *(np.zeros(3) for _ in range(4))
@@ -164,8 +181,10 @@ def test_clip_is_numpys_clip_bit_for_bit():
     for _ in range(200):
         x, lo, hi = (rng.choice(np.concatenate([rng.normal(size=6), special]), 6) for _ in range(3))
         want = np.clip(x, lo, hi)
-        got = _kernel.clip(x.copy(), lo, hi)
+        before = x.copy()
+        got = _kernel.clip(x, lo, hi, np.empty(6))
         assert _bits(got) == _bits(want), (x, lo, hi)
+        assert _bits(x) == _bits(before)  # x is only read
 
 
 def test_compiled_true_without_the_kernel_says_how_to_build_it(ur5_config, monkeypatch):

@@ -229,25 +229,25 @@ static double *vec6_w(PyObject *obj, Py_buffer *view, const char *name) {
     return (double *)view->buf;
 }
 
-/* clip(x, lb, ub) -> x: x = min(max(x, lb), ub) in place, NaN kept (np.clip's semantics). */
+/* clip(x, lb, ub, out) -> out: out = min(max(x, lb), ub), NaN kept (np.clip's semantics, bit for
+ * bit). ``out`` is a new array of the caller's: a solver's x may be a view of its own memory
+ * (ProxQP's results.x is, and warm-starts the next solve from it), so x is only read. */
 static PyObject *kernel_clip(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "clip(x, lb, ub)");
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "clip(x, lb, ub, out)");
         return NULL;
     }
-    Py_buffer vx;
-    double *x = vec6_w(args[0], &vx, "x");
-    if (!x) return NULL;
-    double lb[NQ], ub[NQ];
-    if (read6(args[1], lb, "lb") < 0 || read6(args[2], ub, "ub") < 0) {
-        PyBuffer_Release(&vx);
+    double x[NQ], lb[NQ], ub[NQ];
+    if (read6(args[0], x, "x") < 0 || read6(args[1], lb, "lb") < 0 || read6(args[2], ub, "ub") < 0)
         return NULL;
-    }
+    Py_buffer vo;
+    double *out = vec6_w(args[3], &vo, "out");
+    if (!out) return NULL;
     for (int i = 0; i < NQ; i++)
-        x[i] = np_clip(x[i], lb[i], ub[i]);
-    PyBuffer_Release(&vx);
-    Py_INCREF(args[0]);
-    return args[0];
+        out[i] = np_clip(x[i], lb[i], ub[i]);
+    PyBuffer_Release(&vo);
+    Py_INCREF(args[3]);
+    return args[3];
 }
 
 /* activation_holds(q, q_ref, delta2, weights, lb, ub) -> bool: |q - q_ref|^2 <= delta2 and
@@ -281,7 +281,7 @@ static PyObject *kernel_activation_holds(PyObject *mod, PyObject *const *args, P
 
 static PyMethodDef module_methods[] = {
     {"clip", (PyCFunction)(void (*)(void))kernel_clip, METH_FASTCALL,
-     "clip(x, lb, ub) -> x, in place (np.clip's semantics)"},
+     "clip(x, lb, ub, out) -> out (np.clip's semantics; x is only read)"},
     {"activation_holds", (PyCFunction)(void (*)(void))kernel_activation_holds, METH_FASTCALL,
      "activation_holds(q, q_ref, delta2, weights, lb, ub) -> bool"},
     {NULL}};

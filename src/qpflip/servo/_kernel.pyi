@@ -29,8 +29,9 @@ class StepKernel:
     def hf(self) -> None:
         """``H = G[:6, :6]``, ``f = G[:6, 6]``."""
 
-def clip(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, /) -> np.ndarray:
-    """``x`` clipped to ``[lb, ub]`` in place (numpy's clip, bit for bit); returns ``x``."""
+def clip(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, out: np.ndarray, /) -> np.ndarray:
+    """``x`` clipped to ``[lb, ub]`` into ``out`` (numpy's clip, bit for bit); returns ``out``.
+    ``x`` is only read (a solver's x may be a view of its own memory)."""
 
 def activation_holds(
     q: np.ndarray, q_ref: np.ndarray, delta2: float, weights: np.ndarray, lb: np.ndarray, ub: np.ndarray, /

@@ -118,6 +118,7 @@ KERNEL_AVAILABLE: bool = _kernel is not None
 """Whether the servo step's compiled kernel was built (``pip install`` compiles it; optional)."""
 
 _F64 = np.dtype(np.float64)
+_empty = np.empty
 _SHAPE = (NQ,)
 _LOCAL = pin.LOCAL
 _computeJointJacobians = pin.computeJointJacobians
@@ -297,8 +298,9 @@ class QPServo:
         if stack is None or not stack.update(self.robot, J, q, lb, ub):
             result = self.solver.solve_box(H, f, lb, ub)  # the fast path: no row can bind
             if result.ok:  # project onto the box: no solver tolerance can leak into a violation
-                # (the compiled clip works in place: the solver's x is a new array every solve)
-                qd = _clip(result.x, lb, ub) if kernel is None else _kernel.clip(result.x, lb, ub)
+                # (into a new array: a solver's x may be its own memory, as ProxQP's results.x)
+                x = result.x
+                qd = _clip(x, lb, ub) if kernel is None else _kernel.clip(x, lb, ub, _empty(NQ))
                 if status is ServoStatus.OK and box.any_conflict:
                     status = ServoStatus.CONFLICT
             else:  # the box point closest to rest: the hardest allowed deceleration
