@@ -17,8 +17,10 @@ rows (the finger twist, then damping and posture); the constraints are the
 file (:mod:`qpflip.servo.constraints`, inequality rows ``G qd <= h``). When no row can bind (no
 Cartesian constraint configured, or all far away) the servo solves the box QP exactly as before;
 otherwise the QP with rows. H and f are built in preallocated buffers without Python loops; the
-solver object persists across cycles. After the solve the command is projected onto the box, so a
-solver's tolerance (OSQP's ADMM) can never leak into a limit violation.
+solver object persists across cycles. The step's array work runs in the compiled kernel
+``qpflip.servo._kernel`` where it was built (``compiled``; the same bits as the pure-Python path,
+tests/test_servo_kernel.py; docs/design.md sec. 4). After the solve the command is projected
+onto the box, so a solver's tolerance (OSQP's ADMM) can never leak into a limit violation.
 
 Non-finite inputs (documented behaviour):
 
