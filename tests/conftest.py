@@ -8,6 +8,15 @@ binds or probes one of those ports, or runs the rig rehearsal is put in the one 
 them ever hold the ports at the same time. A new test of that kind either lives in one of
 ``LOOPBACK_PORT_FILES``, uses the ``fake_ur`` fixture, or carries
 ``@pytest.mark.xdist_group(LOOPBACK_PORT_GROUP)`` itself.
+
+Where a worker may have a loopback of its own (a Linux network namespace; it needs root, as on
+CI: :mod:`qpflip.testing.private_loopback`), the group is split in two by file
+(``PORT_GROUP_HALVES``: ``loopback_ports`` and ``loopback_ports-b``), and a worker enters a
+namespace of its own before its first test of either half: the two halves then run at the same
+time on two workers, each on its own 127.0.0.1 with its own ports 29999/30003/30004. The
+controller process decides once, before the workers start, and tells them through
+``QPFLIP_TEST_PRIVATE_LOOPBACK`` (set it to ``0`` to keep the one group; ``-n 0`` runs
+everything in one process on the machine's loopback).
 """
 
 from __future__ import annotations
@@ -35,15 +44,57 @@ LOOPBACK_PORT_FILES = frozenset(
 )
 
 
+PORT_GROUP_HALVES = {
+    # About half of the group's real time each (idle machine, -n 0: 86 s in all).
+    "test_ur_backend.py": "a",
+    "test_fake_ur.py": "a",
+    "test_run_command.py": "a",
+    "test_rig_rehearsal.py": "b",
+    "test_ur_qp_servo.py": "b",
+}
+"""Which half of the port group a file's tests join when the workers have private loopbacks:
+half ``a`` keeps the name ``loopback_ports`` (so a test of another file that needs the ports,
+through ``fake_ur`` or the mark, joins it), half ``b`` is ``loopback_ports-b``."""
+PRIVATE_LOOPBACK_ENV = "QPFLIP_TEST_PRIVATE_LOOPBACK"
+
+
+def private_loopback_split() -> bool:
+    """True if the port group runs in two halves, each worker on a loopback of its own."""
+    return os.environ.get(PRIVATE_LOOPBACK_ENV) == "1"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """On the xdist controller, before the workers start: can a worker have its own loopback?
+
+    Decided once here (a child process tries it), so that every worker groups the tests alike;
+    the workers inherit the answer through the environment.
+    """
+    if os.environ.get("PYTEST_XDIST_WORKER") or PRIVATE_LOOPBACK_ENV in os.environ:
+        return
+    if not getattr(config.option, "numprocesses", None):  # no workers (-n 0): one loopback
+        return
+    from qpflip.testing.private_loopback import private_loopback_available
+
+    os.environ[PRIVATE_LOOPBACK_ENV] = "1" if private_loopback_available() else "0"
+
+
+def port_group_of(item: pytest.Item) -> str:
+    """The xdist group of a test that uses the fixed loopback ports: ``loopback_ports``, or
+    ``loopback_ports-b`` for the second half when the group is split."""
+    if private_loopback_split() and PORT_GROUP_HALVES.get(item.path.name) == "b":
+        return f"{LOOPBACK_PORT_GROUP}-b"
+    return LOOPBACK_PORT_GROUP
+
+
 WORKER_NICENESS = 19
 """Niceness an xdist worker takes on when it reaches a test outside the group (see below)."""
 _NICED = pytest.StashKey[bool]()
 
 
 def in_loopback_group(item: pytest.Item) -> bool:
-    """True if ``item`` is in the xdist group of the fixed loopback ports."""
+    """True if ``item`` is in the xdist group of the fixed loopback ports (or one of its halves)."""
     return any(
-        (m.args[0] if m.args else m.kwargs.get("name")) == LOOPBACK_PORT_GROUP
+        str(m.args[0] if m.args else m.kwargs.get("name")).startswith(LOOPBACK_PORT_GROUP)
         for m in item.iter_markers("xdist_group")
     )
 
@@ -53,17 +104,25 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     those tests first: the group is the longest piece of work one worker has to do in order."""
     for item in items:
         groups = {m.args[0] if m.args else m.kwargs.get("name") for m in item.iter_markers("xdist_group")}
-        if item.path.name in LOOPBACK_PORT_FILES or "fake_ur" in getattr(item, "fixturenames", ()):
+        uses_ports = item.path.name in LOOPBACK_PORT_FILES or "fake_ur" in getattr(item, "fixturenames", ())
+        if uses_ports or LOOPBACK_PORT_GROUP in groups:
             if groups - {LOOPBACK_PORT_GROUP}:
                 raise pytest.UsageError(
                     f"{item.nodeid} uses the fixed loopback ports and must be in the xdist group "
                     f"{LOOPBACK_PORT_GROUP!r} only, not also in {sorted(groups - {LOOPBACK_PORT_GROUP})}"
                 )
-            if not groups:
-                item.add_marker(pytest.mark.xdist_group(LOOPBACK_PORT_GROUP))
+            target = port_group_of(item)
+            if target not in groups:
+                if groups:  # xdist would join the two names into a third group
+                    raise pytest.UsageError(
+                        f"{item.nodeid}: {item.path.name}'s tests are put in their xdist group by "
+                        "tests/conftest.py; drop the explicit xdist_group mark"
+                    )
+                item.add_marker(pytest.mark.xdist_group(target))
     items.sort(key=lambda item: not in_loopback_group(item))  # stable: the order within each part is kept
 
 
+@pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item: pytest.Item) -> None:
     """On an xdist worker, a test outside the loopback group runs at a lower CPU priority.
 
@@ -74,9 +133,26 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
     will get: the lower priority (which an unprivileged process cannot undo) never slows one.
     """
     on_worker = bool(os.environ.get("PYTEST_XDIST_WORKER")) and hasattr(os, "nice")
+    if on_worker and private_loopback_split() and in_loopback_group(item):
+        _enter_own_loopback(item.config)
     if on_worker and not in_loopback_group(item) and not item.config.stash.get(_NICED, False):
         os.nice(WORKER_NICENESS)
         item.config.stash[_NICED] = True
+
+
+_HOST_NETWORK = pytest.StashKey[str]()
+
+
+def _enter_own_loopback(config: pytest.Config) -> None:
+    """Put this test's thread (before its fixtures start servers) on a loopback of its own, once
+    per thread: threads and processes it starts share it; the check fails loudly otherwise."""
+    from qpflip.testing.private_loopback import enter_private_loopback
+
+    here = os.readlink("/proc/thread-self/ns/net")
+    host = config.stash.setdefault(_HOST_NETWORK, here)
+    if here == host:
+        enter_private_loopback()
+        assert os.readlink("/proc/thread-self/ns/net") != host, "still on the machine's network"
 
 
 @pytest.fixture(scope="session")

@@ -11,6 +11,7 @@ the stop sequence on a dead link and the watchdog: docs/hardware.md, "The UR bac
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -108,32 +109,47 @@ class URBackend:
         if self._rtde_c is not None and not self._rtde_c.setWatchdog(self.config.watchdog_min_frequency):
             raise URConnectionError(f"{host} did not accept the RTDE watchdog")
 
-    def _check_stream_period(self, window: float = 0.2) -> None:
+    def _check_stream_period(self, window: float = 0.2, patience: float = 1.0) -> None:
         """Measure the period ur_rtde streams at (timestamp steps); it must match the version.
 
-        The window opens once the timestamp has moved (waited for up to ``connect_timeout``):
-        right after the RTDE start the first packages can take longer than the window, above
-        all on a loaded host, and that is a slow start, not a stream without data."""
-        first, start = self._rtde_r.getTimestamp(), time.monotonic()
-        while self._rtde_r.getTimestamp() == first and time.monotonic() - start < self.config.connect_timeout:
+        The period is the smallest step between successive timestamps the client sees. The window
+        opens once the timestamp has moved (waited for up to ``connect_timeout``): right after the
+        RTDE start the first packages can take longer than the window, above all on a loaded host,
+        and that is a slow start, not a stream without data. It closes after 11 steps or
+        ``window`` seconds if the smallest step is then within 30 % of the version's period. If
+        not, it stays open up to ``patience`` seconds: on a loaded host the client's polls (or the
+        packages themselves) come late and merge, so steps come out as multiples of the period,
+        never shorter, and the first window can hold no single step. A stream at another rate
+        still never shows one, and is refused when ``patience`` runs out.
+
+        Raises:
+            URConnectionError: No step at all (the timestamp stuck), or none near the period.
+        """
+        r = self._rtde_r
+        previous, start = r.getTimestamp(), time.monotonic()
+        while r.getTimestamp() == previous and time.monotonic() - start < self.config.connect_timeout:
             time.sleep(0.0005)
-        stamps: list[float] = []
-        self._last_change = time.monotonic()
-        end = self._last_change + window
-        while time.monotonic() < end and len(stamps) < 12:
-            t = self._rtde_r.getTimestamp()
-            if not stamps or t != stamps[-1]:
-                stamps.append(t)
+        opened = self._last_change = time.monotonic()
+        steps, measured = 0, math.inf
+        while True:
+            now = time.monotonic()
+            if abs(measured - self.period) <= 0.3 * self.period and (steps >= 11 or now >= opened + window):
+                return
+            if now >= opened + max(window, patience):
+                break
+            t = r.getTimestamp()
+            if t != previous:
+                if t > previous:
+                    measured = min(measured, t - previous)
+                    steps += 1
+                previous = t
             time.sleep(0.0002)
-        steps = [b - a for a, b in zip(stamps, stamps[1:]) if b > a]
         if not steps:
             raise URConnectionError(f"{self.config.host} streams no data (timestamp stuck)")
-        measured = min(steps)
-        if abs(measured - self.period) > 0.3 * self.period:
-            raise URConnectionError(
-                f"ur_rtde streams every {measured * 1e3:.1f} ms, but controller {self.version} "
-                f"implies {self.period * 1e3:.0f} ms; refusing to servo at an unknown rate"
-            )
+        raise URConnectionError(
+            f"ur_rtde streams every {measured * 1e3:.1f} ms, but controller {self.version} "
+            f"implies {self.period * 1e3:.0f} ms; refusing to servo at an unknown rate"
+        )
 
     # -- Backend protocol ----------------------------------------------------------------
     @property
