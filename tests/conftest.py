@@ -22,7 +22,9 @@ everything in one process on the machine's loopback).
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
@@ -31,6 +33,30 @@ if TYPE_CHECKING:  # imported in the fixtures: the xdist controller, which loads
     # no test, starts its workers without first loading Pinocchio (about 0.3 s)
     from qpflip.config import RobotConfig
     from qpflip.servo.robot import FingerRobot
+
+BYTECODE_ENV = "QPFLIP_TEST_BYTECODE"
+
+
+def keep_bytecode_in_the_pytest_cache(rootdir: Path) -> None:
+    """Where ``PYTHONDONTWRITEBYTECODE`` is set, cache the bytecode under ``.pytest_cache/pycache``.
+
+    With that variable every process of the suite (the xdist workers, and the ~100 subprocesses
+    the CLI, figure, sweep and fake-hardware tests start) compiles qpflip and rewrites the test
+    modules' asserts from source: ~3 s of CPU per worker before its first test, ~0.3 s per
+    ``qpflip`` subprocess. ``sys.pycache_prefix`` (``PYTHONPYCACHEPREFIX`` for the processes
+    started from here) keeps the bytecode in pytest's own cache folder instead, so nothing is
+    written next to the sources, which is what the variable asks for. Set
+    ``QPFLIP_TEST_BYTECODE=0`` to compile everything afresh as before.
+    """
+    if not sys.dont_write_bytecode or sys.pycache_prefix or os.environ.get(BYTECODE_ENV) == "0":
+        return
+    prefix = str(rootdir / ".pytest_cache" / "pycache")
+    sys.pycache_prefix, sys.dont_write_bytecode = prefix, False
+    os.environ["PYTHONPYCACHEPREFIX"] = prefix
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
+
+keep_bytecode_in_the_pytest_cache(Path(__file__).resolve().parent.parent)
 
 LOOPBACK_PORT_GROUP = "loopback_ports"
 LOOPBACK_PORT_FILES = frozenset(

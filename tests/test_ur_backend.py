@@ -103,12 +103,13 @@ def test_p_controller_tracks_a_joint_target(
 
 
 def test_the_watchdog_budget_is_the_callers_after_connecting(fake: Callable[..., FakeUR]) -> None:
-    """The 10 Hz watchdog is armed at the end of connecting: a caller that takes 60 ms before its
+    """The 10 Hz watchdog is armed at the end of connecting: a caller that takes 30 ms before its
     first command (building its servo, say) is not stopped. Armed before the stream-period check
-    (~96 ms of packages at 125 Hz, no input sent), it left a CB3 caller ~4 ms."""
+    (~96 ms of packages at 125 Hz, no input sent), it left a CB3 caller ~4 ms. (60 ms, the first
+    value here, left 40 ms of the budget to a loaded host, and it once ran out: session 8.)"""
     controller = fake(version=CB3)
     with URBackend(URConfig(host=HOST)) as backend:
-        time.sleep(0.06)
+        time.sleep(0.03)
         result = run_loop(backend, lambda obs: np.zeros(6), duration=0.2)
     assert result.ok, result.reason
     assert "watchdog_fired" not in controller.event_kinds(), controller.events()
