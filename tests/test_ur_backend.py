@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import socket
 import time
@@ -109,8 +110,12 @@ def test_the_watchdog_budget_is_the_callers_after_connecting(fake: Callable[...,
     value here, left 40 ms of the budget to a loaded host, and it once ran out: session 8.)"""
     controller = fake(version=CB3)
     with URBackend(URConfig(host=HOST)) as backend:
+        # Connecting ran the full collection and froze the heap (URConfig.freeze_heap): in this
+        # worker's heap one pass took 106 ms, and it fell inside this loop (session 8).
+        assert gc.get_freeze_count() > 0
         time.sleep(0.03)
         result = run_loop(backend, lambda obs: np.zeros(6), duration=0.2)
+    assert gc.get_freeze_count() == 0, "close() unfreezes"
     assert result.ok, result.reason
     assert "watchdog_fired" not in controller.event_kinds(), controller.events()
 
@@ -278,8 +283,9 @@ def test_dry_run_reads_and_sends_nothing(
     controller = fake(version=E_SERIES)
     frame = TactileFrame(t=1.0, raw=np.zeros((16, 3)))
     image = np.zeros((4, 4, 3), np.uint8)
-    config = URConfig(host=HOST, dry_run=True)
+    config = URConfig(host=HOST, dry_run=True, freeze_heap=False)
     with URBackend(config, tactile=lambda: frame, camera=lambda: (image, 2.0)) as backend:
+        assert gc.get_freeze_count() == 0  # freeze_heap=False leaves the collector alone
         obs = backend.read()
         assert obs.tactile is frame and obs.image is image and obs.image_t == 2.0
         slider = {20: lambda: controller.set_speed_scaling(0.5)}

@@ -10,6 +10,7 @@ the stop sequence on a dead link and the watchdog: docs/hardware.md, "The UR bac
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import time
@@ -62,6 +63,7 @@ class URBackend:
         self._rtde_c: Any = None
         self._cycle: Any = None
         self._closed = False
+        self._heap_frozen = False
         self._moving = False
         self._fault: RobotFault | None = None
         self._status: URStatus | None = None
@@ -102,6 +104,10 @@ class URBackend:
         _, fault = self._diagnose()
         if fault is not None:
             raise URConnectionError(f"{host} is not ready to move: {fault.reason}")
+        if self.config.freeze_heap:  # the full pass now, and none over this heap in the loop
+            gc.collect()
+            gc.freeze()
+            self._heap_frozen = True
         # Armed last: the stream-period window (up to 12 packages, ~96 ms at 125 Hz) sends no
         # input, and the 10 Hz watchdog counts from here to the first command (issue 15: armed
         # before the window, a CB3 run had ~4 ms left for the caller and was stopped on a
@@ -291,6 +297,9 @@ class URBackend:
             # ur_rtde disconnects in its destructors (each sleeps 0.5 s; an explicit
             # disconnect() would sleep again when the destructor repeats it).
             self._rtde_c = self._rtde_r = None
+            if self._heap_frozen:
+                gc.unfreeze()
+                self._heap_frozen = False
             if self.config.dry_run:
                 log.info("dry run ended: %d commands logged, none sent", len(self.dry_commands))
 

@@ -46,6 +46,14 @@ class URConfig:
         stale_timeout: Fault when no new data package (the controller timestamp has not
             advanced) came for this long [s]; also the bound on each read's wait for one.
         stop_timeout: Bound on a blocking speedStop / stopScript [s].
+        freeze_heap: Once connected, before the watchdog is armed, run a full garbage
+            collection and ``gc.freeze()`` what is left; ``gc.unfreeze()`` at close. Python's
+            full collections walk every tracked object of the process: in a process with a large
+            heap (a pytest worker: 106 ms for one pass) one inside the loop outlasts the
+            watchdog's 100 ms and the 50 ms stale check. Frozen objects are skipped by later
+            passes, which then walk only what was allocated since the connection. The setting
+            is process-wide: with two backends open, the first to close unfreezes for both
+            (docs/benchmarks.md, "Garbage collection inside the UR loop").
     """
 
     host: str
@@ -62,6 +70,7 @@ class URConfig:
     connect_timeout: float = 2.0
     stale_timeout: float = 0.05
     stop_timeout: float = 5.0
+    freeze_heap: bool = True
 
     def __post_init__(self) -> None:
         def need(ok: bool, what: str) -> None:
