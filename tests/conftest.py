@@ -71,7 +71,10 @@ LOOPBACK_PORT_FILES = frozenset(
 
 
 PORT_GROUP_HALVES = {
-    # About half of the group's real time each (idle machine, -n 0: 86 s in all).
+    # About half of the group's real time each (idle machine, -n 0: 86 s in all). The rehearsal
+    # and the QP servo at 500 Hz, the two heaviest real-time clients, share half b, so they never
+    # run at once: with the QP servo beside the rehearsal instead, its 500 Hz runs failed in 2 of
+    # 2 suites (docs/benchmarks.md, "The test suite (issue 15, session 8)").
     "test_ur_backend.py": "a",
     "test_fake_ur.py": "a",
     "test_run_command.py": "a",
