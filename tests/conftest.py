@@ -24,7 +24,6 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
@@ -37,26 +36,26 @@ if TYPE_CHECKING:  # imported in the fixtures: the xdist controller, which loads
 BYTECODE_ENV = "QPFLIP_TEST_BYTECODE"
 
 
-def keep_bytecode_in_the_pytest_cache(rootdir: Path) -> None:
-    """Where ``PYTHONDONTWRITEBYTECODE`` is set, cache the bytecode under ``.pytest_cache/pycache``.
+def write_bytecode_for_the_suite() -> None:
+    """Where ``PYTHONDONTWRITEBYTECODE`` is set, let the suite's processes write their bytecode.
 
     With that variable every process of the suite (the xdist workers, and the ~100 subprocesses
     the CLI, figure, sweep and fake-hardware tests start) compiles qpflip and rewrites the test
     modules' asserts from source: ~3 s of CPU per worker before its first test, ~0.3 s per
-    ``qpflip`` subprocess. ``sys.pycache_prefix`` (``PYTHONPYCACHEPREFIX`` for the processes
-    started from here) keeps the bytecode in pytest's own cache folder instead, so nothing is
-    written next to the sources, which is what the variable asks for. Set
-    ``QPFLIP_TEST_BYTECODE=0`` to compile everything afresh as before.
+    ``qpflip`` subprocess. The suite drops the variable for itself and what it starts, so the
+    first process writes ``__pycache__`` beside the sources (git-ignored), as Python does by
+    default, and the others read it. (Not ``sys.pycache_prefix``: a prefix also hides the
+    installed packages' own bytecode, and on a clean clone the first processes then compiled
+    numpy, scipy and the rest inside the real-time tests: two 500 Hz runs stalled on CI.) Set
+    ``QPFLIP_TEST_BYTECODE=0`` to keep the variable.
     """
-    if not sys.dont_write_bytecode or sys.pycache_prefix or os.environ.get(BYTECODE_ENV) == "0":
+    if not sys.dont_write_bytecode or os.environ.get(BYTECODE_ENV) == "0":
         return
-    prefix = str(rootdir / ".pytest_cache" / "pycache")
-    sys.pycache_prefix, sys.dont_write_bytecode = prefix, False
-    os.environ["PYTHONPYCACHEPREFIX"] = prefix
+    sys.dont_write_bytecode = False
     os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 
-keep_bytecode_in_the_pytest_cache(Path(__file__).resolve().parent.parent)
+write_bytecode_for_the_suite()
 
 LOOPBACK_PORT_GROUP = "loopback_ports"
 LOOPBACK_PORT_FILES = frozenset(
