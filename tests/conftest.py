@@ -9,14 +9,14 @@ them ever hold the ports at the same time. A new test of that kind either lives 
 ``LOOPBACK_PORT_FILES``, uses the ``fake_ur`` fixture, or carries
 ``@pytest.mark.xdist_group(LOOPBACK_PORT_GROUP)`` itself.
 
-Where a worker may have a loopback of its own (a Linux network namespace; it needs root, as on
-CI: :mod:`qpflip.testing.private_loopback`), the group is split in two by file
+With ``QPFLIP_TEST_PRIVATE_LOOPBACK=1`` (a Linux network namespace per worker; it needs root:
+:mod:`qpflip.testing.private_loopback`) the group is split in two by file
 (``PORT_GROUP_HALVES``: ``loopback_ports`` and ``loopback_ports-b``), and a worker enters a
 namespace of its own before its first test of either half: the two halves then run at the same
-time on two workers, each on its own 127.0.0.1 with its own ports 29999/30003/30004. The
-controller process decides once, before the workers start, and tells them through
-``QPFLIP_TEST_PRIVATE_LOOPBACK`` (set it to ``0`` to keep the one group; ``-n 0`` runs
-everything in one process on the machine's loopback).
+time on two workers, each on its own 127.0.0.1 with its own ports 29999/30003/30004. It is off by
+default: on 2 cores the halves' real-time tests disturb each other (two clean-clone CI runs out
+of two failed a 500 Hz test with it; docs/benchmarks.md, "The test suite (issue 15, session 8)");
+on a machine with cores to spare it takes the port group from ~86 s to ~48 s.
 """
 
 from __future__ import annotations
@@ -92,18 +92,23 @@ def private_loopback_split() -> bool:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """On the xdist controller, before the workers start: can a worker have its own loopback?
+    """On the xdist controller, before the workers start: check an asked-for split.
 
-    Decided once here (a child process tries it), so that every worker groups the tests alike;
-    the workers inherit the answer through the environment.
+    ``QPFLIP_TEST_PRIVATE_LOOPBACK=1`` asks for the two halves; a child process tries a private
+    loopback once here, and the run stops with a usage error if there is none (the workers only
+    read the variable, so they all group the tests alike).
     """
-    if os.environ.get("PYTEST_XDIST_WORKER") or PRIVATE_LOOPBACK_ENV in os.environ:
+    if os.environ.get("PYTEST_XDIST_WORKER") or not private_loopback_split():
         return
-    if not getattr(config.option, "numprocesses", None):  # no workers (-n 0): one loopback
+    if not getattr(config.option, "numprocesses", None):  # no workers (-n 0): nothing to split
         return
     from qpflip.testing.private_loopback import private_loopback_available
 
-    os.environ[PRIVATE_LOOPBACK_ENV] = "1" if private_loopback_available() else "0"
+    if not private_loopback_available():
+        raise pytest.UsageError(
+            f"{PRIVATE_LOOPBACK_ENV}=1 asks for a private loopback per worker, but network "
+            "namespaces are not available here (they need root on Linux); unset it"
+        )
 
 
 def port_group_of(item: pytest.Item) -> str:
