@@ -148,6 +148,49 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
         item.config.stash[_NICED] = True
 
 
+REALTIME_TEST_PRIORITY = 10
+"""SCHED_FIFO priority a loopback-group test runs at (see ``pytest_runtest_protocol``)."""
+_REALTIME = pytest.StashKey[bool]()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    """A test of the loopback group runs at real-time priority, from its fixtures' setup to their
+    teardown, when this process may take it (root, CAP_SYS_NICE or RLIMIT_RTPRIO; checked once).
+
+    The rig runs its real-time parts at real-time priority (ur_rtde's guide, docs/hardware.md
+    "Cycle timing"); these tests stand in for both ends of that link, so they do too: the fake
+    controllers and the ``qpflip run`` children they start, the ur_rtde threads, the XELA and
+    camera stand-ins' threads all inherit the policy. Niceness alone is not enough on 2 cores:
+    beside three nice-19 CPU hogs the 500 Hz package test's loop skipped a median 228 packages a
+    second and broke the test's bound in 3 runs of 6, against 6 packages and 0 of 6 at SCHED_FIFO
+    (``benchmarks/realtime_stream.py``; docs/benchmarks.md, "Real-time priority"). What is
+    tested is unchanged; the host's load is taken out of it.
+    """
+    if not in_loopback_group(item):
+        yield
+        return
+    from qpflip.backends.realtime import realtime_available, realtime_priority
+
+    config = item.config
+    if _REALTIME not in config.stash:
+        config.stash[_REALTIME] = realtime_available(REALTIME_TEST_PRIORITY)
+    if not config.stash[_REALTIME]:
+        yield
+        return
+    with realtime_priority(REALTIME_TEST_PRIORITY):
+        yield
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    """Say whether the loopback group's tests can run at real-time priority here."""
+    from qpflip.backends.realtime import realtime_available
+
+    ok = realtime_available(REALTIME_TEST_PRIORITY)
+    answer = "yes" if ok else "NO (not permitted)"
+    return f"qpflip: loopback-group tests at SCHED_FIFO {REALTIME_TEST_PRIORITY}: {answer}"
+
+
 _HOST_NETWORK = pytest.StashKey[str]()
 
 

@@ -299,6 +299,29 @@ def test_dry_run_reads_and_sends_nothing(
     assert f"dry run ended: {result.cycles} commands logged, none sent" in messages
 
 
+def test_rt_priority_runs_the_loop_and_ur_rtde_threads_at_fifo_until_close(
+    fake: Callable[..., FakeUR],
+) -> None:
+    import os
+
+    from qpflip.backends.realtime import realtime_available
+
+    if not realtime_available(20):
+        pytest.skip("SCHED_FIFO not permitted here")
+    fake(version=E_SERIES)
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    threads_before = set(os.listdir("/proc/self/task"))
+    with URBackend(URConfig(host=HOST, rt_priority=20)) as backend:
+        assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == (os.SCHED_FIFO, 20)
+        new = set(os.listdir("/proc/self/task")) - threads_before
+        assert new, "ur_rtde started no thread"
+        policies = {(os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority) for t in new}
+        assert policies == {(os.SCHED_FIFO, 20)}, policies
+        result = run_loop(backend, lambda obs: np.zeros(6), duration=0.2)
+        assert result.ok, result.reason
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+
+
 # -- connection errors: clear, bounded, nothing moved ----------------------------------------
 def test_refused_connection_is_a_clear_error() -> None:
     with pytest.raises(URConnectionError, match="refused the connection"):

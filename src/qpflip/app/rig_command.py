@@ -4,6 +4,7 @@ docs/hardware.md)."""
 from __future__ import annotations
 
 import argparse
+from contextlib import ExitStack
 from pathlib import Path
 
 from qpflip.app.rig_camera import add_rig_camera_arguments
@@ -23,6 +24,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     with output_folder(args) as out:
         from qpflip.app.plots import plot_first_three_stages
+        from qpflip.backends.realtime import realtime_priority
         from qpflip.backends.ur.backend import URBackend
         from qpflip.backends.ur.from_robot import ur_config_from_robot
         from qpflip.backends.xela.client import XelaClient
@@ -33,8 +35,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         kinematics = FingerRobot(robot)  # ~0.9 s: before connecting, or the RTDE watchdog (10 Hz) fires
         cam = RigCamera(args, clock)  # --camera, --shape-target, status line (app/rig_camera.py)
         xela_url = args.xela  # the XELA server runs on this PC, not on the robot
-        with XelaClient(xela_url, clock=clock) as xela, cam:
-            ur_config = ur_config_from_robot(robot, args.robot, dry_run=args.dry_run, mode=args.mode)
+        realtime = ExitStack()
+        if args.rt_priority:  # before the clients start their reader threads, which inherit it
+            realtime.enter_context(realtime_priority(args.rt_priority))
+        with realtime, XelaClient(xela_url, clock=clock) as xela, cam:
+            ur_config = ur_config_from_robot(
+                robot, args.robot, dry_run=args.dry_run, mode=args.mode, rt_priority=args.rt_priority
+            )
             with URBackend(ur_config, tactile=xela.latest, camera=cam.camera) as backend:
                 cam.sync(backend, clock)  # tactile and camera timestamps on the controller's clock
                 servo = QPServo(robot.with_period(backend.period), robot=kinematics)
@@ -50,6 +57,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                     "stage_file": str(Path(args.stages).resolve()) if args.stages else None,
                     "robot_host": args.robot,
                     "dry_run": bool(args.dry_run),
+                    "rt_priority": args.rt_priority,
                 }
             )
             paths = result.log.save(out, "run")
@@ -105,6 +113,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     run.add_argument(
         "--mode", choices=("speedj", "servoj"), default="speedj", help="UR command (default speedj)"
+    )
+    run.add_argument(
+        "--rt-priority",
+        type=number(minimum=0, maximum=99, integer=True),
+        default=0,
+        metavar="N",
+        help="run the control loop and the UR, XELA and camera readers at SCHED_FIFO priority N "
+        "(1-99; needs root, CAP_SYS_NICE or ulimit -r >= N; default 0: the normal scheduler; see "
+        "docs/hardware.md, Cycle timing)",
     )
     run.add_argument(
         "--duration", type=POSITIVE, default=120.0, metavar="S", help="longest run [s] (default 120)"

@@ -16,12 +16,14 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
+from contextlib import ExitStack
 from datetime import timedelta
 from typing import Any, NoReturn
 
 import numpy as np
 
 from qpflip.backends.base import Observation
+from qpflip.backends.realtime import realtime_priority
 from qpflip.backends.ur.config import URConfig
 from qpflip.backends.ur.guards import call_bounded, sigint_deferred
 from qpflip.backends.ur.probe import ControllerVersion, probe_controller
@@ -56,6 +58,8 @@ class URBackend:
 
         Raises:
             URConnectionError: unreachable, refused, wrong version, not in remote control.
+            RealtimeUnavailableError: ``rt_priority`` set, and this thread may not take it
+                (before anything connects).
         """
         self.config = config
         self._tactile, self._camera = tactile, camera
@@ -64,6 +68,7 @@ class URBackend:
         self._cycle: Any = None
         self._closed = False
         self._heap_frozen = False
+        self._realtime = ExitStack()  # the calling thread's SCHED_FIFO priority, undone at close()
         self._moving = False
         self._fault: RobotFault | None = None
         self._status: URStatus | None = None
@@ -73,10 +78,13 @@ class URBackend:
         self.torn_reads = 0  # reads whose package changed under all attempts (diagnostics)
         self._speed_scaling_logged = -1.0
         self.dry_commands: deque[tuple[float, np.ndarray]] = deque(maxlen=10_000)
-        self.version: ControllerVersion = probe_controller(
-            config.host, config.connect_timeout, control=not config.dry_run
-        )
         try:
+            if config.rt_priority:  # before anything connects, and before ur_rtde starts its
+                # threads, which inherit it
+                self._realtime.enter_context(realtime_priority(config.rt_priority))
+            self.version: ControllerVersion = probe_controller(
+                config.host, config.connect_timeout, control=not config.dry_run
+            )
             self._connect()
         except BaseException:
             self.close()
@@ -93,11 +101,15 @@ class URBackend:
         import rtde_control
         import rtde_receive
 
-        host = self.config.host
+        # ur_rtde 1.6.5 applies rt_priority only on a PREEMPT_RT kernel, and to the calling
+        # thread (0 there means FIFO 90, never undone): passing ours makes that a no-op.
+        host, priority = self.config.host, self.config.rt_priority
         try:
-            self._rtde_r = rtde_receive.RTDEReceiveInterface(host, -1.0, RECEIVE_VARIABLES)
+            self._rtde_r = rtde_receive.RTDEReceiveInterface(
+                host, -1.0, RECEIVE_VARIABLES, rt_priority=priority
+            )
             if not self.config.dry_run:
-                self._rtde_c = rtde_control.RTDEControlInterface(host)
+                self._rtde_c = rtde_control.RTDEControlInterface(host, rt_priority=priority)
         except RuntimeError as e:
             raise URConnectionError(f"ur_rtde could not connect to {host}: {e}") from e
         self._check_stream_period()
@@ -300,6 +312,7 @@ class URBackend:
             if self._heap_frozen:
                 gc.unfreeze()
                 self._heap_frozen = False
+            self._realtime.close()
             if self.config.dry_run:
                 log.info("dry run ended: %d commands logged, none sent", len(self.dry_commands))
 

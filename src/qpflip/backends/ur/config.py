@@ -54,6 +54,13 @@ class URConfig:
             passes, which then walk only what was allocated since the connection. The setting
             is process-wide: with two backends open, the first to close unfreezes for both
             (docs/benchmarks.md, "Garbage collection inside the UR loop").
+        rt_priority: 0 (default) leaves scheduling alone. From 1 to 99: the thread that builds
+            the backend (the control loop's) runs at ``SCHED_FIFO`` this priority until
+            ``close()``, and so do ur_rtde's receive threads, which it starts and which inherit
+            it (ur_rtde's real-time guide; on a loaded host the default scheduler wakes a 500
+            Hz loop whole periods late). Needs root, ``CAP_SYS_NICE`` or ``RLIMIT_RTPRIO`` >=
+            the priority: the backend refuses to connect without
+            (:mod:`qpflip.backends.realtime`, docs/hardware.md "Cycle timing").
     """
 
     host: str
@@ -71,6 +78,7 @@ class URConfig:
     stale_timeout: float = 0.05
     stop_timeout: float = 5.0
     freeze_heap: bool = True
+    rt_priority: int = 0
 
     def __post_init__(self) -> None:
         def need(ok: bool, what: str) -> None:
@@ -90,6 +98,12 @@ class URConfig:
         need(all(lo < hi for lo, hi in zip(self.q_min, self.q_max)), "q_min must be below q_max")
         need(0.03 <= self.servo_lookahead <= 0.2, "servo_lookahead must be in [0.03, 0.2] s")
         need(100.0 <= self.servo_gain <= 2000.0, "servo_gain must be in [100, 2000]")
+        need(
+            not isinstance(self.rt_priority, bool)
+            and isinstance(self.rt_priority, int)
+            and 0 <= self.rt_priority <= 99,
+            f"rt_priority must be 0 (off) or an integer in [1, 99], got {self.rt_priority!r}",
+        )
         for name in ("watchdog_min_frequency", "connect_timeout", "stale_timeout", "stop_timeout"):
             need(getattr(self, name) > 0.0, f"{name} must be positive")
 
