@@ -150,24 +150,42 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 REALTIME_TEST_PRIORITY = 10
 """SCHED_FIFO priority a loopback-group test runs at (see ``pytest_runtest_protocol``)."""
+REALTIME_MARK_PRIORITY = 5
+"""SCHED_FIFO priority of a test marked ``realtime`` outside the group: below the group's, so a
+500 Hz client of the group is never kept waiting by it."""
 _REALTIME = pytest.StashKey[bool]()
+
+
+def realtime_priority_of(item: pytest.Item) -> int | None:
+    """The SCHED_FIFO priority ``item`` runs at: the group's, the ``realtime`` mark's, or None."""
+    if in_loopback_group(item):
+        return REALTIME_TEST_PRIORITY
+    if item.get_closest_marker("realtime") is not None:
+        return REALTIME_MARK_PRIORITY
+    return None
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
-    """A test of the loopback group runs at real-time priority, from its fixtures' setup to their
-    teardown, when this process may take it (root, CAP_SYS_NICE or RLIMIT_RTPRIO; checked once).
+    """A test of the loopback group, or one marked ``realtime``, runs at real-time priority from
+    its fixtures' setup to their teardown, when this process may take it (root, CAP_SYS_NICE or
+    RLIMIT_RTPRIO; checked once).
 
     The rig runs its real-time parts at real-time priority (ur_rtde's guide, docs/hardware.md
-    "Cycle timing"); these tests stand in for both ends of that link, so they do too: the fake
-    controllers and the ``qpflip run`` children they start, the ur_rtde threads, the XELA and
-    camera stand-ins' threads all inherit the policy. Niceness alone is not enough on 2 cores:
-    beside three nice-19 CPU hogs the 500 Hz package test's loop skipped a median 228 packages a
-    second and broke the test's bound in 3 runs of 6, against 6 packages and 0 of 6 at SCHED_FIFO
-    (``benchmarks/realtime_stream.py``; docs/benchmarks.md, "Real-time priority"). What is
-    tested is unchanged; the host's load is taken out of it.
+    "Cycle timing"); these tests stand in for both ends of such links (the UR's 125/500 Hz
+    stream, the XELA pad's 100 Hz, a 30 fps camera) and check them against wall-clock bounds,
+    so they do too: the fakes and the ``qpflip run`` children they start, the ur_rtde threads,
+    the servers' and readers' threads all inherit the policy. Niceness alone is not enough on 2
+    cores: beside three nice-19 CPU hogs the 500 Hz package test's loop skipped a median 228
+    packages a second and broke the test's bound in 3 runs of 6, against 6 packages and 0 of 6
+    at SCHED_FIFO (``benchmarks/realtime_stream.py``; docs/benchmarks.md, "Real-time
+    priority"). What is tested is unchanged; the host's load is taken out of it. A test is
+    marked ``realtime`` when it streams through a live server and bounds wall-clock times: it
+    must sleep most of the time, for at SCHED_FIFO a test that computes keeps a core from the
+    other workers.
     """
-    if not in_loopback_group(item):
+    priority = realtime_priority_of(item)
+    if priority is None:
         yield
         return
     from qpflip.backends.realtime import realtime_available, realtime_priority
@@ -178,17 +196,19 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     if not config.stash[_REALTIME]:
         yield
         return
-    with realtime_priority(REALTIME_TEST_PRIORITY):
+    with realtime_priority(priority):
         yield
 
 
 def pytest_report_header(config: pytest.Config) -> str:
-    """Say whether the loopback group's tests can run at real-time priority here."""
+    """Say whether the real-time tests can run at real-time priority here."""
     from qpflip.backends.realtime import realtime_available
 
-    ok = realtime_available(REALTIME_TEST_PRIORITY)
-    answer = "yes" if ok else "NO (not permitted)"
-    return f"qpflip: loopback-group tests at SCHED_FIFO {REALTIME_TEST_PRIORITY}: {answer}"
+    answer = "yes" if realtime_available(REALTIME_TEST_PRIORITY) else "NO (not permitted)"
+    return (
+        f"qpflip: loopback-group tests at SCHED_FIFO {REALTIME_TEST_PRIORITY}, "
+        f"realtime-marked at {REALTIME_MARK_PRIORITY}: {answer}"
+    )
 
 
 _HOST_NETWORK = pytest.StashKey[str]()

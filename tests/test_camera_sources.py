@@ -92,6 +92,7 @@ def test_missing_replay_path_is_a_clear_error(tmp_path):
 
 
 # -- replay ----------------------------------------------------------------------------------
+@pytest.mark.realtime
 def test_folder_replays_at_its_rate_on_the_given_clock(tmp_path):
     for k in range(10):
         cv2.imwrite(str(tmp_path / f"f{k:03d}.png"), _image(k))
@@ -115,6 +116,7 @@ def test_folder_replays_at_its_rate_on_the_given_clock(tmp_path):
     assert stats.size == (160, 120) and stats.errors == 0
 
 
+@pytest.mark.realtime
 def test_video_file_replays_and_ends_without_loop(tmp_path):
     path = tmp_path / "clip.avi"
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 50.0, (160, 120))
@@ -133,6 +135,7 @@ def test_video_file_replays_and_ends_without_loop(tmp_path):
 
 
 # -- OpenCV on a URL -------------------------------------------------------------------------
+@pytest.mark.realtime
 def test_mjpeg_url_streams_then_freezes_then_recovers_from_a_drop():
     counter = iter(range(10**6))
     with MjpegServer(lambda: _image(next(counter)), MjpegConfig(fps=30, max_lifetime=30)) as server:
@@ -165,6 +168,7 @@ def test_mjpeg_url_streams_then_freezes_then_recovers_from_a_drop():
             assert s2.errors >= 1 and s2.reopens >= 1 and s2.frames > n
 
 
+@pytest.mark.realtime
 def test_unreachable_url_and_missing_device_are_clear_errors():
     with socket.socket() as s:  # a port nothing listens on
         s.bind(("127.0.0.1", 0))

@@ -121,3 +121,20 @@ def test_other_systems_are_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(RealtimeUnavailableError, match="Linux only"), realtime_priority(5):
         pass
     assert not realtime_available(5)
+
+
+# -- the suite's own use (tests/conftest.py) --------------------------------------------------
+@needs_realtime
+@pytest.mark.realtime
+def test_a_test_marked_realtime_runs_at_fifo_below_the_port_group() -> None:
+    assert _policy() == (os.SCHED_FIFO, 5)
+
+
+@needs_realtime
+@pytest.mark.xdist_group("loopback_ports")
+def test_a_test_of_the_port_group_runs_at_fifo_10() -> None:
+    assert _policy() == (os.SCHED_FIFO, 10)
+
+
+def test_an_unmarked_test_runs_at_the_normal_scheduler() -> None:
+    assert os.sched_getscheduler(0) != os.SCHED_FIFO

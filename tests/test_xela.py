@@ -143,6 +143,7 @@ def test_encode_then_parse_round_trips(counts: np.ndarray, seq: int) -> None:
 
 
 # -- the client against the fake server --------------------------------------------------
+@pytest.mark.realtime
 def test_frames_arrive_at_100hz_in_server_order(client: XelaClient) -> None:
     source: TactileSource = client.latest
     stamps: list[float] = []
@@ -171,6 +172,7 @@ def test_a_pressed_taxel_arrives_at_its_server_index(fake: FakeXela, client: Xel
         assert np.count_nonzero(raw) == 3
 
 
+@pytest.mark.realtime
 def test_frame_times_follow_the_injected_clock(fake: FakeXela) -> None:
     clock = OffsetClock()
     assert clock.sync(1000.0) == pytest.approx(1000.0 - time.monotonic(), abs=0.01)
@@ -180,6 +182,7 @@ def test_frame_times_follow_the_injected_clock(fake: FakeXela) -> None:
         assert 0 <= xela.age() < 0.05
 
 
+@pytest.mark.realtime
 def test_a_frozen_stream_is_detectable_and_recovers(fake: FakeXela) -> None:
     config = XelaConfig(recv_timeout=0.02, silence_reconnect=0.1, backoff_min=0.02)
     with XelaClient(fake.url, config=config) as xela:
@@ -219,6 +222,7 @@ def test_gaps_in_the_server_counter_are_counted_as_dropped(fake: FakeXela, clien
     assert _until(lambda: client.stats().dropped == 7, 0.5)
 
 
+@pytest.mark.realtime
 def test_reconnects_after_the_server_drops_the_connection(fake: FakeXela, client: XelaClient) -> None:
     fake.drop_connections()
     assert _until(lambda: client.stats().reconnects == 1, 2.0)
@@ -227,6 +231,7 @@ def test_reconnects_after_the_server_drops_the_connection(fake: FakeXela, client
     assert "lost" in (client.stats().last_error or "")
 
 
+@pytest.mark.realtime
 def test_server_gone_retries_with_backoff_and_closes_fast(fake: FakeXela) -> None:
     xela = XelaClient(fake.url, config=FAST)
     fake.close()
@@ -241,6 +246,7 @@ def test_server_gone_retries_with_backoff_and_closes_fast(fake: FakeXela) -> Non
 
 
 # -- connection failures ------------------------------------------------------------------
+@pytest.mark.realtime
 def test_refused_connection_is_a_sensor_error_at_once() -> None:
     start = time.monotonic()
     with pytest.raises(XelaConnectionError, match="refused"):
@@ -248,6 +254,7 @@ def test_refused_connection_is_a_sensor_error_at_once() -> None:
     assert time.monotonic() - start < 0.5
 
 
+@pytest.mark.realtime
 def test_silent_server_times_out_within_the_connect_timeout() -> None:
     with socket.create_server((LOOPBACK, 0)) as silent:  # accepts TCP, never answers
         start = time.monotonic()
@@ -256,6 +263,7 @@ def test_silent_server_times_out_within_the_connect_timeout() -> None:
         assert 0.25 < time.monotonic() - start < 0.8
 
 
+@pytest.mark.realtime
 def test_no_frame_for_the_sensor_is_reported(fake: FakeXela) -> None:
     start = time.monotonic()
     with pytest.raises(XelaNoDataError, match="sensor '2'") as info:
