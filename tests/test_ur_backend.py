@@ -322,6 +322,47 @@ def test_rt_priority_runs_the_loop_and_ur_rtde_threads_at_fifo_until_close(
     assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
 
 
+def test_close_disconnects_both_links_and_never_freezes_the_other_threads(
+    fake: Callable[..., FakeUR],
+) -> None:
+    """ur_rtde's destructors sleep 0.5 s each with the GIL held (a 1.0 s gap for a ticker thread
+    with them); close() disconnects off the GIL and keeps the objects."""
+    import threading
+
+    from qpflip.backends.ur.release import retired_count
+
+    controller = fake(version=E_SERIES)
+    ticks: list[float] = []
+    done = threading.Event()
+
+    def tick() -> None:
+        while not done.is_set():
+            ticks.append(time.monotonic())
+            time.sleep(0.005)
+
+    retired = retired_count()
+    backend = URBackend(URConfig(host=HOST))
+    backend.read()
+    seen = len(controller.events())  # the probe's connections closed before these
+    ticker = threading.Thread(target=tick)
+    ticker.start()
+    try:
+        start = time.monotonic()
+        backend.close()
+        end = time.monotonic()
+        time.sleep(0.05)
+    finally:
+        done.set()
+        ticker.join()
+    during = np.array([t for t in ticks if start - 0.02 <= t <= end + 0.05])
+    assert during.size >= 2 and np.diff(during).max() < 0.25, np.diff(during).max()
+    assert retired_count() == retired + 2
+    assert not backend.connected
+    drops = [e for e in controller.events(since=seen) if e["kind"] == "client_disconnected"]
+    links = sorted(str(d["detail"]).split(":")[0] for d in drops)
+    assert links == ["dashboard", "rtde", "rtde", "script"], drops  # both interfaces' links
+
+
 # -- connection errors: clear, bounded, nothing moved ----------------------------------------
 def test_refused_connection_is_a_clear_error() -> None:
     with pytest.raises(URConnectionError, match="refused the connection"):

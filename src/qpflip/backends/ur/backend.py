@@ -17,7 +17,6 @@ import time
 from collections import deque
 from collections.abc import Callable
 from contextlib import ExitStack
-from datetime import timedelta
 from typing import Any, NoReturn
 
 import numpy as np
@@ -27,6 +26,7 @@ from qpflip.backends.realtime import realtime_priority
 from qpflip.backends.ur.config import URConfig
 from qpflip.backends.ur.guards import call_bounded, sigint_deferred
 from qpflip.backends.ur.probe import ControllerVersion, probe_controller
+from qpflip.backends.ur.release import disconnect_and_retire
 from qpflip.backends.ur.status import URStatus, classify
 from qpflip.backends.ur.stream import POLL_SLEEP, RECEIVE_VARIABLES, WAKE_EARLY, read_joint_state, read_status
 from qpflip.errors import (
@@ -65,7 +65,7 @@ class URBackend:
         self._tactile, self._camera = tactile, camera
         self._rtde_r: Any = None
         self._rtde_c: Any = None
-        self._cycle: Any = None
+        self._cycle: float | None = None  # when read() last saw a new package (monotonic) [s]
         self._closed = False
         self._heap_frozen = False
         self._realtime = ExitStack()  # the calling thread's SCHED_FIFO priority, undone at close()
@@ -194,11 +194,13 @@ class URBackend:
         self._check_usable()
         # No local may hold a ur_rtde object: a fault's traceback would keep it (and its
         # sockets) alive after close().
-        if self._cycle is not None:
-            early = timedelta(seconds=min(WAKE_EARLY, 0.25 * self.period))
-            self._timer().waitPeriod(self._cycle - early)
+        if self._cycle is not None:  # sleep (no spin: stream.py, WAKE_EARLY) until just before it
+            wake = self._cycle + self.period - min(WAKE_EARLY, 0.25 * self.period)
+            pause = wake - time.monotonic()
+            if pause > 0.0:
+                time.sleep(pause)
         fresh = self._wait_new_package()
-        self._cycle = self._timer().initPeriod()  # anchor the next period on this package
+        self._cycle = time.monotonic()  # anchor the next period on this package
         state: tuple[float, Any, Any] | None = None
         fault: RobotFault | None = None
         if fresh:
@@ -306,9 +308,13 @@ class URBackend:
                     log.info("stopScript() done")
                 else:
                     log.warning("stopScript skipped: link to the controller is down or frozen")
-            # ur_rtde disconnects in its destructors (each sleeps 0.5 s; an explicit
-            # disconnect() would sleep again when the destructor repeats it).
+            # ur_rtde's disconnect() sleeps 0.5 s, and so would its destructors, with the GIL
+            # held: both at once, off the GIL, and the objects kept (ur/release.py).
+            interfaces = {"control": self._rtde_c, "receive": self._rtde_r}
             self._rtde_c = self._rtde_r = None
+            disconnect_and_retire(
+                {k: v for k, v in interfaces.items() if v is not None}, self.config.stop_timeout
+            )
             if self._heap_frozen:
                 gc.unfreeze()
                 self._heap_frozen = False
@@ -356,9 +362,6 @@ class URBackend:
         t, q, qd, torn = read_joint_state(self._rtde_r)
         self.torn_reads += torn
         return t, q, qd
-
-    def _timer(self) -> Any:
-        return self._rtde_c if self._rtde_c is not None else self._rtde_r
 
     def _stop_name(self) -> str:
         return "speedStop" if self.config.mode == "speedj" else "servoStop"

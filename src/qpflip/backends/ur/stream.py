@@ -25,9 +25,10 @@ RECEIVE_VARIABLES = [
 ]
 
 #: read() wakes this long [s] before the next data package is due, then polls. It covers the
-#: packages' arrival jitter (a package that comes earlier is only seen at the wake-up). Kept
-#: short: ur_rtde's waitPeriod busy-waits its last few ms (releasing the GIL), so every
-#: 0.1 ms taken from it is polled instead (at 125 Hz, 0.3 ms costs ~5 % of a core, 2 ms ~30 %).
+#: packages' arrival jitter (a package that comes earlier is only seen at the wake-up) and the
+#: sleep's own lateness (Linux's timer slack, 50 us for a normal thread, none at SCHED_FIFO).
+#: The wait is a plain sleep: ur_rtde's waitPeriod spins its last 1-5 ms (its estimate of the
+#: sleep's error starts at 5 ms), which at 500 Hz kept 62-67 % of a core busy for nothing.
 WAKE_EARLY = 0.3e-3
 #: Sleep between two timestamp polls [s] (Linux rounds 50 us up to about 60-150 us).
 POLL_SLEEP = 50e-6
