@@ -10,6 +10,7 @@ import time
 
 import pytest
 
+from qpflip.backends.ur.release import disconnect_and_retire
 from qpflip.testing import FakeUR, FakeURConfig, PortsInUseError
 from qpflip.testing import fake_ur_protocol as rtde
 from qpflip.testing.fake_ur_robot import (
@@ -238,8 +239,8 @@ def test_real_clients_handshake(version: tuple[int, int, int, int]) -> None:
                 rtde_receive.RTDEReceiveInterface("127.0.0.1", -1.0, ["no_such_variable"])
             control.stopScript()
             assert not control.isProgramRunning()
-        finally:
-            del control, receiver  # the destructors disconnect
+        finally:  # as URBackend.close(): both at once, off the GIL, never destroyed
+            assert disconnect_and_retire({"control": control, "receive": receiver}, 5.0)
         kinds = fake.event_kinds()
     assert kinds.count("script_started") == 1 and "stop_script" in kinds
 
