@@ -132,18 +132,27 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item: pytest.Item) -> None:
-    """On an xdist worker, a test outside the loopback group runs at a lower CPU priority.
+    """Where real-time priority is not permitted: on an xdist worker, a test outside the loopback
+    group runs at a lower CPU priority.
 
     The group's tests are real time (the fake UR streams at 125/500 Hz, its watchdog and the
     backend's 50 ms stale-data check stop a client that falls behind); the other workers'
-    simulations must not take the CPU from them. xdist hands the group, first in the queue, to
-    one worker as a whole, so a worker that reaches a test outside it has run every group test it
-    will get: the lower priority (which an unprivileged process cannot undo) never slows one.
+    simulations must not take the CPU from them. Where SCHED_FIFO is permitted the group runs at
+    it (``pytest_runtest_protocol``) and no niceness is needed: a nice-19 worker got ~1.5 % of a
+    core beside any other busy process (the suite took 242.5 s instead of 84 s beside one CPU hog
+    at nice 0). Otherwise xdist hands the group, first in the queue, to one worker as a whole, so
+    a worker that reaches a test outside it has run every group test it will get: the lower
+    priority (which an unprivileged process cannot undo) never slows one.
     """
     on_worker = bool(os.environ.get("PYTEST_XDIST_WORKER")) and hasattr(os, "nice")
     if on_worker and private_loopback_split() and in_loopback_group(item):
         _enter_own_loopback(item.config)
-    if on_worker and not in_loopback_group(item) and not item.config.stash.get(_NICED, False):
+    if (
+        on_worker
+        and not in_loopback_group(item)
+        and not item.config.stash.get(_NICED, False)
+        and not realtime_permitted(item.config)
+    ):
         os.nice(WORKER_NICENESS)
         item.config.stash[_NICED] = True
 
@@ -188,16 +197,22 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     if priority is None:
         yield
         return
-    from qpflip.backends.realtime import realtime_available, realtime_priority
-
-    config = item.config
-    if _REALTIME not in config.stash:
-        config.stash[_REALTIME] = realtime_available(REALTIME_TEST_PRIORITY)
-    if not config.stash[_REALTIME]:
+    if not realtime_permitted(item.config):
         yield
         return
+    from qpflip.backends.realtime import realtime_priority
+
     with realtime_priority(priority):
         yield
+
+
+def realtime_permitted(config: pytest.Config) -> bool:
+    """True if this process may run tests at SCHED_FIFO (tried once, then remembered)."""
+    if _REALTIME not in config.stash:
+        from qpflip.backends.realtime import realtime_available
+
+        config.stash[_REALTIME] = realtime_available(REALTIME_TEST_PRIORITY)
+    return config.stash[_REALTIME]
 
 
 def pytest_report_header(config: pytest.Config) -> str:
