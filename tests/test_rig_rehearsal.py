@@ -61,3 +61,37 @@ def test_xela_frozen_mid_rub_stops_within_the_limits(tmp_path):
     assert r.final["qd"] == [0.0] * 6  # at rest
     assert joint_limit_violations(r, LIM.q_min, LIM.q_max) == 0
     assert {"run.csv", "run_summary.json", "run_events.json", "run.png"} <= set(r.files)
+
+
+def test_rig_command_at_rt_priority_runs_the_stand_in_at_fifo_and_prints_it_in_the_run_line():
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from qpflip.backends.realtime import realtime_available
+
+    if not realtime_available(12):
+        pytest.skip("SCHED_FIFO not permitted here")
+    rig = subprocess.Popen(
+        [sys.executable, "-m", "qpflip.app.cli", "rig", "--book", "1", "--lifetime", "20", "--rt-priority", "12"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert rig.stdout is not None
+        banner, _, line = rig.stdout.readline(), rig.stdout.readline(), rig.stdout.readline()
+        assert "SCHED_FIFO 12" in banner, banner
+        assert line.rstrip().endswith("--rt-priority 12"), line
+        deadline = time.monotonic() + 10.0
+        children: list[int] = []
+        while not children and time.monotonic() < deadline:
+            children = [int(c) for c in open(f"/proc/{rig.pid}/task/{rig.pid}/children").read().split()]
+            time.sleep(0.05)
+        assert children, "the stand-in started no controller process"
+        policies = {(os.sched_getscheduler(c), os.sched_getparam(c).sched_priority) for c in children}
+        assert policies == {(os.SCHED_FIFO, 12)}, policies
+    finally:
+        rig.terminate()
+        rig.wait(timeout=20)

@@ -11,10 +11,12 @@ import argparse
 import shlex
 import sys
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 
 def _cmd_rig(args: argparse.Namespace) -> int:
+    from qpflip.backends.realtime import realtime_priority
     from qpflip.testing.rig import RigConfig, RigStandIn
 
     config = RigConfig(
@@ -25,13 +27,20 @@ def _cmd_rig(args: argparse.Namespace) -> int:
         fps=args.fps,
         lifetime=args.lifetime,
     )
-    with RigStandIn(config) as rig:
+    realtime = ExitStack()
+    if args.rt_priority:  # the stand-in's controller process and server threads inherit it
+        realtime.enter_context(realtime_priority(args.rt_priority))
+    with realtime, RigStandIn(config) as rig:
         hz = round(1.0 / config.period)
+        fifo = f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""
         print(
             f"rig stand-in for book {config.book} at {hz} Hz on 127.0.0.1 (ur_rtde ports 29999/30003/30004, "
-            f"XELA {rig.xela_url}, camera {rig.camera_url}); stops after {config.lifetime:g} s or Ctrl-C"
+            f"XELA {rig.xela_url}, camera {rig.camera_url}{fifo}); stops after {config.lifetime:g} s or Ctrl-C"
         )
-        line = " ".join(shlex.quote(a) for a in ["qpflip", *rig.run_args(args.out, args.latency_cycles)])
+        run_args = rig.run_args(args.out, args.latency_cycles)
+        if args.rt_priority:
+            run_args += ["--rt-priority", str(args.rt_priority)]
+        line = " ".join(shlex.quote(a) for a in ["qpflip", *run_args])
         print(f"run against it:\n  {line}", flush=True)
         deadline = time.monotonic() + config.lifetime
         seen_client = False
@@ -56,6 +65,8 @@ def _cmd_rig(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``rig``."""
+    from qpflip.app.cli_args import number
+
     p = sub.add_parser(
         "rig",
         help="rehearse the rig on loopback: fake UR + XELA server + camera stream, driven by the simulator",
@@ -82,4 +93,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=None, help="--out of the printed run line (default runs/rig-bookN)"
     )
     p.add_argument("--once", action="store_true", help="stop when a run has connected and disconnected")
+    p.add_argument(
+        "--rt-priority",
+        type=number(minimum=0, maximum=99, integer=True),
+        default=0,
+        metavar="N",
+        help="run the stand-in (its controller process and its servers) at SCHED_FIFO priority N, as a "
+        "real controller is real time, and add --rt-priority N to the printed run line (default 0: off)",
+    )
     p.set_defaults(func=_cmd_rig)
