@@ -68,13 +68,15 @@ def test_rig_command_at_rt_priority_runs_the_stand_in_at_fifo_and_prints_it_in_t
     import subprocess
     import sys
     import time
+    from pathlib import Path
 
     from qpflip.backends.realtime import realtime_available
 
     if not realtime_available(12):
         pytest.skip("SCHED_FIFO not permitted here")
+    command = ["rig", "--book", "1", "--lifetime", "20", "--rt-priority", "12"]
     rig = subprocess.Popen(
-        [sys.executable, "-m", "qpflip.app.cli", "rig", "--book", "1", "--lifetime", "20", "--rt-priority", "12"],
+        [sys.executable, "-m", "qpflip.app.cli", *command],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -87,7 +89,8 @@ def test_rig_command_at_rt_priority_runs_the_stand_in_at_fifo_and_prints_it_in_t
         deadline = time.monotonic() + 10.0
         children: list[int] = []
         while not children and time.monotonic() < deadline:
-            children = [int(c) for c in open(f"/proc/{rig.pid}/task/{rig.pid}/children").read().split()]
+            listed = Path(f"/proc/{rig.pid}/task/{rig.pid}/children").read_text()
+            children = [int(c) for c in listed.split()]
             time.sleep(0.05)
         assert children, "the stand-in started no controller process"
         policies = {(os.sched_getscheduler(c), os.sched_getparam(c).sched_priority) for c in children}

@@ -35,7 +35,8 @@ def _cmd_rig(args: argparse.Namespace) -> int:
         fifo = f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""
         print(
             f"rig stand-in for book {config.book} at {hz} Hz on 127.0.0.1 (ur_rtde ports 29999/30003/30004, "
-            f"XELA {rig.xela_url}, camera {rig.camera_url}{fifo}); stops after {config.lifetime:g} s or Ctrl-C"
+            f"XELA {rig.xela_url}, camera {rig.camera_url}{fifo}); "
+            f"stops after {config.lifetime:g} s or Ctrl-C"
         )
         run_args = rig.run_args(args.out, args.latency_cycles)
         if args.rt_priority:
