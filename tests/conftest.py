@@ -22,6 +22,7 @@ on a machine with cores to spare it takes the port group from ~86 s to ~48 s.
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
@@ -31,6 +32,35 @@ if TYPE_CHECKING:  # imported in the fixtures: the xdist controller, which loads
     # no test, starts its workers without first loading Pinocchio (about 0.3 s)
     from qpflip.config import RobotConfig
     from qpflip.servo.robot import FingerRobot
+
+BYTECODE_ENV = "QPFLIP_TEST_BYTECODE"
+
+
+def write_bytecode_for_the_suite() -> None:
+    """Where ``PYTHONDONTWRITEBYTECODE`` is set, let the suite's processes write their bytecode.
+
+    With that variable every process of the suite (the xdist workers, and the ~100 subprocesses
+    the CLI, figure, sweep and fake-hardware tests start) compiles qpflip and rewrites the test
+    modules' asserts from source: ~3 s of CPU per worker before its first test, ~0.3 s per
+    ``qpflip`` subprocess. The suite drops the variable for itself and what it starts, so the
+    first process writes ``__pycache__`` beside the sources (git-ignored), as Python does by
+    default, and the others read it. (Not ``sys.pycache_prefix``: a prefix also hides the
+    installed packages' own bytecode, and on a clean clone the first processes then compiled
+    numpy, scipy and the rest inside the real-time tests: two 500 Hz runs stalled on CI.) Set
+    ``QPFLIP_TEST_BYTECODE=0`` to keep the variable.
+
+    Session 8 dropped this: with it, clean-clone runs failed a real-time test 4 times in 4. With
+    the real-time tests at SCHED_FIFO (``pytest_runtest_protocol``), clean-clone ``.ci/run``
+    passed 3 times in 3 with it, its tests taking 79.9 / 88.0 / 79.6 s against 95.5 / 86.3 s
+    without, alternated (docs/benchmarks.md, "The test suite (issue 15, session 9)").
+    """
+    if not sys.dont_write_bytecode or os.environ.get(BYTECODE_ENV) == "0":
+        return
+    sys.dont_write_bytecode = False
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
+
+write_bytecode_for_the_suite()
 
 LOOPBACK_PORT_GROUP = "loopback_ports"
 LOOPBACK_PORT_FILES = frozenset(
