@@ -189,9 +189,11 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 REALTIME_TEST_PRIORITY = 10
 """SCHED_FIFO priority a loopback-group test runs at (see ``pytest_runtest_protocol``)."""
-REALTIME_MARK_PRIORITY = 5
-"""SCHED_FIFO priority of a test marked ``realtime`` outside the group: below the group's, so a
-500 Hz client of the group is never kept waiting by it."""
+REALTIME_MARK_PRIORITY = 15
+"""SCHED_FIFO priority of a test marked ``realtime`` outside the group: above the group's. Such a
+test is light (it sleeps most of its time), while a group test also computes at its priority
+(a ``qpflip run`` child starting up, the stand-in's page and camera): at 5, below the group, a
+40 fps replay thread was late by whole frames 12 times in 0.6 s on a clean-clone CI run."""
 _REALTIME = pytest.StashKey[bool]()
 
 

@@ -126,8 +126,8 @@ def test_other_systems_are_refused(monkeypatch: pytest.MonkeyPatch) -> None:
 # -- the suite's own use (tests/conftest.py) --------------------------------------------------
 @needs_realtime
 @pytest.mark.realtime
-def test_a_test_marked_realtime_runs_at_fifo_below_the_port_group() -> None:
-    assert _policy() == (os.SCHED_FIFO, 5)
+def test_a_test_marked_realtime_runs_at_fifo_above_the_port_group() -> None:
+    assert _policy() == (os.SCHED_FIFO, 15)
 
 
 @needs_realtime
