@@ -21,6 +21,8 @@ on a machine with cores to spare it takes the port group from ~86 s to ~48 s.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -229,13 +231,36 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     if priority is None:
         yield
         return
-    if not realtime_permitted(item.config):
-        yield
-        return
-    from qpflip.backends.realtime import realtime_priority
+    with collector_paused():
+        if not realtime_permitted(item.config):
+            yield
+            return
+        from qpflip.backends.realtime import realtime_priority
 
-    with realtime_priority(priority):
+        with realtime_priority(priority):
+            yield
+
+
+@contextlib.contextmanager
+def collector_paused() -> Iterator[None]:
+    """No automatic pass of the garbage collector in this process inside the block.
+
+    A worker's heap (the suite's modules, the libraries its tests import, their objects: 125-165
+    thousand tracked objects) takes a full pass 50-70 ms on an idle core and 100-500 ms in a
+    busy suite (56 passes, 10.4 s in all in one run), holding the GIL all along: the stand-ins'
+    threads in this process (the XELA pad at 100 Hz, whose frames go stale after 100 ms; the
+    camera) and an in-process 500 Hz loop stopped for as long. The stand-ins stand in for
+    hardware, which has no such pause, and the code under test keeps its own collector policy
+    (``URConfig.freeze_heap``: an explicit pass and a freeze at connect). The test's garbage is
+    collected by the next automatic pass after it.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
         yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def realtime_permitted(config: pytest.Config) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import subprocess
 import sys
@@ -138,3 +139,17 @@ def test_a_test_of_the_port_group_runs_at_fifo_10() -> None:
 
 def test_an_unmarked_test_runs_at_the_normal_scheduler() -> None:
     assert os.sched_getscheduler(0) != os.SCHED_FIFO
+
+
+@pytest.mark.xdist_group("loopback_ports")
+def test_a_test_of_the_port_group_runs_without_automatic_garbage_collection() -> None:
+    assert not gc.isenabled()
+
+
+@pytest.mark.realtime
+def test_a_test_marked_realtime_runs_without_automatic_garbage_collection() -> None:
+    assert not gc.isenabled()
+
+
+def test_an_unmarked_test_runs_with_the_garbage_collector_on() -> None:
+    assert gc.isenabled()

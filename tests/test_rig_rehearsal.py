@@ -51,8 +51,11 @@ def test_short_rehearsal_presses_and_rubs_through_the_real_clients(tmp_path):
 
 
 def test_xela_frozen_mid_rub_stops_within_the_limits(tmp_path):
+    # Injected at the first status line that shows Rub: a Rub lasts ~0.8 s (2.4-3.2 s of run on an
+    # idle machine), less than the 1 Hz status line's period, so "1 s into Rub" would fall in the
+    # second Rub (6 s), or in none when a loaded host shifts the stages (a CI run, session 9)
     r = rehearse(
-        RigConfig(book=1, lifetime=60), tmp_path / "run", fault="xela_frozen", after=1.0, timeout=50.0
+        RigConfig(book=1, lifetime=60), tmp_path / "run", fault="xela_frozen", after=0.0, timeout=50.0
     )
     assert r.fault_stage == "rub", r.stderr[-2000:]
     assert r.rc == 1

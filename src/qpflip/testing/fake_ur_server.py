@@ -8,6 +8,7 @@ on ``quit``, on stdin EOF (parent gone), when its parent changes, or after ``max
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import selectors
@@ -275,6 +276,11 @@ def serve(server: FakeURServer, config: FakeURConfig) -> int:
             json.dumps({"ready": False, "error": "ports_in_use", "message": str(e)}).encode() + b"\n",
         )
         return EXIT_PORTS_IN_USE
+    # What the imports left is the process's whole long-lived heap: collect it once and keep later
+    # passes off it. A full pass over it stops the tick loop for 30-55 ms (it holds the GIL), as
+    # long as the client's stale-data bound (50 ms); the ticks' own garbage is young and short-lived.
+    gc.collect()
+    gc.freeze()
     os.write(
         sys.stdout.fileno(),
         json.dumps({"ready": True, "pid": os.getpid(), "frequency": config.frequency}).encode() + b"\n",
