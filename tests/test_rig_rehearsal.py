@@ -38,7 +38,7 @@ def test_short_rehearsal_presses_and_rubs_through_the_real_clients(tmp_path):
     # Press, a second Rub from about 5.6 to 6.4 s), so the 1 Hz status line shows Rub at t=3 and 6 s
     r = rehearse(RigConfig(book=1, lifetime=60), tmp_path / "run", duration=7.0, timeout=50.0)
     assert r.rc == 1, r.stdout + r.stderr[-2000:]  # ends on --duration: "timeout"
-    assert r.summary["outcome"] == "timeout", r.summary
+    assert r.summary["outcome"] == "timeout", (r.summary, r.final.get("late_ticks"))
     assert {"press", "rub"} <= set(r.stages), r.stages
     assert np.nanmax(r.column("p_s")) > 1000  # the simulated pad felt the press through the websocket
     assert r.summary["camera"]["frames"] > 100  # ~30 fps over OpenCV for the 7 s of the run
@@ -57,9 +57,14 @@ def test_xela_frozen_mid_rub_stops_within_the_limits(tmp_path):
     r = rehearse(
         RigConfig(book=1, lifetime=60), tmp_path / "run", fault="xela_frozen", after=0.0, timeout=50.0
     )
-    assert r.fault_stage == "rub", r.stderr[-2000:]
+    # (late_ticks: ticks the fake controller ran a tick or more late, which tells a stalled
+    # controller from a client that fell behind when the run trips on frozen data)
+    assert r.fault_stage == "rub", f"{r.stderr[-2000:]}\nlate ticks: {r.final.get('late_ticks')}"
     assert r.rc == 1
-    assert r.summary["outcome"] == "tripped" and r.summary["reason"] == "tactile frame is stale", r.summary
+    assert r.summary["outcome"] == "tripped" and r.summary["reason"] == "tactile frame is stale", (
+        r.summary,
+        r.final.get("late_ticks"),
+    )
     assert "tactile frame is stale" in r.stdout
     assert r.final["qd"] == [0.0] * 6  # at rest
     assert joint_limit_violations(r, LIM.q_min, LIM.q_max) == 0
