@@ -195,3 +195,72 @@ def test_compiled_true_without_the_kernel_says_how_to_build_it(ur5_config, monke
     assert not servo.compiled
     qd, diag = servo.step(ur5_config.q_nominal, np.zeros(6), TaskReferences(0.01, 0.0, 0.0))
     assert diag.status == "ok" and np.all(np.isfinite(qd))
+
+
+@needs_kernel
+def test_the_rows_that_may_bind_get_the_same_bits_on_both_paths(pair, ur5_config):
+    """``ConstraintStack._update_near`` compiled (RowKernel) and in Python, on random exact values:
+    rooms above, inside and past the margin, boxes of either sign, capped and uncapped rows, rows
+    that cannot bind, bind, or conflict. Same G, h, room, active rows and conflicts, bit for bit."""
+    import copy
+
+    from qpflip.servo.constraints import ConstraintStack
+
+    base = pair[0].constraints
+    assert base is not None
+    rng = np.random.default_rng(11)
+    constraints = [copy.copy(c) for c in base.constraints]
+    for c in constraints[::3]:
+        c.speed = float("inf")  # some rows without an approach-speed cap
+    lim, dt = ur5_config.limits, ur5_config.period
+    stacks = [ConstraintStack(constraints, lim, dt, compiled=flag) for flag in (True, False)]
+    assert stacks[0]._row_kernel is not None and stacks[1]._row_kernel is None
+    m = stacks[0].m
+    seen = {"active": 0, "conflict": 0, "inactive": 0}
+    for _ in range(400):
+        scale = 10.0 ** rng.uniform(-6, -1)
+        c = np.array([con.margin for con in constraints]) + scale * rng.normal(size=m)
+        g = rng.normal(size=(m, 6)) * 10.0 ** rng.uniform(-3, 0)
+        g[rng.random((m, 6)) < 0.1] = -0.0
+        mid = rng.uniform(-1.0, 1.0, 6) * lim.velocity_max * rng.choice([0.0, 0.5, 1.2])
+        half = rng.uniform(0.0, 1.0, 6) * lim.velocity_max
+        lb, ub = mid - half, mid + half
+        near = sorted(rng.choice(m, size=rng.integers(1, m + 1), replace=False).tolist())
+        out = []
+        for stack in stacks:
+            stack._clear()
+            stack.room[:] = 0.0
+            got = stack._update_near(c.copy(), g.copy(), lb, ub, list(near))
+            out.append(
+                (
+                    got,
+                    _bits(stack.G),
+                    _bits(stack.h),
+                    _bits(stack.room),
+                    stack.active.tobytes(),
+                    stack.conflicts,
+                )
+            )
+        assert out[0] == out[1], (c, g, lb, ub, near)
+        seen["active"] += int(stacks[0].active.sum())
+        seen["conflict"] += len(stacks[0].conflicts)
+        seen["inactive"] += len(near) - int(stacks[0].active.sum())
+    assert all(v > 20 for v in seen.values()), seen  # every branch was taken
+
+
+@needs_kernel
+def test_the_row_kernel_checks_its_arguments():
+    from qpflip.servo import _kernel
+
+    z = np.zeros(3)
+    with pytest.raises(ValueError, match="G must hold 18 float64"):
+        _kernel.RowKernel(z, z, z, np.zeros(6), np.zeros(3), np.zeros(3), 0.008, 1.0)
+    with pytest.raises(ValueError, match="bad RowKernel"):
+        _kernel.RowKernel(z, z, z, np.zeros(18), np.zeros(3), np.zeros(3), 0.0, 1.0)
+    kernel = _kernel.RowKernel(z, z, z, np.zeros(18), np.zeros(3), np.zeros(3), 0.008, 1.0)
+    with pytest.raises(IndexError, match="row 3 out of range"):
+        kernel.near(z, np.zeros(18), z, np.zeros(6), np.ones(6), [3])
+    with pytest.raises(TypeError, match="list of row indices"):
+        kernel.near(z, np.zeros(18), z, np.zeros(6), np.ones(6), (0,))
+    with pytest.raises(ValueError, match="g must hold 18"):
+        kernel.near(z, np.zeros(6), z, np.zeros(6), np.ones(6), [0])

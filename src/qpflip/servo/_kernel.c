@@ -279,6 +279,179 @@ static PyObject *kernel_activation_holds(PyObject *mod, PyObject *const *args, P
     Py_RETURN_FALSE;
 }
 
+/* RowKernel(margin, decel, speed, G, h, room, dt, safety): the rows of the Cartesian constraints
+ * that may bind (ConstraintStack._update_near in servo/constraints.py), on the stack's buffers:
+ * margin, decel, speed, h, room are (m,), G is (m, 6), all float64 and C-contiguous.
+ *
+ * Exactness: the same scalar operations as the Python loop, in its order (IEEE doubles, no fused
+ * multiply-add: -ffp-contract=off), so the same bits: Python's min(a, b) is `b < a ? b : a`, its
+ * max(a, b) `b > a ? b : a` (NaN and signed zeros as Python's), math.sqrt is sqrt, and the box's
+ * lowest and highest row values are summed from 0.0 in the joints' order as the loop does.
+ * tests/test_servo_kernel.py compares both paths on random rows. */
+typedef struct {
+    PyObject_HEAD
+    Py_buffer views[6];
+    int nviews;
+    double *margin, *decel, *speed, *G, *h, *room;
+    double dt, safety;
+    Py_ssize_t m;
+} RowKernel;
+
+static void RowKernel_dealloc(RowKernel *self) {
+    for (int i = 0; i < self->nviews; i++) PyBuffer_Release(&self->views[i]);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static double *keep_row(RowKernel *self, PyObject *obj, Py_ssize_t n, int writable, const char *name) {
+    Py_buffer *view = &self->views[self->nviews];
+    if (get_vector(obj, view, n, writable, name) < 0) return NULL;
+    self->nviews++;
+    return (double *)view->buf;
+}
+
+static int RowKernel_init(RowKernel *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"margin", "decel", "speed", "G", "h", "room", "dt", "safety", NULL};
+    PyObject *margin, *decel, *speed, *G, *h, *room;
+    double dt, safety;
+    if (self->nviews) {
+        PyErr_SetString(PyExc_RuntimeError, "RowKernel is already initialised");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOdd", kwlist, &margin, &decel, &speed, &G, &h,
+                                     &room, &dt, &safety))
+        return -1;
+    Py_buffer probe;
+    if (PyObject_GetBuffer(h, &probe, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    Py_ssize_t m = probe.len / 8;
+    PyBuffer_Release(&probe);
+    if (m < 1 || !(dt > 0.0)) {
+        PyErr_Format(PyExc_ValueError, "bad RowKernel: %zd rows, dt=%g", m, dt);
+        return -1;
+    }
+    self->m = m;
+    self->dt = dt;
+    self->safety = safety;
+    if (!(self->margin = keep_row(self, margin, m, 0, "margin")) ||
+        !(self->decel = keep_row(self, decel, m, 0, "decel")) ||
+        !(self->speed = keep_row(self, speed, m, 0, "speed")) ||
+        !(self->G = keep_row(self, G, m * NQ, 1, "G")) || !(self->h = keep_row(self, h, m, 1, "h")) ||
+        !(self->room = keep_row(self, room, m, 1, "room")))
+        return -1;
+    return 0;
+}
+
+static inline double py_min(double a, double b) { return b < a ? b : a; }
+static inline double py_max(double a, double b) { return b > a ? b : a; }
+
+/* near(c, g, e2, lb, ub, rows) -> (activated, conflicts)
+ * c, e2: (m,) and g: (m, 6), C-contiguous float64, the exact values of this state; lb, ub: the
+ * joint box; rows: the indices that may bind. Writes room[j] for each, and G[j], h[j] for the
+ * rows that can bind somewhere in the box; returns those indices and, for the conflicting ones,
+ * (j, shortfall, depth). */
+static PyObject *RowKernel_near(RowKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "near(c, g, e2, lb, ub, rows)");
+        return NULL;
+    }
+    double lb[NQ], ub[NQ];
+    if (read6(args[3], lb, "lb") < 0 || read6(args[4], ub, "ub") < 0) return NULL;
+    if (!PyList_Check(args[5])) {
+        PyErr_SetString(PyExc_TypeError, "rows must be a list of row indices");
+        return NULL;
+    }
+    const Py_ssize_t m = self->m;
+    Py_buffer vc, vg, ve;
+    if (get_vector(args[0], &vc, m, 0, "c") < 0) return NULL;
+    if (get_vector(args[1], &vg, m * NQ, 0, "g") < 0) {
+        PyBuffer_Release(&vc);
+        return NULL;
+    }
+    if (get_vector(args[2], &ve, m, 0, "e2") < 0) {
+        PyBuffer_Release(&vc);
+        PyBuffer_Release(&vg);
+        return NULL;
+    }
+    const double *c = (const double *)vc.buf, *g = (const double *)vg.buf, *e2s = (const double *)ve.buf;
+    const double dt = self->dt, safety = self->safety;
+    PyObject *activated = PyList_New(0), *conflicts = PyList_New(0), *result = NULL;
+    if (!activated || !conflicts) goto done;
+    for (Py_ssize_t k = 0; k < PyList_GET_SIZE(args[5]); k++) {
+        Py_ssize_t j = PyLong_AsSsize_t(PyList_GET_ITEM(args[5], k));
+        if (j == -1 && PyErr_Occurred()) goto done;
+        if (j < 0 || j >= m) {
+            PyErr_Format(PyExc_IndexError, "row %zd out of range for %zd rows", j, m);
+            goto done;
+        }
+        const double e2 = e2s[j];
+        const double x = c[j] - self->margin[j] - e2;
+        self->room[j] = py_max(x, 0.0);
+        double h;
+        if (x >= 0.0) { /* _braking(x, a, dt) for x >= 0, then the speed cap */
+            const double a = self->decel[j], a_dt = a * dt;
+            const double b = py_max(0.5 * (sqrt(8.0 * a * x) - a_dt), py_min(x / dt, a_dt));
+            h = py_min(b, self->speed[j]);
+        } else {
+            h = -(e2 / dt + py_min(-x / dt, self->decel[j] * dt));
+        }
+        h = h > 0.0 ? h * safety : h * (2.0 - safety);
+        double row[NQ], lo = 0.0, hi = 0.0;
+        for (int i = 0; i < NQ; i++) {
+            row[i] = -g[j * NQ + i];
+            double p = row[i] * lb[i], q = row[i] * ub[i];
+            if (p > q) {
+                double t = p;
+                p = q;
+                q = t;
+            }
+            lo += p;
+            hi += q;
+        }
+        if (hi <= h) continue;
+        if (lo > h) {
+            const double shortfall = lo - h;
+            PyObject *item = Py_BuildValue("(ndd)", j, shortfall, (lo - h) * dt);
+            if (!item || PyList_Append(conflicts, item) < 0) {
+                Py_XDECREF(item);
+                goto done;
+            }
+            Py_DECREF(item);
+            h = lo + 1e-12 * (1.0 + fabs(lo));
+        }
+        memcpy(self->G + j * NQ, row, sizeof row);
+        self->h[j] = h;
+        PyObject *index = PyLong_FromSsize_t(j);
+        if (!index || PyList_Append(activated, index) < 0) {
+            Py_XDECREF(index);
+            goto done;
+        }
+        Py_DECREF(index);
+    }
+    result = PyTuple_Pack(2, activated, conflicts);
+done:
+    Py_XDECREF(activated);
+    Py_XDECREF(conflicts);
+    PyBuffer_Release(&vc);
+    PyBuffer_Release(&vg);
+    PyBuffer_Release(&ve);
+    return result;
+}
+
+static PyMethodDef RowKernel_methods[] = {
+    {"near", (PyCFunction)(void (*)(void))RowKernel_near, METH_FASTCALL,
+     "near(c, g, e2, lb, ub, rows) -> (activated, conflicts)"},
+    {NULL}};
+
+static PyTypeObject RowKernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "qpflip.servo._kernel.RowKernel",
+    .tp_basicsize = sizeof(RowKernel),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The Cartesian rows that may bind, on a ConstraintStack's buffers.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)RowKernel_init,
+    .tp_dealloc = (destructor)RowKernel_dealloc,
+    .tp_methods = RowKernel_methods,
+};
+
 static PyMethodDef module_methods[] = {
     {"clip", (PyCFunction)(void (*)(void))kernel_clip, METH_FASTCALL,
      "clip(x, lb, ub, out) -> out (np.clip's semantics; x is only read)"},
@@ -292,12 +465,18 @@ static struct PyModuleDef kernel_module = {
     module_methods};
 
 PyMODINIT_FUNC PyInit__kernel(void) {
-    if (PyType_Ready(&StepKernelType) < 0) return NULL;
+    if (PyType_Ready(&StepKernelType) < 0 || PyType_Ready(&RowKernelType) < 0) return NULL;
     PyObject *m = PyModule_Create(&kernel_module);
     if (!m) return NULL;
     Py_INCREF(&StepKernelType);
     if (PyModule_AddObject(m, "StepKernel", (PyObject *)&StepKernelType) < 0) {
         Py_DECREF(&StepKernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&RowKernelType);
+    if (PyModule_AddObject(m, "RowKernel", (PyObject *)&RowKernelType) < 0) {
+        Py_DECREF(&RowKernelType);
         Py_DECREF(m);
         return NULL;
     }

@@ -37,3 +37,23 @@ def activation_holds(
     q: np.ndarray, q_ref: np.ndarray, delta2: float, weights: np.ndarray, lb: np.ndarray, ub: np.ndarray, /
 ) -> bool:
     """``|q - q_ref|^2 <= delta2`` and ``weights . max(-lb, ub) <= 1``."""
+
+class RowKernel:
+    """The Cartesian rows that may bind, on one ConstraintStack's buffers (kept for its life)."""
+
+    def __init__(
+        self,
+        margin: np.ndarray,
+        decel: np.ndarray,
+        speed: np.ndarray,
+        G: np.ndarray,
+        h: np.ndarray,
+        room: np.ndarray,
+        dt: float,
+        safety: float,
+    ) -> None: ...
+    def near(
+        self, c: np.ndarray, g: np.ndarray, e2: np.ndarray, lb: np.ndarray, ub: np.ndarray, rows: list[int], /
+    ) -> tuple[list[int], list[tuple[int, float, float]]]:
+        """``ConstraintStack._update_near``'s loop over ``rows``: writes ``room``, and ``G``, ``h`` of
+        the rows that can bind; returns their indices and the conflicts ``(j, shortfall, depth)``."""

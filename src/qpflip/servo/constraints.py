@@ -35,7 +35,8 @@ weights ``w`` such that ``w . s <= 1`` bounds that rate by the braking bound of 
 while ``|q - q_ref|^2 <= delta^2`` and ``w . s <= 1`` (two dot products) no row can bind: no
 kinematics, and the servo solves the box QP of before. Exact (a sufficient condition), not a
 heuristic; when it fails every row is evaluated again, and the rows that may bind get their row
-from the constraint's own :meth:`~ScalarConstraint.evaluate`.
+from those exact values (equal to each constraint's own :meth:`~ScalarConstraint.evaluate` to
+rounding; the same commands, bit for bit, on the seven books' episodes).
 
 Conflicts (priority: joint caps, joint positions, then these rows). A row that no command in the
 box can meet is reported (:class:`ConstraintConflict`: which, by how much) and replaced by the
@@ -56,9 +57,11 @@ from qpflip.errors import ConfigError
 from qpflip.servo.robot import FingerRobot
 
 try:  # the compiled kernel (servo/_kernel.c); optional, see servo/qp.py
+    from qpflip.servo._kernel import RowKernel as _RowKernel
     from qpflip.servo._kernel import activation_holds as _activation_holds
 except ImportError:  # pragma: no cover - where the extension was not built
     _activation_holds = None  # type: ignore[assignment]
+    _RowKernel = None  # type: ignore[assignment,misc]
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
 INACTIVE_H = 1.0
@@ -319,6 +322,7 @@ class ConstraintStack:
         self.evaluations = 0
         self.room = np.zeros(m)  # x = c - m - e2 of each row at the last update (>= 0 clipped)
         self._Lambda = [c.curvature for c in self.constraints]
+        self._Lambda_stack = np.array(self._Lambda).reshape(m, NQ, NQ)
         self._margin = [c.margin for c in self.constraints]
         self._decel = [c.deceleration for c in self.constraints]
         self._speed_l = [c.speed for c in self.constraints]
@@ -347,6 +351,21 @@ class ConstraintStack:
         self._rows_model: object = None
         self._c = np.zeros(m)
         self._g = np.zeros((m, NQ))
+        # The rows that may bind, compiled (the same bits as _update_near's loop; servo/_kernel.c).
+        self._row_kernel = (
+            _RowKernel(
+                np.array(self._margin, dtype=float),
+                np.array(self._decel, dtype=float),
+                np.array(self._speed_l, dtype=float),
+                self.G,
+                self.h,
+                self.room,
+                self.dt,
+                self._SAFETY,
+            )
+            if self.compiled and m > 0
+            else None
+        )
 
     def update(
         self, robot: FingerRobot, J_finger: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray
@@ -411,7 +430,7 @@ class ConstraintStack:
         if slack[slack.argmin()] < 0.0 or not slack[slack.argmin()] >= 0.0:
             self._delta2 = -1.0  # some row may bind: evaluate again next cycle
             near = (~(slack >= 0.0)).nonzero()[0].tolist()
-            return self._update_near(robot, J_finger, lb, ub, near)
+            return self._update_near(c, g, lb, ub, near)
         g_sq = (g * g).dot(self._ones)
         g_norm = np.sqrt(g_sq)
         lam = self._Lambda_norm
@@ -453,15 +472,28 @@ class ConstraintStack:
         self.conflicts = ()
 
     def _update_near(
-        self, robot: FingerRobot, J_finger: np.ndarray, lb: np.ndarray, ub: np.ndarray, near: list[int]
+        self, c_all: np.ndarray, g_all: np.ndarray, lb: np.ndarray, ub: np.ndarray, near: list[int]
     ) -> bool:
+        """The rows ``near`` from the exact values ``(c_all, g_all)`` of this state (the pass that
+        found them near; equal to each constraint's own :meth:`~ScalarConstraint.evaluate` to
+        rounding, 1e-12 in ``tests/test_constraints.py``)."""
         box_abs = np.maximum(ub, np.negative(lb))
         step = box_abs * self.dt
+        e2_rows = (step @ self._Lambda_stack) @ step * 0.5  # e2 of every row, one product
+        if self._row_kernel is not None:  # the loop below, compiled
+            activated, raw = self._row_kernel.near(c_all, g_all, e2_rows, lb, ub, near)
+            if activated:
+                self.active[activated] = True
+            self.any_active = bool(activated)
+            self.conflicts = tuple(ConstraintConflict(self.names[j], s, d) for j, s, d in raw)
+            return self.any_active
+        e2_all = e2_rows.tolist()
+        c_l = c_all.tolist()
         conflicts: list[ConstraintConflict] = []
         lb_l, ub_l = lb.tolist(), ub.tolist()
         for j in near:
-            c, g = self.constraints[j].evaluate(robot, J_finger)  # the row itself: Pinocchio's values
-            e2 = 0.5 * float(step @ self._Lambda[j] @ step)
+            c, g = c_l[j], g_all[j]
+            e2 = e2_all[j]
             x = c - self._margin[j] - e2
             self.room[j] = max(x, 0.0)
             if x >= 0.0:  # braking: stop before the margin (h >= 0: rest is always allowed)
