@@ -253,14 +253,106 @@ def test_the_row_kernel_checks_its_arguments():
     from qpflip.servo import _kernel
 
     z = np.zeros(3)
+
+    def row_kernel(G=np.zeros(18), dt=0.008, fractions=np.ones(2), weights=np.zeros(6)):
+        return _kernel.RowKernel(
+            z,
+            z,
+            z,
+            G,
+            np.zeros(3),
+            np.zeros(3),
+            dt,
+            1.0,
+            z,
+            z,
+            z,
+            z,
+            np.zeros(18),
+            fractions,
+            weights,
+            True,
+            1.1,
+            1.0,
+        )
+
     with pytest.raises(ValueError, match="G must hold 18 float64"):
-        _kernel.RowKernel(z, z, z, np.zeros(6), np.zeros(3), np.zeros(3), 0.008, 1.0)
+        row_kernel(G=np.zeros(6))
     with pytest.raises(ValueError, match="bad RowKernel"):
-        _kernel.RowKernel(z, z, z, np.zeros(18), np.zeros(3), np.zeros(3), 0.0, 1.0)
-    kernel = _kernel.RowKernel(z, z, z, np.zeros(18), np.zeros(3), np.zeros(3), 0.008, 1.0)
+        row_kernel(dt=0.0)
+    with pytest.raises(ValueError, match="bad RowKernel: 3 rows, 0 fractions"):
+        row_kernel(fractions=np.zeros(0))
+    with pytest.raises(ValueError, match="weights must hold 6"):
+        row_kernel(weights=np.zeros(5))
+    kernel = row_kernel()
+    with pytest.raises(ValueError, match="c must hold 3"):
+        kernel.screen(np.zeros(4), np.zeros(18), np.zeros(6), np.ones(6))
     with pytest.raises(IndexError, match="row 3 out of range"):
         kernel.near(z, np.zeros(18), z, np.zeros(6), np.ones(6), [3])
     with pytest.raises(TypeError, match="list of row indices"):
         kernel.near(z, np.zeros(18), z, np.zeros(6), np.ones(6), (0,))
     with pytest.raises(ValueError, match="g must hold 18"):
         kernel.near(z, np.zeros(6), z, np.zeros(6), np.ones(6), [0])
+
+
+@needs_kernel
+def test_the_rows_exact_evaluation_gives_the_same_bits_on_both_paths(pair, ur5_config):
+    """``ConstraintStack._evaluate`` after the exact values, compiled (RowKernel.screen, then
+    near) and in Python, on random values: far rows (a new activation test: its delta and
+    weights), near rows, no test possible, capped and uncapped rows, NaN values. Same result,
+    room, weights, delta2, rows and conflicts, bit for bit."""
+    import copy
+
+    from qpflip.servo.constraints import ConstraintStack
+
+    base = pair[0].constraints
+    assert base is not None
+    rng = np.random.default_rng(5)
+    lim, dt = ur5_config.limits, ur5_config.period
+    outcomes = {"near": 0, "test": 0, "none": 0}
+    for capped in (True, False):
+        constraints = [copy.copy(c) for c in base.constraints]
+        for c in constraints:
+            c.speed = 0.05 if capped else float("inf")  # [m/s] approach-speed caps, or none
+        stacks = [ConstraintStack(constraints, lim, dt, compiled=flag) for flag in (True, False)]
+        assert stacks[0]._row_kernel is not None and stacks[1]._row_kernel is None
+        assert stacks[0]._capped == capped
+        m = stacks[0].m
+        for _ in range(300):
+            mode = rng.choice(["mixed", "far", "edge"])
+            g = rng.normal(size=(m, 6)) * 10.0 ** rng.uniform(-4, 0)
+            box = rng.uniform(0.0, 1.0, 6) * lim.velocity_max * rng.choice([1e-3, 0.1, 1.0])
+            lb, ub = -box * rng.uniform(0.5, 1.5, 6), box
+            if mode == "mixed":  # rooms of either sign, from 1e-7 to 1
+                X = 10.0 ** rng.uniform(-7, 0, m) * rng.choice([1.0, 1.0, 1.0, -1.0], m)
+            else:  # every row's room above what braking from the box's fastest approach needs
+                st = stacks[1]
+                rate = np.abs(g) @ np.maximum(-lb, ub)
+                w = 2.0 * (1.0 + 1e-6) * rate + st._a_dt
+                X = w * w / st._eight_a * rng.uniform(1.0 + 1e-9, 1e3 if mode == "far" else 1.0 + 1e-6, m)
+            c = stacks[0]._x_offset + X
+            if rng.random() < 0.05:
+                c[rng.integers(m)] = np.nan
+            q = rng.normal(size=6)
+            out = []
+            for stack in stacks:
+                stack.exact_values = lambda robot, J, c=c, g=g: (c.copy(), g.copy())  # type: ignore[method-assign]
+                stack._delta2, stack._weights[:] = 0.25, 7.0  # a previous test, to be replaced
+                got = stack._evaluate(None, None, q, lb, ub)  # type: ignore[arg-type]
+                out.append(
+                    (
+                        got,
+                        _bits(stack.room),
+                        _bits(stack._weights),
+                        stack._delta2,
+                        _bits(stack.G),
+                        _bits(stack.h),
+                        stack.active.tobytes(),
+                        stack.conflicts,
+                        _bits(stack._q_ref),
+                    )
+                )
+            assert out[0] == out[1], (capped, c, g, lb, ub)
+            near, delta2 = stacks[0]._row_kernel.screen(c, g, lb, ub)
+            outcomes["near" if near else "test" if delta2 >= 0.0 else "none"] += 1
+    assert all(v > 10 for v in outcomes.values()), outcomes

@@ -290,15 +290,19 @@ static PyObject *kernel_activation_holds(PyObject *mod, PyObject *const *args, P
  * tests/test_servo_kernel.py compares both paths on random rows. */
 typedef struct {
     PyObject_HEAD
-    Py_buffer views[6];
+    Py_buffer views[13];
     int nviews;
     double *margin, *decel, *speed, *G, *h, *room;
-    double dt, safety;
-    Py_ssize_t m;
+    double *x_offset, *eight_a, *a_dt, *lambda_norm, *lambda_rows, *fractions, *weights;
+    double *scratch; /* X, rate, g_sq, g_norm, ls (m each), delta (k), budget (k x m) */
+    double dt, safety, headroom, rate_margin;
+    int capped;
+    Py_ssize_t m, k;
 } RowKernel;
 
 static void RowKernel_dealloc(RowKernel *self) {
     for (int i = 0; i < self->nviews; i++) PyBuffer_Release(&self->views[i]);
+    PyMem_Free(self->scratch);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -310,38 +314,178 @@ static double *keep_row(RowKernel *self, PyObject *obj, Py_ssize_t n, int writab
 }
 
 static int RowKernel_init(RowKernel *self, PyObject *args, PyObject *kwds) {
-    static char *kwlist[] = {"margin", "decel", "speed", "G", "h", "room", "dt", "safety", NULL};
-    PyObject *margin, *decel, *speed, *G, *h, *room;
-    double dt, safety;
+    static char *kwlist[] = {"margin",  "decel",       "speed",       "G",         "h",
+                             "room",    "dt",          "safety",      "x_offset",  "eight_a",
+                             "a_dt",    "lambda_norm", "lambda_rows", "fractions", "weights",
+                             "capped",  "headroom",    "rate_margin", NULL};
+    PyObject *margin, *decel, *speed, *G, *h, *room, *x_offset, *eight_a, *a_dt, *lambda_norm,
+        *lambda_rows, *fractions, *weights;
+    double dt, safety, headroom, rate_margin;
+    int capped;
     if (self->nviews) {
         PyErr_SetString(PyExc_RuntimeError, "RowKernel is already initialised");
         return -1;
     }
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOdd", kwlist, &margin, &decel, &speed, &G, &h,
-                                     &room, &dt, &safety))
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOddOOOOOOOpdd", kwlist, &margin, &decel, &speed,
+                                     &G, &h, &room, &dt, &safety, &x_offset, &eight_a, &a_dt,
+                                     &lambda_norm, &lambda_rows, &fractions, &weights, &capped,
+                                     &headroom, &rate_margin))
         return -1;
     Py_buffer probe;
     if (PyObject_GetBuffer(h, &probe, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
     Py_ssize_t m = probe.len / 8;
     PyBuffer_Release(&probe);
-    if (m < 1 || !(dt > 0.0)) {
-        PyErr_Format(PyExc_ValueError, "bad RowKernel: %zd rows, dt=%g", m, dt);
+    if (PyObject_GetBuffer(fractions, &probe, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    Py_ssize_t k = probe.len / 8;
+    PyBuffer_Release(&probe);
+    if (m < 1 || k < 1 || !(dt > 0.0)) {
+        PyErr_Format(PyExc_ValueError, "bad RowKernel: %zd rows, %zd fractions, dt=%g", m, k, dt);
         return -1;
     }
     self->m = m;
+    self->k = k;
     self->dt = dt;
     self->safety = safety;
+    self->headroom = headroom;
+    self->rate_margin = rate_margin;
+    self->capped = capped;
     if (!(self->margin = keep_row(self, margin, m, 0, "margin")) ||
         !(self->decel = keep_row(self, decel, m, 0, "decel")) ||
         !(self->speed = keep_row(self, speed, m, 0, "speed")) ||
         !(self->G = keep_row(self, G, m * NQ, 1, "G")) || !(self->h = keep_row(self, h, m, 1, "h")) ||
-        !(self->room = keep_row(self, room, m, 1, "room")))
+        !(self->room = keep_row(self, room, m, 1, "room")) ||
+        !(self->x_offset = keep_row(self, x_offset, m, 0, "x_offset")) ||
+        !(self->eight_a = keep_row(self, eight_a, m, 0, "eight_a")) ||
+        !(self->a_dt = keep_row(self, a_dt, m, 0, "a_dt")) ||
+        !(self->lambda_norm = keep_row(self, lambda_norm, m, 0, "lambda_norm")) ||
+        !(self->lambda_rows = keep_row(self, lambda_rows, m * NQ, 0, "lambda_rows")) ||
+        !(self->fractions = keep_row(self, fractions, k, 0, "fractions")) ||
+        !(self->weights = keep_row(self, weights, NQ, 1, "weights")))
         return -1;
+    self->scratch = PyMem_Malloc(sizeof(double) * (size_t)(5 * m + k + k * m));
+    if (!self->scratch) {
+        PyErr_NoMemory();
+        return -1;
+    }
     return 0;
 }
 
 static inline double py_min(double a, double b) { return b < a ? b : a; }
 static inline double py_max(double a, double b) { return b > a ? b : a; }
+/* numpy's maximum / minimum ufuncs on two float64 (NaN from either side propagates). */
+static inline double np_maximum(double a, double b) { return (a >= b || isnan(a)) ? a : b; }
+static inline double np_minimum(double a, double b) { return (a <= b || isnan(a)) ? a : b; }
+
+/* screen(c, g, lb, ub) -> (near, delta2)
+ * ConstraintStack._evaluate after the exact values (servo/constraints.py): room = max(X, 0) for
+ * X = c - x_offset; the rows that may bind at this state (slack < 0, or NaN). If there are any,
+ * returns them and delta2 = -1; else the activation test of the largest fraction that leaves
+ * every row HEADROOM x its rate (else any budget above it): weights written, delta2 returned,
+ * or delta2 = -1 if none. The row sums are the Python path's (_row_dot: the joints in order,
+ * from the first product), every other value one IEEE operation per element as numpy's. */
+static PyObject *RowKernel_screen(RowKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "screen(c, g, lb, ub)");
+        return NULL;
+    }
+    double lb[NQ], ub[NQ], sv[NQ];
+    if (read6(args[2], lb, "lb") < 0 || read6(args[3], ub, "ub") < 0) return NULL;
+    const Py_ssize_t m = self->m, k = self->k;
+    Py_buffer vc, vg;
+    if (get_vector(args[0], &vc, m, 0, "c") < 0) return NULL;
+    if (get_vector(args[1], &vg, m * NQ, 0, "g") < 0) {
+        PyBuffer_Release(&vc);
+        return NULL;
+    }
+    const double *c = (const double *)vc.buf, *g = (const double *)vg.buf;
+    double *X = self->scratch, *rate = X + m, *g_sq = rate + m, *g_norm = g_sq + m, *ls = g_norm + m;
+    double *delta = ls + m, *budget = delta + k;
+    const double rm = self->rate_margin, two_rm = 2.0 * rm;
+    for (int i = 0; i < NQ; i++) sv[i] = np_maximum(-lb[i], ub[i]);
+    PyObject *near = PyList_New(0), *result = NULL;
+    if (!near) goto done;
+    for (Py_ssize_t j = 0; j < m; j++) {
+        const double *gj = g + j * NQ;
+        X[j] = c[j] - self->x_offset[j];
+        self->room[j] = np_maximum(X[j], 0.0);
+        double r = fabs(gj[0]) * sv[0];
+        for (int i = 1; i < NQ; i++) r += fabs(gj[i]) * sv[i];
+        rate[j] = r;
+        const double w = two_rm * r + self->a_dt[j];
+        double slack = self->eight_a[j] * X[j] - w * w;
+        if (self->capped) slack = np_minimum(slack, self->speed[j] - rm * r);
+        if (!(slack >= 0.0)) {
+            PyObject *index = PyLong_FromSsize_t(j);
+            if (!index || PyList_Append(near, index) < 0) {
+                Py_XDECREF(index);
+                goto done;
+            }
+            Py_DECREF(index);
+        }
+    }
+    double delta2 = -1.0;
+    if (PyList_GET_SIZE(near) == 0) {
+        for (Py_ssize_t j = 0; j < m; j++) {
+            const double *gj = g + j * NQ, *lj = self->lambda_rows + j * NQ;
+            double q2 = gj[0] * gj[0], l = lj[0] * sv[0];
+            for (int i = 1; i < NQ; i++) {
+                q2 += gj[i] * gj[i];
+                l += lj[i] * sv[i];
+            }
+            g_sq[j] = q2;
+            g_norm[j] = sqrt(q2);
+            ls[j] = l;
+        }
+        const double half_over_rm = 0.5 / rm;
+        for (Py_ssize_t f = 0; f < k; f++) { /* delta per fraction: the smallest over the rows */
+            double d = 0.0;
+            for (Py_ssize_t j = 0; j < m; j++) {
+                const double lam = self->lambda_norm[j], drop = (2.0 * X[j]) * self->fractions[f];
+                const double t = 0.999 * drop / (g_norm[j] + sqrt(g_sq[j] + lam * drop));
+                d = j == 0 ? t : (isnan(d) ? d : (isnan(t) || t < d ? t : d)); /* np.min */
+            }
+            delta[f] = d;
+            for (Py_ssize_t j = 0; j < m; j++) {
+                const double x_low = X[j] - (g_norm[j] + (0.5 * self->lambda_norm[j]) * d) * d;
+                double b = sqrt(self->eight_a[j] * x_low);
+                b -= self->a_dt[j];
+                b *= half_over_rm;
+                if (self->capped) b = np_minimum(b, self->speed[j] / rm);
+                budget[f * m + j] = b;
+            }
+        }
+        Py_ssize_t chosen = -1;
+        for (int pass = 0; pass < 2 && chosen < 0; pass++) {
+            for (Py_ssize_t f = 0; f < k && chosen < 0; f++) {
+                int ok = 1;
+                for (Py_ssize_t j = 0; j < m && ok; j++) {
+                    const double need = delta[f] * ls[j] + rate[j], b = budget[f * m + j];
+                    ok = pass == 0 ? b >= self->headroom * need : b > need;
+                }
+                if (ok) chosen = f;
+            }
+        }
+        if (chosen >= 0) {
+            const double d = delta[chosen];
+            for (int i = 0; i < NQ; i++) { /* np.max over the rows */
+                double wmax = 0.0;
+                for (Py_ssize_t j = 0; j < m; j++) {
+                    const double v = (fabs(g[j * NQ + i]) + d * self->lambda_rows[j * NQ + i]) /
+                                     budget[chosen * m + j];
+                    wmax = j == 0 ? v : (isnan(wmax) ? wmax : (isnan(v) || v > wmax ? v : wmax));
+                }
+                self->weights[i] = wmax;
+            }
+            delta2 = d * d;
+        }
+    }
+    result = Py_BuildValue("(Od)", near, delta2);
+done:
+    Py_XDECREF(near);
+    PyBuffer_Release(&vc);
+    PyBuffer_Release(&vg);
+    return result;
+}
 
 /* near(c, g, e2, lb, ub, rows) -> (activated, conflicts)
  * c, e2: (m,) and g: (m, 6), C-contiguous float64, the exact values of this state; lb, ub: the
@@ -437,6 +581,8 @@ done:
 }
 
 static PyMethodDef RowKernel_methods[] = {
+    {"screen", (PyCFunction)(void (*)(void))RowKernel_screen, METH_FASTCALL,
+     "screen(c, g, lb, ub) -> (near, delta2)"},
     {"near", (PyCFunction)(void (*)(void))RowKernel_near, METH_FASTCALL,
      "near(c, g, e2, lb, ub, rows) -> (activated, conflicts)"},
     {NULL}};

@@ -51,7 +51,23 @@ class RowKernel:
         room: np.ndarray,
         dt: float,
         safety: float,
+        x_offset: np.ndarray,
+        eight_a: np.ndarray,
+        a_dt: np.ndarray,
+        lambda_norm: np.ndarray,
+        lambda_rows: np.ndarray,
+        fractions: np.ndarray,
+        weights: np.ndarray,
+        capped: bool,
+        headroom: float,
+        rate_margin: float,
     ) -> None: ...
+    def screen(
+        self, c: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, /
+    ) -> tuple[list[int], float]:
+        """``ConstraintStack._evaluate`` after the exact values: writes ``room``; returns the rows
+        that may bind and -1, or no rows and the new test's ``delta2`` (``weights`` written; -1 if
+        there is none)."""
     def near(
         self, c: np.ndarray, g: np.ndarray, e2: np.ndarray, lb: np.ndarray, ub: np.ndarray, rows: list[int], /
     ) -> tuple[list[int], list[tuple[int, float, float]]]:

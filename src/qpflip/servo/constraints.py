@@ -210,6 +210,16 @@ def make_constraint(config: ConstraintConfig, robot: FingerRobot) -> ScalarConst
     raise ConfigError(f"constraint {config.name!r}: unknown kind {config.kind!r}")
 
 
+def _row_dot(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``sum_i A[:, i] * B[..., i]`` per row of the (m, 6) ``A``, ``B`` (6,) or (m, 6), summed in
+    the joints' order from the first product: a fixed order, which the compiled kernel
+    (``RowKernel.screen``) repeats bit for bit (a BLAS dot product sums in its own order)."""
+    acc = A[:, 0] * B[..., 0]
+    for i in range(1, NQ):
+        acc += A[:, i] * B[..., i]
+    return acc
+
+
 def _braking(x: float, a: float, dt: float) -> float:
     """:func:`~qpflip.servo.limits.braking_velocity` for one float (same operations)."""
     if x < 0.0:
@@ -344,24 +354,33 @@ class ConstraintStack:
         self._s = np.zeros(NQ)
         self._delta2 = -1.0
         self._weights = np.zeros(NQ)
-        self._ones = np.ones(NQ)
         self._halfspaces = [j for j, c in enumerate(self.constraints) if isinstance(c, HalfSpaceConstraint)]
         self._others = [j for j, c in enumerate(self.constraints) if not isinstance(c, HalfSpaceConstraint)]
         self._rows: _HalfSpaceRows | None = None
         self._rows_model: object = None
         self._c = np.zeros(m)
         self._g = np.zeros((m, NQ))
-        # The rows that may bind, compiled (the same bits as _update_near's loop; servo/_kernel.c).
+        # _evaluate's test and _update_near's loop, compiled: the same bits (servo/_kernel.c).
         self._row_kernel = (
             _RowKernel(
-                np.array(self._margin, dtype=float),
-                np.array(self._decel, dtype=float),
-                np.array(self._speed_l, dtype=float),
-                self.G,
-                self.h,
-                self.room,
-                self.dt,
-                self._SAFETY,
+                margin=np.array(self._margin, dtype=float),
+                decel=np.array(self._decel, dtype=float),
+                speed=np.array(self._speed_l, dtype=float),
+                G=self.G,
+                h=self.h,
+                room=self.room,
+                dt=self.dt,
+                safety=self._SAFETY,
+                x_offset=self._x_offset,
+                eight_a=self._eight_a,
+                a_dt=self._a_dt,
+                lambda_norm=self._Lambda_norm,
+                lambda_rows=self._Lambda_rows,
+                fractions=np.ascontiguousarray(self.DRIFT_FRACTIONS[:, 0]),
+                weights=self._weights,
+                capped=self._capped,
+                headroom=self.HEADROOM,
+                rate_margin=self._RATE_MARGIN,
             )
             if self.compiled and m > 0
             else None
@@ -418,11 +437,14 @@ class ConstraintStack:
         self._clear()
         c, g = self.exact_values(robot, J_finger)
         self._q_ref[:] = q
+        if self._row_kernel is not None:  # the same test, compiled (servo/_kernel.c)
+            near, self._delta2 = self._row_kernel.screen(c, g, lb, ub)
+            return self._update_near(c, g, lb, ub, near) if near else False
         X = c - self._x_offset  # x >= X for any box (e2 <= e2_max)
         np.maximum(X, 0.0, out=self.room)
         g_abs = np.abs(g)
         s = np.maximum(np.negative(lb), ub)  # max |qd_i| over the box
-        rate = g_abs.dot(s)  # the fastest approach toward each row in the box
+        rate = _row_dot(g_abs, s)  # the fastest approach toward each row in the box
         w = (2.0 * self._RATE_MARGIN) * rate + self._a_dt
         slack = self._eight_a * X - w * w  # < 0: b_c(X) < rate, the row may bind (or X < 0)
         if self._capped:
@@ -431,7 +453,7 @@ class ConstraintStack:
             self._delta2 = -1.0  # some row may bind: evaluate again next cycle
             near = (~(slack >= 0.0)).nonzero()[0].tolist()
             return self._update_near(c, g, lb, ub, near)
-        g_sq = (g * g).dot(self._ones)
+        g_sq = _row_dot(g, g)
         g_norm = np.sqrt(g_sq)
         lam = self._Lambda_norm
         # Per candidate fraction (rows of the (k, m) arrays): delta such that the drift uses at most
@@ -446,7 +468,7 @@ class ConstraintStack:
         budget *= 0.5 / self._RATE_MARGIN
         if self._capped:
             budget = np.minimum(budget, self._speed / self._RATE_MARGIN)
-        need = d * self._Lambda_rows.dot(s)
+        need = d * _row_dot(self._Lambda_rows, s)
         need += rate
         ok = (budget >= self.HEADROOM * need).all(1)
         k = int(ok.argmax())
@@ -458,8 +480,9 @@ class ConstraintStack:
                 return False
         # weights . s <= 1  =>  (|g_ref_j| + delta |Lambda_j rows|) . s <= budget_j for every row j,
         # which bounds the rate toward row j anywhere in the rectangle (docs/servo.md).
-        self._weights = ((g_abs + delta[k] * self._Lambda_rows) / budget[k][:, None]).max(0)
-        self._delta2 = float(delta[k]) ** 2
+        np.max((g_abs + delta[k] * self._Lambda_rows) / budget[k][:, None], axis=0, out=self._weights)
+        d_k = float(delta[k])
+        self._delta2 = d_k * d_k
         return False
 
     def _clear(self) -> None:
