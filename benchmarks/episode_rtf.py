@@ -26,9 +26,12 @@ once with the other's, each in a fresh subprocess (``PYTHONPATH`` set to that ``
 order alternating between rounds (A B, B A, A B, ...), so that both see the same machine load
 (this machine's speed drifts up to 2x within minutes). The table gives every round's figures and
 the ratio of each pair (> 1: the after-code is faster), then the medians over the rounds.
-``--components`` adds the median CPU time per call of the page model step, the pad frame and
-the sim's pad pose (forward kinematics) (wrapped calls: each wrapper adds about a microsecond
-to the cycle, in both codes). Nothing is asserted.
+``--components`` adds the median CPU time per call of the page model step, the pad frame,
+the sim's pad pose (forward kinematics), and the number and median time of the servo's exact
+evaluations of its Cartesian rows (``ConstraintStack._evaluate``, inside the servo step: the
+cycles where the activation test fails), with the share of the cycles above the p99 that had
+one (wrapped calls: each wrapper adds about a microsecond to the cycle, in both codes).
+Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -91,8 +94,11 @@ def _worker(books: list[str], duration: float, components: bool) -> dict:
 
     original_cycle = Controller._cycle
 
+    evaluated: list[bool] = []  # with --components: the cycle evaluated the Cartesian rows exactly
+
     def timed_cycle(self, obs, processor):
         servo_in_cycle[0] = 0
+        before = len(parts.get("rows_eval", ()))
         t, c = time.perf_counter_ns(), time.thread_time_ns()
         try:
             return original_cycle(self, obs, processor)
@@ -101,6 +107,7 @@ def _worker(books: list[str], duration: float, components: bool) -> dict:
             cycle_ns.append(time.perf_counter_ns() - t)
             cycle_cpu_ns.append(e)
             rest_cpu_ns.append(e - servo_in_cycle[0])
+            evaluated.append(len(parts.get("rows_eval", ())) > before)
 
     patched.append((Controller, "_cycle", original_cycle))
     Controller._cycle = timed_cycle  # instrument the cycle for this script only
@@ -109,6 +116,7 @@ def _worker(books: list[str], duration: float, components: bool) -> dict:
     wrap(QPServo, "step", None)
     if components:
         from qpflip.backends.sim import SimBackend
+        from qpflip.servo.constraints import ConstraintStack
         from qpflip.sim.page import PageModel
         from qpflip.sim.taxels import TaxelModel
 
@@ -116,13 +124,14 @@ def _worker(books: list[str], duration: float, components: bool) -> dict:
             (PageModel, "step", "page_step"),
             (TaxelModel, "frame", "pad_frame"),
             (SimBackend, "pad_pose", "pad_pose"),
+            (ConstraintStack, "_evaluate", "rows_eval"),  # inside the servo step, when it runs
         ):
             parts[key] = []
             wrap(cls, name, parts[key])
     rows = []
     try:
         for b in books:
-            for v in (cycle_ns, cycle_cpu_ns, rest_cpu_ns, *parts.values()):
+            for v in (cycle_ns, cycle_cpu_ns, rest_cpu_ns, evaluated, *parts.values()):
                 v.clear()
             t_ep, cpu_ep = time.perf_counter(), time.process_time()
             ep = run_sim_episode(
@@ -153,8 +162,14 @@ def _worker(books: list[str], duration: float, components: bool) -> dict:
                 "rest_median_us": float(np.median(rest)),
                 "rest_mean_us": float(np.mean(rest)),
             }
-            for key, v in parts.items():
-                row[key + "_us"] = float(np.median(np.array(v))) * 1e-3  # median per call, CPU time
+            for key, v in parts.items():  # median per call, CPU time
+                row[key + "_us"] = float(np.median(np.array(v))) * 1e-3 if v else float("nan")
+            if "rows_eval" in parts:
+                row["rows_eval_calls"] = len(parts["rows_eval"])
+                slow = c > np.percentile(c, 99)  # the cycles above the p99: how many evaluated
+                row["slow_evaluated_pct"] = (
+                    100.0 * float(np.mean(np.array(evaluated)[slow])) if slow.any() else 0.0
+                )
             rows.append(row)
     finally:
         for cls, name, original in reversed(patched):
@@ -201,6 +216,9 @@ _PARTS = [
     ("page_step_us", "page step, median us", "{:.1f}", False),
     ("pad_frame_us", "pad frame, median us", "{:.1f}", False),
     ("pad_pose_us", "pad pose, median us", "{:.1f}", False),
+    ("rows_eval_calls", "Cartesian rows evaluated exactly (cycles)", "{:d}", False),
+    ("rows_eval_us", "... their evaluation, median us", "{:.1f}", False),
+    ("slow_evaluated_pct", "... share of the cycles above the p99 %", "{:.0f}", False),
 ]
 
 
