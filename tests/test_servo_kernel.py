@@ -170,6 +170,10 @@ def test_the_kernel_checks_its_arguments():
         )
     with pytest.raises(ValueError, match="bad sizes"):
         _kernel.StepKernel(*(np.zeros(3) for _ in range(6)), 12, *(np.zeros(3) for _ in range(4)))
+    bare = _kernel.StepKernel.__new__(_kernel.StepKernel)  # __init__ never ran: no buffers to read
+    for call in (lambda: bare.prepare(x, x, 0.0, 0.0, 0.0, True), lambda: bare.fill(np.eye(6)), bare.hf):
+        with pytest.raises(RuntimeError, match="not initialised"):
+            call()
 
 
 @needs_kernel
@@ -284,6 +288,11 @@ def test_the_row_kernel_checks_its_arguments():
         row_kernel(fractions=np.zeros(0))
     with pytest.raises(ValueError, match="weights must hold 6"):
         row_kernel(weights=np.zeros(5))
+    bare = _kernel.RowKernel.__new__(_kernel.RowKernel)  # __init__ never ran
+    with pytest.raises(RuntimeError, match="not initialised"):
+        bare.screen(z, np.zeros(18), np.zeros(6), np.ones(6))
+    with pytest.raises(RuntimeError, match="not initialised"):
+        bare.near(z, np.zeros(18), z, np.zeros(6), np.ones(6), [0])
     kernel = row_kernel()
     with pytest.raises(ValueError, match="c must hold 3"):
         kernel.screen(np.zeros(4), np.zeros(18), np.zeros(6), np.ones(6))

@@ -7,6 +7,10 @@
  * ufunc dispatch for a few nanoseconds of arithmetic. This module does the same arithmetic, in the
  * same order, in three calls on buffers the servo owns (docs/benchmarks.md, "Compiled kernel").
  *
+ * RowKernel (below) does the same for the Cartesian rows' exact evaluation of
+ * servo/constraints.py (ConstraintStack._evaluate after the kinematics pass, and _update_near),
+ * on the cycles where their activation test fails.
+ *
  * The pure-Python path in servo/qp.py stays: it is used when this module was not built, and it is
  * the oracle of tests/test_servo_kernel.py, which requires bit-identical commands and boxes.
  *
@@ -113,6 +117,13 @@ static int StepKernel_init(StepKernel *self, PyObject *args, PyObject *kwds) {
     return 0;
 }
 
+/* A StepKernel whose __init__ did not run (or failed) has no buffers: refuse, never read NULL. */
+static int step_kernel_ready(StepKernel *self) {
+    if (self->f) return 1;
+    PyErr_SetString(PyExc_RuntimeError, "StepKernel is not initialised");
+    return 0;
+}
+
 /* numpy's clip of one float64, bit for bit (signed zeros included): _NPY_MIN(_NPY_MAX(x, lo), hi),
  * where _NPY_MAX(a, b) = isnan(a) ? a : (a > b ? a : b) and _NPY_MIN(a, b) = isnan(a) ? a : (a < b ? a : b). */
 static inline double np_clip(double x, double lo, double hi) {
@@ -144,6 +155,7 @@ static PyObject *StepKernel_prepare(StepKernel *self, PyObject *const *args, Py_
         PyErr_SetString(PyExc_TypeError, "prepare(q, qd_prev, v_t, v_v, omega_x, check)");
         return NULL;
     }
+    if (!step_kernel_ready(self)) return NULL;
     double *s = self->state;
     if (read6(args[0], s, "q") < 0 || read6(args[1], s + NQ, "qd_prev") < 0) return NULL;
     double v[3];
@@ -178,6 +190,7 @@ static PyObject *StepKernel_prepare(StepKernel *self, PyObject *const *args, Py_
 /* fill(J): the stack's block W^(1/2) J (rows 0..5, columns 0..5), J a (6, 6) float64 array of any
  * strides. */
 static PyObject *StepKernel_fill(StepKernel *self, PyObject *J) {
+    if (!step_kernel_ready(self)) return NULL;
     Py_buffer view;
     if (PyObject_GetBuffer(J, &view, PyBUF_STRIDED_RO | PyBUF_FORMAT) < 0) return NULL;
     if (view.ndim != 2 || view.shape[0] != NQ || view.shape[1] != NQ || view.itemsize != 8 ||
@@ -197,6 +210,7 @@ static PyObject *StepKernel_fill(StepKernel *self, PyObject *J) {
 
 /* hf(): H = G[:6, :6] and f = G[:6, 6] into their contiguous buffers. */
 static PyObject *StepKernel_hf(StepKernel *self, PyObject *unused) {
+    if (!step_kernel_ready(self)) return NULL;
     const double *G = self->gram;
     for (int i = 0; i < NQ; i++) {
         for (int j = 0; j < NQ; j++) self->H[i * NQ + j] = G[i * (NQ + 1) + j];
@@ -388,6 +402,10 @@ static PyObject *RowKernel_screen(RowKernel *self, PyObject *const *args, Py_ssi
         PyErr_SetString(PyExc_TypeError, "screen(c, g, lb, ub)");
         return NULL;
     }
+    if (!self->scratch) {
+        PyErr_SetString(PyExc_RuntimeError, "RowKernel is not initialised");
+        return NULL;
+    }
     double lb[NQ], ub[NQ], sv[NQ];
     if (read6(args[2], lb, "lb") < 0 || read6(args[3], ub, "ub") < 0) return NULL;
     const Py_ssize_t m = self->m, k = self->k;
@@ -495,6 +513,10 @@ done:
 static PyObject *RowKernel_near(RowKernel *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 6) {
         PyErr_SetString(PyExc_TypeError, "near(c, g, e2, lb, ub, rows)");
+        return NULL;
+    }
+    if (!self->scratch) {
+        PyErr_SetString(PyExc_RuntimeError, "RowKernel is not initialised");
         return NULL;
     }
     double lb[NQ], ub[NQ];
