@@ -247,4 +247,99 @@ def test_the_activation_test_changes_no_command(ur5_config, period):
         bound |= any(x.endswith(":plane") for x in da.binding)
         q, qd = q + a * period, a
     assert bound, "some row should have bound"
-    assert screened.constraints.evaluations < exact.constraints.evaluations == steps
+    assert exact.constraints.evaluations == steps
+    if period == 0.002:  # at 8 ms this trajectory keeps the rows near the table every cycle (the
+        # screen brakes with the deceleration floor, docs/servo.md), so only 2 ms skips some
+        assert screened.constraints.evaluations < steps
+
+
+def test_the_planes_rows_are_looser_than_the_margins_and_ask_no_return(ur5_config):
+    """``ConstraintStack.plane_rows`` (the elastic QP's hard rows): on random exact values and
+    boxes, each active row's plane row has the same G and an h no lower than the margin's row
+    (so any command of the rows at the margins keeps it), and past ``c - e2 < 0`` it asks only
+    "never deeper" (``h = -e2 / dt``, no return), unless no command in the box meets it."""
+    stack = QPServo(ur5_config).constraints
+    assert stack is not None
+    rng = np.random.default_rng(7)
+    lim, dt, m = ur5_config.limits, ur5_config.period, stack.m
+    Gp, hp = np.zeros((m, 6)), np.zeros(m)
+    seen = {"braking": 0, "never_deeper": 0}
+    for _ in range(300):
+        c = np.array([con.margin for con in stack.constraints]) + 10.0 ** rng.uniform(-6, -1) * rng.normal(
+            size=m
+        )
+        g = rng.normal(size=(m, 6)) * 10.0 ** rng.uniform(-3, 0)
+        mid = rng.uniform(-1.0, 1.0, 6) * lim.velocity_max * rng.choice([0.0, 0.5])
+        half = rng.uniform(0.0, 1.0, 6) * lim.velocity_max
+        lb, ub = mid - half, mid + half
+        stack._clear()
+        stack._update_near(c, g, lb, ub, list(range(m)))
+        stack.plane_rows(lb, ub, Gp, hp)
+        _, _, e2 = stack._near_values
+        for j in range(m):
+            if not stack.active[j]:
+                assert not Gp[j].any() and hp[j] == 1.0
+                continue
+            assert np.array_equal(Gp[j], stack.G[j])
+            assert hp[j] >= stack.h[j] - 1e-9 * (1.0 + abs(stack.h[j]))
+            lo = float(np.minimum(Gp[j] * lb, Gp[j] * ub).sum())
+            if c[j] - e2[j] < 0.0 and lo < -e2[j] / dt:
+                assert hp[j] == pytest.approx(-e2[j] / dt * (2.0 - stack._SAFETY), rel=1e-12)
+                seen["never_deeper"] += 1
+            elif c[j] - e2[j] >= 0.0:
+                seen["braking"] += 1
+    assert min(seen.values()) > 20, seen
+
+
+def test_the_drift_is_the_second_derivative_along_the_velocity(ur5_config):
+    """``ConstraintStack.drift`` (a finite difference of g) equals ``n . a_p``, the point's
+    acceleration at ``qdd = 0`` from Pinocchio, on random states, and leaves the exact values."""
+    import pinocchio as pin
+
+    servo = QPServo(ur5_config)
+    stack, robot = servo.constraints, servo.robot
+    assert stack is not None
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(2)
+    lim = ur5_config.limits
+    for _ in range(40):
+        q = rng.uniform(lim.q_min, lim.q_max)
+        qd = rng.uniform(-1.0, 1.0, 6) * lim.velocity_max
+        J = robot.jacobian_unchecked(q)
+        c, g = stack.exact_values(robot, J)
+        c0, g0 = c.copy(), g.copy()
+        got = stack.drift(robot, q, qd, c, g)
+        assert np.array_equal(c, c0) and np.array_equal(g, g0)
+        pin.forwardKinematics(model, data, q, qd, np.zeros(6))
+        for j, con in enumerate(stack.constraints):
+            a = pin.getFrameClassicalAcceleration(model, data, con.frame_id, pin.LOCAL_WORLD_ALIGNED).linear
+            expected = float(np.asarray(con.normal) @ a)
+            assert got[j] == pytest.approx(expected, rel=2e-2, abs=5e-3), con.name
+
+
+def test_a_joint_braking_at_its_limit_lowers_the_rows_deceleration(ur5_config):
+    """A row whose rate rises when a joint slows down gets the floor when that joint is braking
+    toward its limit, and its full deceleration when the joint is free (no drift term)."""
+    stack = QPServo(ur5_config).constraints
+    assert stack is not None
+    m, lim = stack.m, ur5_config.limits
+    g = np.zeros((m, 6))
+    g[:, 1] = 0.5  # the rate -g qd rises as joint 1 (moving up, qd > 0) slows down
+    c = np.full(m, 0.1)
+    qd = np.zeros(6)
+    qd[1] = 0.8
+    q = 0.5 * (lim.q_min + lim.q_max)
+    stack._qd_prev = qd
+    stack._deliverable_deceleration(None, q, c, g)  # type: ignore[arg-type]
+    assert np.array_equal(stack._decel_now, stack._decel_max)
+    q[1] = lim.q_max[1] - lim.position_margin - 0.05  # within its braking distance at 0.8 rad/s
+    stack._deliverable_deceleration(None, q, c, g)  # type: ignore[arg-type]
+    assert np.array_equal(stack._decel_now, stack._decel_floor)
+
+
+def test_plane_stress_episode_that_crossed_before_the_deliverable_deceleration(ur5_config):
+    """Seed 2's seventh episode: a wrist origin that the braking at the configured 0.5 m/s^2 took
+    past its plane (1 crossing, 8 deeper steps before this fix; docs/benchmarks.md)."""
+    report = run_plane_stress(ur5_config, PlaneStressConfig(episodes=7, steps=400, seed=2))
+    assert report.cycles == 2800
+    assert report.violations == dict.fromkeys(report.violations, 0)

@@ -54,6 +54,7 @@ import pinocchio as pin
 
 from qpflip.config import NQ, ConstraintConfig, LimitsConfig
 from qpflip.errors import ConfigError
+from qpflip.servo.limits import braking_velocity
 from qpflip.servo.robot import FingerRobot
 
 try:  # the compiled kernel (servo/_kernel.c); optional, see servo/qp.py
@@ -309,6 +310,13 @@ class ConstraintStack:
     """Activation test: the candidate fractions of each row's room that the drift of q may use;
     the largest that leaves every row a rate budget of ``HEADROOM`` x the current rate is taken."""
     HEADROOM = 1.1
+    BRAKING_SHARE = 0.5
+    """Share of the deceleration the joint caps deliver along a row, less the drift of the
+    current velocity toward it, that the row's braking may use (docs/servo.md)."""
+    DECEL_FLOOR = 0.5
+    """A row never brakes with less than this share of its configured deceleration."""
+    DRIFT_STEP = 1e-3
+    """[s] The finite-difference step of the drift ``qd' (d^2 c / dq^2) qd`` along ``qd_prev``."""
     _RATE_MARGIN = 1.0 + 1e-6  # on the reach bound r: covers rounding and the braking SAFETY
 
     def __init__(
@@ -342,8 +350,20 @@ class ConstraintStack:
         step_max = np.asarray(limits.velocity_max, dtype=float) * self.dt
         self._e2_max = np.array([0.5 * step_max @ lam @ step_max for lam in self._Lambda])
         self._x_offset = np.array(self._margin) + self._e2_max  # x >= c - (m + e2_max)
-        self._eight_a = 8.0 * np.array(self._decel)
-        self._a_dt = np.array(self._decel) * self.dt
+        # Braking (docs/servo.md, "Deliverable deceleration"): each cycle a row brakes with
+        # a_eff in [DECEL_FLOOR a_c, a_c], what the joint caps can deliver along it; the screen and
+        # the activation test use the floor, so a row they pass cannot bind with any a_eff.
+        self._decel_max = np.array(self._decel, dtype=float)
+        self._decel_floor = self.DECEL_FLOOR * self._decel_max
+        self._decel_now = self._decel_max.copy()  # a_eff of the last _update_near (the kernel reads it)
+        self._eight_a = 8.0 * self._decel_floor
+        self._a_dt = self._decel_floor * self.dt
+        self._a_joint = np.asarray(limits.acceleration_max, dtype=float)
+        self._qd_joint = np.asarray(limits.velocity_max, dtype=float)
+        self._q_lo = np.asarray(limits.q_min, dtype=float) + limits.position_margin
+        self._q_hi = np.asarray(limits.q_max, dtype=float) - limits.position_margin
+        self._qd_prev: np.ndarray | None = None
+        self._drift_robot: FingerRobot | None = None
         self._Lambda_norm = np.array([np.linalg.norm(lam) for lam in self._Lambda])  # Frobenius >= spectral
         # Row norms of Lambda: |g_i(q) - g_i(q_ref)| <= (Lambda |q - q_ref|)_i <= |Lambda_i| |q - q_ref|.
         self._Lambda_rows = np.array([np.linalg.norm(lam, axis=1) for lam in self._Lambda]).reshape(m, NQ)
@@ -360,11 +380,12 @@ class ConstraintStack:
         self._rows_model: object = None
         self._c = np.zeros(m)
         self._g = np.zeros((m, NQ))
+        self._near_values = (self._c, self._g, np.zeros(m))  # (c, g, e2) of the last _update_near
         # _evaluate's test and _update_near's loop, compiled: the same bits (servo/_kernel.c).
         self._row_kernel = (
             _RowKernel(
                 margin=np.array(self._margin, dtype=float),
-                decel=np.array(self._decel, dtype=float),
+                decel=self._decel_now,
                 speed=np.array(self._speed_l, dtype=float),
                 G=self.G,
                 h=self.h,
@@ -387,7 +408,13 @@ class ConstraintStack:
         )
 
     def update(
-        self, robot: FingerRobot, J_finger: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray
+        self,
+        robot: FingerRobot,
+        J_finger: np.ndarray,
+        q: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+        qd_prev: np.ndarray | None = None,
     ) -> bool:
         """Rows for this cycle from the joint box ``[lb, ub]``; True if some row could bind.
 
@@ -396,10 +423,13 @@ class ConstraintStack:
             J_finger: F's LOCAL Jacobian at ``q``.
             q: (6,) joint positions [rad].
             lb, ub: This cycle's joint velocity box (after joint conflicts were resolved).
+            qd_prev: (6,) the previous command [rad/s], for the drift of the braking rows'
+                deliverable deceleration (None: no drift term).
 
         Returns:
             ``any_active``. Conflicting rows are in :attr:`conflicts`.
         """
+        self._qd_prev = qd_prev
         if self.compiled:  # the same test in one compiled call (servo/_kernel.c)
             if _activation_holds(q, self._q_ref, self._delta2, self._weights, lb, ub):
                 return False
@@ -439,7 +469,10 @@ class ConstraintStack:
         self._q_ref[:] = q
         if self._row_kernel is not None:  # the same test, compiled (servo/_kernel.c)
             near, self._delta2 = self._row_kernel.screen(c, g, lb, ub)
-            return self._update_near(c, g, lb, ub, near) if near else False
+            if not near:
+                return False
+            self._deliverable_deceleration(robot, q, c, g)
+            return self._update_near(c, g, lb, ub, near)
         X = c - self._x_offset  # x >= X for any box (e2 <= e2_max)
         np.maximum(X, 0.0, out=self.room)
         g_abs = np.abs(g)
@@ -452,6 +485,7 @@ class ConstraintStack:
         if slack[slack.argmin()] < 0.0 or not slack[slack.argmin()] >= 0.0:
             self._delta2 = -1.0  # some row may bind: evaluate again next cycle
             near = (~(slack >= 0.0)).nonzero()[0].tolist()
+            self._deliverable_deceleration(robot, q, c, g)
             return self._update_near(c, g, lb, ub, near)
         g_sq = _row_dot(g, g)
         g_norm = np.sqrt(g_sq)
@@ -485,6 +519,65 @@ class ConstraintStack:
         self._delta2 = d_k * d_k
         return False
 
+    def _deliverable_deceleration(
+        self, robot: FingerRobot, q: np.ndarray, c: np.ndarray, g: np.ndarray
+    ) -> None:
+        """Each row's braking deceleration this cycle, into ``_decel_now`` (docs/servo.md,
+        "Deliverable deceleration"): ``a_eff = min(a_c, max(DECEL_FLOOR a_c, BRAKING_SHARE (A - D)))``
+        with ``A = sum_i |g_i| a_max,i`` what the joint acceleration caps can change the rate
+        ``g qd`` by per second, and ``D = max(0, -qd' (d^2 c / dq^2) qd)`` the drift of the
+        current velocity ``qd_prev`` toward the boundary (one finite difference of ``g`` along it,
+        on a kinematics workspace of its own; 0 without ``qd_prev``).
+
+        Args:
+            robot: The servo's kinematics (its model; its data is not touched).
+            q: (6,) joint positions of the exact values.
+            c, g: (m,) and (m, 6) the exact values at ``q`` (not changed).
+        """
+        qd = self._qd_prev
+        reach = np.abs(g) * self._a_joint  # (m, 6): what each joint's cap can change the rate by
+        if qd is None:
+            A = reach.sum(1)
+        else:
+            # A joint whose position braking may act (b(d) < its velocity cap toward the limit it
+            # moves to) is not free: it slows down by the joint box's priority, which counts
+            # against the row where that raises the rate toward the boundary (g_i qd_i > 0).
+            toward = np.where(qd > 0.0, self._q_hi - q, q - self._q_lo)
+            held = (qd != 0.0) & (braking_velocity(toward, self._a_joint, self.dt) < self._qd_joint)
+            adverse = held & (g * qd > 0.0)
+            A = np.where(held, 0.0, reach).sum(1) - np.where(adverse, reach, 0.0).sum(1)
+        if qd is not None and robot is not None:
+            A = A - np.maximum(-self.drift(robot, q, qd, c, g), 0.0)
+        a = np.minimum(self._decel_max, np.maximum(self._decel_floor, self.BRAKING_SHARE * A))
+        self._decel_now[:] = a
+        self._decel = a.tolist()
+
+    def drift(
+        self, robot: FingerRobot, q: np.ndarray, qd: np.ndarray, c: np.ndarray, g: np.ndarray
+    ) -> np.ndarray:
+        """(m,) ``qd' (d^2 c / dq^2) qd``: how fast the velocity ``qd``, held, changes each row's
+        rate ``g qd`` [units of c per s^2], by one finite difference of ``g`` along ``qd``
+        (``DRIFT_STEP``) on a kinematics workspace of the stack's own.
+
+        Args:
+            robot: The servo's kinematics (its model; its data is not touched).
+            q, qd: (6,) joint positions [rad] and velocities [rad/s].
+            c, g: (m,) and (m, 6) the exact values at ``q`` (:meth:`exact_values`; kept).
+        """
+        if self._drift_robot is None or self._drift_robot.model is not robot.model:
+            self._drift_robot = robot.clone()
+        other = self._drift_robot
+        shared = g is self._g  # the second pass reuses the stack's buffers: keep c and g
+        c0, g0 = (c.copy(), g.copy()) if shared else (c, g)
+        eps = self.DRIFT_STEP
+        pin.computeJointJacobians(other.model, other.data, q + eps * qd)
+        J_eps = pin.getFrameJacobian(other.model, other.data, other.finger_id, pin.LOCAL)
+        _, g_eps = self.exact_values(other, J_eps)
+        drift = ((g_eps - g0) @ qd) / eps  # d/dt (g qd) at qdd = 0
+        if shared:
+            self._c[:], self._g[:] = c0, g0
+        return drift
+
     def _clear(self) -> None:
         if not self.any_active:
             return
@@ -503,6 +596,7 @@ class ConstraintStack:
         box_abs = np.maximum(ub, np.negative(lb))
         step = box_abs * self.dt
         e2_rows = (step @ self._Lambda_stack) @ step * 0.5  # e2 of every row, one product
+        self._near_values = (c_all, g_all, e2_rows)  # for plane_rows, this cycle
         if self._row_kernel is not None:  # the loop below, compiled
             activated, raw = self._row_kernel.near(c_all, g_all, e2_rows, lb, ub, near)
             if activated:
@@ -543,6 +637,38 @@ class ConstraintStack:
         self.any_active = bool(self.active.any())
         self.conflicts = tuple(conflicts)
         return self.any_active
+
+    def plane_rows(self, lb: np.ndarray, ub: np.ndarray, G_out: np.ndarray, h_out: np.ndarray) -> None:
+        """The rows of the planes themselves (``c >= 0``: margin 0, no speed cap, no return) of the
+        rows active at the last update, into ``G_out`` (m, 6) and ``h_out`` (m,); the others ``0 <= 1``.
+
+        The elastic QP keeps them hard when the rows at the margins do not intersect
+        (docs/servo.md, "Conflicts"): ``x = c - e2 >= 0`` gives the braking row toward the plane,
+        ``x < 0`` (less than one step's second-order error from it, or past it) "never deeper",
+        ``c(q + delta) >= c``. Each is looser than the row at the margin (``h_plane >= h``), so any
+        command of the rows at the margins meets them. A row no command in the box meets gets the
+        box's best effort, as in :meth:`update`.
+
+        Args:
+            lb, ub: The joint box of the last update.
+            G_out, h_out: Output buffers.
+        """
+        G_out[:] = 0.0
+        h_out[:] = INACTIVE_H
+        if not self.any_active:
+            return
+        c_all, g_all, e2_all = self._near_values
+        for j in np.flatnonzero(self.active).tolist():
+            e2 = float(e2_all[j])
+            x = float(c_all[j]) - e2
+            h = _braking(x, self._decel[j], self.dt) if x >= 0.0 else -e2 / self.dt
+            h = h * self._SAFETY if h > 0.0 else h * (2.0 - self._SAFETY)
+            row = -g_all[j]
+            lo = float(np.minimum(row * lb, row * ub).sum())
+            if lo > h:
+                h = lo + 1e-12 * (1.0 + abs(lo))
+            G_out[j] = row
+            h_out[j] = h
 
     def binding(self, qd: np.ndarray, tol: float = 1e-9) -> list[str]:
         """Names of the rows that bind a command ``qd`` of the last update:

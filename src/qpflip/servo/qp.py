@@ -47,7 +47,7 @@ import pinocchio as pin
 
 from qpflip.config import NQ, RobotConfig
 from qpflip.errors import ShapeError
-from qpflip.servo.constraints import ConstraintConflict, ConstraintStack, make_constraint
+from qpflip.servo.constraints import INACTIVE_H, ConstraintConflict, ConstraintStack, make_constraint
 from qpflip.servo.limits import JointVelocityBox, _clip
 from qpflip.servo.robot import FingerRobot
 from qpflip.servo.solvers import QPSolver, SolveResult, make_solver
@@ -297,7 +297,7 @@ class QPServo:
         box = self.box
         H, f = self._H, self._f
         stack = self.constraints
-        if stack is None or not stack.update(self.robot, J, q, lb, ub):
+        if stack is None or not stack.update(self.robot, J, q, lb, ub, qd_prev):
             result = self.solver.solve_box(H, f, lb, ub)  # the fast path: no row can bind
             if result.ok:  # project onto the box: no solver tolerance can leak into a violation
                 # (into a new array: a solver's x may be its own memory, as ProxQP's results.x)
@@ -406,8 +406,11 @@ class QPServo:
     def _elastic(
         self, stack: ConstraintStack, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> np.ndarray:
-        """``min 1/2 qd'H qd + f'qd + 1/2 s'Ws  s.t.  G qd - s <= h, s >= 0, lb <= qd <= ub``: the
-        box command closest to the rows (always feasible); the box point nearest rest if it fails."""
+        """``min 1/2 qd'H qd + f'qd + 1/2 s'Ws  s.t.  G qd - s <= h, s >= 0, G_p qd <= h_p,
+        lb <= qd <= ub``: the box command closest to the rows at the margins that keeps the planes
+        themselves (``G_p``, ``h_p``: :meth:`ConstraintStack.plane_rows`); without the planes' rows
+        if they do not intersect either (then always feasible); the box point nearest rest if
+        that fails."""
         m = stack.m
         if self._elastic_solver is None:
             # daqp whatever the servo's solver: the weights span ~14 decades, which an active-set
@@ -415,20 +418,27 @@ class QPServo:
             self._elastic_solver = make_solver("daqp", NQ + m)
             self._eH = np.zeros((NQ + m, NQ + m))
             self._ef = np.zeros(NQ + m)
-            self._eG = np.zeros((m, NQ + m))
-            self._eG[:, NQ:] = -np.eye(m)
+            self._eG = np.zeros((2 * m, NQ + m))  # [G, -I] (the margins, elastic); [G_p, 0] (the planes)
+            self._eG[:m, NQ:] = -np.eye(m)
+            self._eh = np.zeros(2 * m)
             self._elb = np.zeros(NQ + m)
             self._eub = np.full(NQ + m, 1e6)  # slack [m/s]: finite (ProxQP scales by the bounds)
         self._eH[:NQ, :NQ] = H
         diag = self.ELASTIC_WEIGHT / (stack.room + self.ELASTIC_ROOM) ** 2
         self._eH[range(NQ, NQ + m), range(NQ, NQ + m)] = diag
         self._ef[:NQ] = f
-        self._eG[:, :NQ] = stack.G
+        self._eG[:m, :NQ] = stack.G
+        self._eh[:m] = stack.h
+        stack.plane_rows(lb, ub, self._eG[m:, :NQ], self._eh[m:])
         self._elb[:NQ], self._eub[:NQ] = lb, ub
-        res = self._elastic_solver.solve(self._eH, self._ef, self._eG, stack.h, self._elb, self._eub)
-        self._last_result = SolveResult(
-            res.x, res.ok, self._last_result.solve_time + res.solve_time, res.iterations
-        )
+        solve_time = self._last_result.solve_time
+        res = self._elastic_solver.solve(self._eH, self._ef, self._eG, self._eh, self._elb, self._eub)
+        if not res.ok:  # the planes' rows do not intersect in the box: all rows elastic
+            solve_time += res.solve_time
+            self._eG[m:] = 0.0
+            self._eh[m:] = INACTIVE_H
+            res = self._elastic_solver.solve(self._eH, self._ef, self._eG, self._eh, self._elb, self._eub)
+        self._last_result = SolveResult(res.x, res.ok, solve_time + res.solve_time, res.iterations)
         if res.ok:
             qd = np.maximum(res.x[:NQ], lb)
         else:
