@@ -216,7 +216,7 @@ _PARTS = [
     ("page_step_us", "page step, median us", "{:.1f}", False),
     ("pad_frame_us", "pad frame, median us", "{:.1f}", False),
     ("pad_pose_us", "pad pose, median us", "{:.1f}", False),
-    ("rows_eval_calls", "Cartesian rows evaluated exactly (cycles)", "{:d}", False),
+    ("rows_eval_calls", "Cartesian rows evaluated exactly (cycles)", "{:.0f}", False),
     ("rows_eval_us", "... their evaluation, median us", "{:.1f}", False),
     ("slow_evaluated_pct", "... share of the cycles above the p99 %", "{:.0f}", False),
 ]

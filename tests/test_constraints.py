@@ -330,10 +330,10 @@ def test_a_joint_braking_at_its_limit_lowers_the_rows_deceleration(ur5_config):
     qd[1] = 0.8
     q = 0.5 * (lim.q_min + lim.q_max)
     stack._qd_prev = qd
-    stack._deliverable_deceleration(None, q, c, g)  # type: ignore[arg-type]
+    stack._deliverable_deceleration(None, q, c, g, list(range(m)))  # type: ignore[arg-type]
     assert np.array_equal(stack._decel_now, stack._decel_max)
     q[1] = lim.q_max[1] - lim.position_margin - 0.05  # within its braking distance at 0.8 rad/s
-    stack._deliverable_deceleration(None, q, c, g)  # type: ignore[arg-type]
+    stack._deliverable_deceleration(None, q, c, g, list(range(m)))  # type: ignore[arg-type]
     assert np.array_equal(stack._decel_now, stack._decel_floor)
 
 
@@ -343,3 +343,24 @@ def test_plane_stress_episode_that_crossed_before_the_deliverable_deceleration(u
     report = run_plane_stress(ur5_config, PlaneStressConfig(episodes=7, steps=400, seed=2))
     assert report.cycles == 2800
     assert report.violations == dict.fromkeys(report.violations, 0)
+    assert report.violating_episodes == 0 and "episodes with a violation: 0 of 7" in report.summary()
+
+
+def test_the_plane_stress_counts_the_episodes_with_a_violation(ur5_config, monkeypatch):
+    """``violating_episodes`` counts episodes, not cycles: a check that flags the first cycle of
+    every other episode gives half the episodes."""
+    import qpflip.app.stress as stress
+
+    calls = {"n": 0}
+    real = stress.check_command
+
+    def flag_some(config, q, qd_prev, qd, tol):
+        out = real(config, q, qd_prev, qd, tol)
+        calls["n"] += 1
+        if calls["n"] % 100 == 1 and (calls["n"] // 100) % 2 == 0:  # cycle 0 of episodes 0, 2, ...
+            out["velocity"] = out["velocity"] | True
+        return out
+
+    monkeypatch.setattr(stress, "check_command", flag_some)
+    report = run_plane_stress(ur5_config, PlaneStressConfig(episodes=4, steps=100, seed=1))
+    assert report.violations["velocity"] == 2 * 6 and report.violating_episodes == 2

@@ -241,6 +241,7 @@ class PlaneStressReport:
     nonfinite_reference_cycles: int = 0
     solver_failures: int = 0
     binding_cycles: int = 0
+    violating_episodes: int = 0  # episodes with at least one violation of any kind
 
     @property
     def total_violations(self) -> int:
@@ -252,6 +253,7 @@ class PlaneStressReport:
             [
                 f"plane episodes: {self.episodes}, cycles: {self.cycles}",
                 "violations: " + ", ".join(f"{k} {v}" for k, v in self.violations.items()),
+                f"episodes with a violation: {self.violating_episodes} of {self.episodes}",
                 f"worst clearance to margin (planes that started clear): {self.worst_clearance * 1e3:.4f} mm",
                 f"cycles with a binding plane: {self.binding_cycles}",
                 f"cycles with a plane in conflict (best effort along n): {self.constraint_conflict_cycles}",
@@ -324,6 +326,7 @@ def run_plane_stress(
         n, d = normals, offsets
         value = np.einsum("ij,ij->i", n, p0) - d
         clear = value >= margins
+        before = report.total_violations
         for refs in _references(rng, stress, cfg.steps):
             qd, diag = servo.step(q, qd_prev, refs)
             for kind, mask in check_command(config, q, qd_prev, qd, cfg.tol).items():
@@ -344,6 +347,7 @@ def run_plane_stress(
             value = new
             report.cycles += 1
         report.episodes += 1
+        report.violating_episodes += report.total_violations > before
         if progress is not None:
             progress(episode + 1, cfg.episodes)
     return report

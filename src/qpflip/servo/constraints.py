@@ -54,7 +54,6 @@ import pinocchio as pin
 
 from qpflip.config import NQ, ConstraintConfig, LimitsConfig
 from qpflip.errors import ConfigError
-from qpflip.servo.limits import braking_velocity
 from qpflip.servo.robot import FingerRobot
 
 try:  # the compiled kernel (servo/_kernel.c); optional, see servo/qp.py
@@ -362,6 +361,14 @@ class ConstraintStack:
         self._qd_joint = np.asarray(limits.velocity_max, dtype=float)
         self._q_lo = np.asarray(limits.q_min, dtype=float) + limits.position_margin
         self._q_hi = np.asarray(limits.q_max, dtype=float) - limits.position_margin
+        a_dt_joint = self._a_joint * self.dt
+        self._held_reach = (2.0 * self._qd_joint + a_dt_joint) ** 2 / (8.0 * self._a_joint)
+        self._A_needed = self._decel_max / self.BRAKING_SHARE  # A at which a_eff = a_c
+        self._q_lo_l, self._q_hi_l, self._reach_l = (
+            self._q_lo.tolist(),
+            self._q_hi.tolist(),
+            self._held_reach.tolist(),
+        )
         self._qd_prev: np.ndarray | None = None
         self._drift_robot: FingerRobot | None = None
         self._Lambda_norm = np.array([np.linalg.norm(lam) for lam in self._Lambda])  # Frobenius >= spectral
@@ -471,7 +478,7 @@ class ConstraintStack:
             near, self._delta2 = self._row_kernel.screen(c, g, lb, ub)
             if not near:
                 return False
-            self._deliverable_deceleration(robot, q, c, g)
+            self._deliverable_deceleration(robot, q, c, g, near)
             return self._update_near(c, g, lb, ub, near)
         X = c - self._x_offset  # x >= X for any box (e2 <= e2_max)
         np.maximum(X, 0.0, out=self.room)
@@ -485,7 +492,7 @@ class ConstraintStack:
         if slack[slack.argmin()] < 0.0 or not slack[slack.argmin()] >= 0.0:
             self._delta2 = -1.0  # some row may bind: evaluate again next cycle
             near = (~(slack >= 0.0)).nonzero()[0].tolist()
-            self._deliverable_deceleration(robot, q, c, g)
+            self._deliverable_deceleration(robot, q, c, g, near)
             return self._update_near(c, g, lb, ub, near)
         g_sq = _row_dot(g, g)
         g_norm = np.sqrt(g_sq)
@@ -520,7 +527,7 @@ class ConstraintStack:
         return False
 
     def _deliverable_deceleration(
-        self, robot: FingerRobot, q: np.ndarray, c: np.ndarray, g: np.ndarray
+        self, robot: FingerRobot, q: np.ndarray, c: np.ndarray, g: np.ndarray, near: list[int]
     ) -> None:
         """Each row's braking deceleration this cycle, into ``_decel_now`` (docs/servo.md,
         "Deliverable deceleration"): ``a_eff = min(a_c, max(DECEL_FLOOR a_c, BRAKING_SHARE (A - D)))``
@@ -533,21 +540,32 @@ class ConstraintStack:
             robot: The servo's kinematics (its model; its data is not touched).
             q: (6,) joint positions of the exact values.
             c, g: (m,) and (m, 6) the exact values at ``q`` (not changed).
+            near: The rows that may bind (only theirs are used this cycle).
         """
         qd = self._qd_prev
-        reach = np.abs(g) * self._a_joint  # (m, 6): what each joint's cap can change the rate by
-        if qd is None:
-            A = reach.sum(1)
-        else:
+        A = np.abs(g).dot(self._a_joint)
+        if qd is not None:
             # A joint whose position braking may act (b(d) < its velocity cap toward the limit it
-            # moves to) is not free: it slows down by the joint box's priority, which counts
-            # against the row where that raises the rate toward the boundary (g_i qd_i > 0).
-            toward = np.where(qd > 0.0, self._q_hi - q, q - self._q_lo)
-            held = (qd != 0.0) & (braking_velocity(toward, self._a_joint, self.dt) < self._qd_joint)
-            adverse = held & (g * qd > 0.0)
-            A = np.where(held, 0.0, reach).sum(1) - np.where(adverse, reach, 0.0).sum(1)
-        if qd is not None and robot is not None:
-            A = A - np.maximum(-self.drift(robot, q, qd, c, g), 0.0)
+            # moves to: d below the reach where limits.py skips the bound) is not free: it slows
+            # down by the joint box's priority, which counts against the row where that raises
+            # the rate toward the boundary (g_i qd_i > 0), and gives nothing otherwise.
+            q_l, qd_l = q.tolist(), qd.tolist()
+            held = [
+                i
+                for i, (x, v, lo, hi, r) in enumerate(
+                    zip(q_l, qd_l, self._q_lo_l, self._q_hi_l, self._reach_l)
+                )
+                if (v > 0.0 and hi - x < r) or (v < 0.0 and x - lo < r)
+            ]
+            if held:
+                reach = np.abs(g[:, held]) * self._a_joint[held]
+                A -= reach.sum(1) + np.where(g[:, held] * qd[held] > 0.0, reach, 0.0).sum(1)
+            if robot is not None:
+                # The drift only where its bound |qd|' Lambda |qd| could lower a_eff below a_c.
+                speed = np.abs(qd)
+                short = ((A - (self._Lambda_stack @ speed) @ speed) < self._A_needed).tolist()
+                if any(short[j] for j in near):
+                    A -= np.maximum(-self.drift(robot, q, qd, c, g), 0.0)
         a = np.minimum(self._decel_max, np.maximum(self._decel_floor, self.BRAKING_SHARE * A))
         self._decel_now[:] = a
         self._decel = a.tolist()
