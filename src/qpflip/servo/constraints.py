@@ -21,8 +21,10 @@ max(|lb|, |ub|)`` the step the box allows). The row is
 .. math:: -g\,\dot q \;\le\; h = \min\big(b_c(c - m - e_2),\ v_c\big)
 
 with ``b_c`` the discrete braking bound of :func:`~qpflip.servo.limits.braking_velocity` for the
-deceleration ``a_c`` (``deceleration``), ``v_c`` the approach-speed cap (``speed``) and ``m`` the
-margin. Since ``b_c(x) dt <= x``, a command on the row gives ``c(q + delta) >= m``: exact
+deceleration ``a_eff`` in ``[a_c / 2, a_c]`` (``a_c``: ``deceleration``) that the joint caps can
+deliver along the row this cycle, less the drift of the current velocity toward it
+(docs/servo.md, "Deliverable deceleration"), ``v_c`` the approach-speed cap (``speed``) and ``m``
+the margin. Since ``b_c(x) dt <= x``, a command on the row gives ``c(q + delta) >= m``: exact
 kinematics, not the linearisation, so the point never crosses the plane under a feasible row.
 
 Activation test (the fast path; docs/servo.md, "Activation test", with the proof). All rows are
@@ -41,6 +43,8 @@ rounding; the same commands, bit for bit, on the seven books' episodes).
 Conflicts (priority: joint caps, joint positions, then these rows). A row that no command in the
 box can meet is reported (:class:`ConstraintConflict`: which, by how much) and replaced by the
 box's best effort along the normal: the hardest allowed deceleration toward the allowed side.
+When the rows do not intersect, the servo's elastic QP lets the margins give way but keeps the
+planes themselves (:meth:`ConstraintStack.plane_rows`).
 """
 
 from __future__ import annotations
