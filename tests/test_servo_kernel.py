@@ -365,3 +365,56 @@ def test_the_rows_exact_evaluation_gives_the_same_bits_on_both_paths(pair, ur5_c
             near, delta2 = stacks[0]._row_kernel.screen(c, g, lb, ub)
             outcomes["near" if near else "test" if delta2 >= 0.0 else "none"] += 1
     assert all(v > 10 for v in outcomes.values()), outcomes
+
+
+@needs_kernel
+def test_the_rows_deliverable_deceleration_gives_the_same_bits_on_both_paths(ur5_config):
+    """``ConstraintStack._deliverable_deceleration`` compiled (RowKernel.brake, brake_drift) and in
+    Python, on random states: joints free and braking toward their limits, either sign of g qd,
+    the drift skipped and computed, NaN gradients. Same a_eff, bit for bit."""
+    from qpflip.servo.qp import QPServo
+
+    stacks = [QPServo(ur5_config, compiled=flag).constraints for flag in (True, False)]
+    assert stacks[0] is not None and stacks[1] is not None
+    assert stacks[0]._row_kernel is not None and stacks[1]._row_kernel is None
+    robot = QPServo(ur5_config).robot
+    rng = np.random.default_rng(4)
+    lim = ur5_config.limits
+    lo, hi = lim.q_min + lim.position_margin, lim.q_max - lim.position_margin
+    m = stacks[0].m
+    seen = {"held": 0, "floor": 0, "full": 0}
+    drifts = [0, 0]
+    for k, stack in enumerate(stacks):
+        real = stack.drift
+
+        def counted(*args, k=k, real=real):
+            drifts[k] += 1
+            return real(*args)
+
+        stack.drift = counted  # type: ignore[method-assign]
+    for _ in range(400):
+        q = rng.uniform(lo, hi)
+        edge = rng.random(6) < 0.3  # some joints near a limit
+        near_limit = np.where(rng.random(6) < 0.5, lo + 0.05 * rng.random(6), hi - 0.05 * rng.random(6))
+        q = np.where(edge, near_limit, q)
+        qd = rng.uniform(-1.0, 1.0, 6) * lim.velocity_max * rng.choice([0.01, 0.3, 1.0])
+        J = robot.jacobian_unchecked(q)
+        c, g = stacks[1].exact_values(robot, J)
+        c, g = c.copy(), g * rng.choice([1.0, 0.1, 0.01])
+        if rng.random() < 0.03:
+            g[rng.integers(m), rng.integers(6)] = np.nan
+        near = sorted(rng.choice(m, size=rng.integers(1, m + 1), replace=False).tolist())
+        out = []
+        for stack in stacks:
+            stack._qd_prev = qd
+            stack._decel_now[:] = -1.0
+            stack._deliverable_deceleration(robot, q, c, g, near)
+            out.append(stack._decel_now.tobytes())
+        assert out[0] == out[1]
+        a = stacks[1]._decel_now
+        toward = np.where(qd > 0.0, hi - q, q - lo)
+        seen["held"] += bool(((qd != 0.0) & (toward < stacks[1]._held_reach)).any())
+        seen["floor"] += bool((a == stacks[1]._decel_floor).any())
+        seen["full"] += bool((a == stacks[1]._decel_max).any())
+    assert min(seen.values()) > 20, seen
+    assert drifts[0] == drifts[1] and 20 < drifts[0] < 380, drifts  # the drift both skipped and run

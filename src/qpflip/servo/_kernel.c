@@ -304,9 +304,14 @@ static PyObject *kernel_activation_holds(PyObject *mod, PyObject *const *args, P
  * tests/test_servo_kernel.py compares both paths on random rows. */
 typedef struct {
     PyObject_HEAD
-    Py_buffer views[13];
+    Py_buffer views[24];
     int nviews;
     double *margin, *decel, *speed, *G, *h, *room;
+    /* brake_setup: the deliverable deceleration (ConstraintStack._deliverable_deceleration) */
+    double *a_joint, *q_lo, *q_hi, *reach, *lambda_stack, *a_needed, *decel_floor, *decel_max, *a_buf,
+        *decel_out;
+    double share;
+    int brake_ready;
     double *x_offset, *eight_a, *a_dt, *lambda_norm, *lambda_rows, *fractions, *weights;
     double *scratch; /* X, rate, g_sq, g_norm, ls (m each), delta (k), budget (k x m) */
     double dt, safety, headroom, rate_margin;
@@ -602,7 +607,135 @@ done:
     return result;
 }
 
+/* brake_setup(a_joint, q_lo, q_hi, reach, lambda_stack, a_needed, decel_floor, decel_max, a_buf,
+ *             decel_out, share): the buffers of ConstraintStack._deliverable_deceleration (kept). */
+static PyObject *RowKernel_brake_setup(RowKernel *self, PyObject *args) {
+    PyObject *aj, *ql, *qh, *rc, *ls, *an, *df, *dm, *ab, *dout;
+    double share;
+    if (!self->scratch) {
+        PyErr_SetString(PyExc_RuntimeError, "RowKernel is not initialised");
+        return NULL;
+    }
+    if (self->brake_ready) {
+        PyErr_SetString(PyExc_RuntimeError, "brake_setup was already called");
+        return NULL;
+    }
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOd", &aj, &ql, &qh, &rc, &ls, &an, &df, &dm, &ab, &dout, &share))
+        return NULL;
+    const Py_ssize_t m = self->m;
+    if (!(self->a_joint = keep_row(self, aj, NQ, 0, "a_joint")) ||
+        !(self->q_lo = keep_row(self, ql, NQ, 0, "q_lo")) || !(self->q_hi = keep_row(self, qh, NQ, 0, "q_hi")) ||
+        !(self->reach = keep_row(self, rc, NQ, 0, "reach")) ||
+        !(self->lambda_stack = keep_row(self, ls, m * NQ * NQ, 0, "lambda_stack")) ||
+        !(self->a_needed = keep_row(self, an, m, 0, "a_needed")) ||
+        !(self->decel_floor = keep_row(self, df, m, 0, "decel_floor")) ||
+        !(self->decel_max = keep_row(self, dm, m, 0, "decel_max")) ||
+        !(self->a_buf = keep_row(self, ab, m, 1, "a_buf")) ||
+        !(self->decel_out = keep_row(self, dout, m, 1, "decel_out")))
+        return NULL;
+    self->share = share;
+    self->brake_ready = 1;
+    Py_RETURN_NONE;
+}
+
+/* a_eff = min(a_c, max(floor, share * A)) per row, numpy's minimum / maximum. */
+static void brake_write(RowKernel *self) {
+    for (Py_ssize_t j = 0; j < self->m; j++)
+        self->decel_out[j] =
+            np_minimum(self->decel_max[j], np_maximum(self->decel_floor[j], self->share * self->a_buf[j]));
+}
+
+/* brake(g, q, qd, rows) -> bool
+ * ConstraintStack._deliverable_deceleration without the drift: A = sum_i |g_i| a_i (the joints
+ * in order, from the first product, as _row_dot), less the held joints' share (summed from 0.0 in
+ * the joints' order, as the Python loop); True if the drift is needed (its bound |qd|' Lambda |qd|
+ * could take a row of `rows` below a_needed: A is in a_buf, call brake_drift), else a_eff is
+ * written and False. */
+static PyObject *RowKernel_brake(RowKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "brake(g, q, qd, rows)");
+        return NULL;
+    }
+    if (!self->brake_ready) {
+        PyErr_SetString(PyExc_RuntimeError, "RowKernel.brake before brake_setup");
+        return NULL;
+    }
+    double q[NQ], qd[NQ];
+    if (read6(args[1], q, "q") < 0 || read6(args[2], qd, "qd") < 0) return NULL;
+    if (!PyList_Check(args[3])) {
+        PyErr_SetString(PyExc_TypeError, "rows must be a list of row indices");
+        return NULL;
+    }
+    const Py_ssize_t m = self->m;
+    Py_buffer vg;
+    if (get_vector(args[0], &vg, m * NQ, 0, "g") < 0) return NULL;
+    const double *g = (const double *)vg.buf;
+    int held[NQ], nheld = 0;
+    for (int i = 0; i < NQ; i++) {
+        const double v = qd[i], x = q[i];
+        if ((v > 0.0 && self->q_hi[i] - x < self->reach[i]) || (v < 0.0 && x - self->q_lo[i] < self->reach[i]))
+            held[nheld++] = i;
+    }
+    for (Py_ssize_t j = 0; j < m; j++) {
+        const double *gj = g + j * NQ;
+        double acc = fabs(gj[0]) * self->a_joint[0];
+        for (int i = 1; i < NQ; i++) acc += fabs(gj[i]) * self->a_joint[i];
+        if (nheld) {
+            double s1 = 0.0, s2 = 0.0;
+            for (int k = 0; k < nheld; k++) {
+                const int i = held[k];
+                const double r = fabs(gj[i]) * self->a_joint[i];
+                s1 += r;
+                s2 += gj[i] * qd[i] > 0.0 ? r : 0.0;
+            }
+            acc -= s1 + s2;
+        }
+        self->a_buf[j] = acc;
+    }
+    PyBuffer_Release(&vg);
+    double speed[NQ];
+    for (int i = 0; i < NQ; i++) speed[i] = fabs(qd[i]);
+    int need = 0;
+    for (Py_ssize_t k = 0; k < PyList_GET_SIZE(args[3]) && !need; k++) {
+        Py_ssize_t j = PyLong_AsSsize_t(PyList_GET_ITEM(args[3], k));
+        if (j == -1 && PyErr_Occurred()) return NULL;
+        if (j < 0 || j >= m) {
+            PyErr_Format(PyExc_IndexError, "row %zd out of range for %zd rows", j, m);
+            return NULL;
+        }
+        const double *lam = self->lambda_stack + j * NQ * NQ;
+        double bound = 0.0;
+        for (int i = 0; i < NQ; i++) {
+            double row = 0.0;
+            for (int l = 0; l < NQ; l++) row += lam[i * NQ + l] * speed[l];
+            bound += row * speed[i];
+        }
+        if (self->a_buf[j] - bound < self->a_needed[j]) need = 1;
+    }
+    if (!need) brake_write(self);
+    return PyBool_FromLong(need);
+}
+
+/* brake_drift(drift): A -= max(-drift, 0) (numpy's maximum), then a_eff written. */
+static PyObject *RowKernel_brake_drift(RowKernel *self, PyObject *drift_obj) {
+    if (!self->brake_ready) {
+        PyErr_SetString(PyExc_RuntimeError, "RowKernel.brake_drift before brake_setup");
+        return NULL;
+    }
+    Py_buffer vd;
+    if (get_vector(drift_obj, &vd, self->m, 0, "drift") < 0) return NULL;
+    const double *drift = (const double *)vd.buf;
+    for (Py_ssize_t j = 0; j < self->m; j++) self->a_buf[j] -= np_maximum(-drift[j], 0.0);
+    PyBuffer_Release(&vd);
+    brake_write(self);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef RowKernel_methods[] = {
+    {"brake_setup", (PyCFunction)RowKernel_brake_setup, METH_VARARGS,
+     "brake_setup(a_joint, q_lo, q_hi, reach, lambda_stack, a_needed, decel_floor, decel_max, a_buf, decel_out, share)"},
+    {"brake", (PyCFunction)(void (*)(void))RowKernel_brake, METH_FASTCALL, "brake(g, q, qd, rows) -> bool"},
+    {"brake_drift", (PyCFunction)RowKernel_brake_drift, METH_O, "brake_drift(drift)"},
     {"screen", (PyCFunction)(void (*)(void))RowKernel_screen, METH_FASTCALL,
      "screen(c, g, lb, ub) -> (near, delta2)"},
     {"near", (PyCFunction)(void (*)(void))RowKernel_near, METH_FASTCALL,

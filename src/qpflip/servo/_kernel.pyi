@@ -68,6 +68,27 @@ class RowKernel:
         """``ConstraintStack._evaluate`` after the exact values: writes ``room``; returns the rows
         that may bind and -1, or no rows and the new test's ``delta2`` (``weights`` written; -1 if
         there is none)."""
+    def brake_setup(
+        self,
+        a_joint: np.ndarray,
+        q_lo: np.ndarray,
+        q_hi: np.ndarray,
+        reach: np.ndarray,
+        lambda_stack: np.ndarray,
+        a_needed: np.ndarray,
+        decel_floor: np.ndarray,
+        decel_max: np.ndarray,
+        a_buf: np.ndarray,
+        decel_out: np.ndarray,
+        share: float,
+        /,
+    ) -> None:
+        """The buffers of ``ConstraintStack._deliverable_deceleration`` (kept; once)."""
+    def brake(self, g: np.ndarray, q: np.ndarray, qd: np.ndarray, rows: list[int], /) -> bool:
+        """``_deliverable_deceleration`` without the drift: True if the drift is needed (then
+        ``brake_drift``), else ``decel_out`` written."""
+    def brake_drift(self, drift: np.ndarray, /) -> None:
+        """``A -= max(-drift, 0)``, then ``decel_out`` written."""
     def near(
         self, c: np.ndarray, g: np.ndarray, e2: np.ndarray, lb: np.ndarray, ub: np.ndarray, rows: list[int], /
     ) -> tuple[list[int], list[tuple[int, float, float]]]:

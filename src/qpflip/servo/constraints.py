@@ -373,6 +373,9 @@ class ConstraintStack:
             self._q_hi.tolist(),
             self._held_reach.tolist(),
         )
+        self._Lambda_l = self._Lambda_stack.tolist()
+        self._A_needed_l = self._A_needed.tolist()
+        self._A_buf = np.zeros(m)  # the compiled kernel's A (RowKernel.brake)
         self._qd_prev: np.ndarray | None = None
         self._drift_robot: FingerRobot | None = None
         self._Lambda_norm = np.array([np.linalg.norm(lam) for lam in self._Lambda])  # Frobenius >= spectral
@@ -417,6 +420,20 @@ class ConstraintStack:
             if self.compiled and m > 0
             else None
         )
+        if self._row_kernel is not None:  # _deliverable_deceleration, compiled
+            self._row_kernel.brake_setup(
+                self._a_joint,
+                self._q_lo,
+                self._q_hi,
+                self._held_reach,
+                np.ascontiguousarray(self._Lambda_stack),
+                self._A_needed,
+                self._decel_floor,
+                self._decel_max,
+                self._A_buf,
+                self._decel_now,
+                self.BRAKING_SHARE,
+            )
 
     def update(
         self,
@@ -547,7 +564,12 @@ class ConstraintStack:
             near: The rows that may bind (only theirs are used this cycle).
         """
         qd = self._qd_prev
-        A = np.abs(g).dot(self._a_joint)
+        kernel = self._row_kernel
+        if kernel is not None and qd is not None and robot is not None:  # the same, compiled
+            if kernel.brake(g, q, qd, near):
+                kernel.brake_drift(self.drift(robot, q, qd, c, g))
+            return
+        A = _row_dot(np.abs(g), self._a_joint)
         if qd is not None:
             # A joint whose position braking may act (b(d) < its velocity cap toward the limit it
             # moves to: d below the reach where limits.py skips the bound) is not free: it slows
@@ -561,15 +583,29 @@ class ConstraintStack:
                 )
                 if (v > 0.0 and hi - x < r) or (v < 0.0 and x - lo < r)
             ]
-            if held:
-                reach = np.abs(g[:, held]) * self._a_joint[held]
-                A -= reach.sum(1) + np.where(g[:, held] * qd[held] > 0.0, reach, 0.0).sum(1)
+            if held:  # summed from 0.0 in the joints' order (as the compiled kernel)
+                s1, s2 = np.zeros(self.m), np.zeros(self.m)
+                for i in held:
+                    r = np.abs(g[:, i]) * self._a_joint[i]
+                    s1 += r
+                    s2 += np.where(g[:, i] * qd[i] > 0.0, r, 0.0)
+                A -= s1 + s2
             if robot is not None:
-                # The drift only where its bound |qd|' Lambda |qd| could lower a_eff below a_c.
-                speed = np.abs(qd)
-                short = ((A - (self._Lambda_stack @ speed) @ speed) < self._A_needed).tolist()
-                if any(short[j] for j in near):
-                    A -= np.maximum(-self.drift(robot, q, qd, c, g), 0.0)
+                # The drift only where its bound |qd|' Lambda |qd| could lower a_eff below a_c
+                # (summed from 0.0 in the joints' order, as the compiled kernel).
+                speed = np.abs(qd).tolist()
+                A_l = A.tolist()
+                for j in near:
+                    lam = self._Lambda_l[j]
+                    bound = 0.0
+                    for i in range(NQ):
+                        row = 0.0
+                        for k in range(NQ):
+                            row += lam[i][k] * speed[k]
+                        bound += row * speed[i]
+                    if A_l[j] - bound < self._A_needed_l[j]:
+                        A -= np.maximum(-self.drift(robot, q, qd, c, g), 0.0)
+                        break
         a = np.minimum(self._decel_max, np.maximum(self._decel_floor, self.BRAKING_SHARE * A))
         self._decel_now[:] = a
         self._decel = a.tolist()
@@ -683,7 +719,7 @@ class ConstraintStack:
         for j in np.flatnonzero(self.active).tolist():
             e2 = float(e2_all[j])
             x = float(c_all[j]) - e2
-            h = _braking(x, self._decel[j], self.dt) if x >= 0.0 else -e2 / self.dt
+            h = _braking(x, float(self._decel_now[j]), self.dt) if x >= 0.0 else -e2 / self.dt
             h = h * self._SAFETY if h > 0.0 else h * (2.0 - self._SAFETY)
             row = -g_all[j]
             lo = float(np.minimum(row * lb, row * ub).sum())
