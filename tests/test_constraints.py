@@ -182,7 +182,8 @@ def test_plane_stress_counts_zero(ur5_config, solver):
 
 def test_a_conflict_is_reported_and_resolved_without_raising(ur5_config, ur5_robot):
     """Full speed down toward a plane 1 mm under the pad: no command within the caps can stop in
-    time. The step reports which row and by how much, and brakes as hard as the box allows."""
+    time. The step reports which row and by how much, and brakes as hard as the box allows (the
+    stopping check's fallback: no path from this state, which the servo did not command, stops)."""
     robot = ur5_robot.clone()
     q = ur5_config.q_nominal.copy()
     _, J = robot.kinematics(q)
@@ -193,10 +194,11 @@ def test_a_conflict_is_reported_and_resolved_without_raising(ur5_config, ur5_rob
     config = ur5_config.with_constraints((plane,))
     servo = QPServo(config, robot=robot)
     qd, diag = servo.step(q, down, TaskReferences(v_v=0.25))
-    assert diag.status == "constraint_conflict"
+    assert diag.status == "stopping"
     (conflict,) = diag.constraint_conflicts
     assert conflict.name == "table@finger" and conflict.shortfall > 0 and conflict.depth > 0
-    assert "table@finger:conflict" in diag.binding
+    assert "table@finger:conflict" in diag.binding and "table@finger:stopping" in diag.binding
+    assert np.array_equal(qd, np.clip(0.0, *servo.box.copy_bounds()))
     rate = (J @ qd)[2]
     assert rate < 0.25  # braking along the normal
     assert not any(m.any() for m in check_command(config, q, down, qd).values())

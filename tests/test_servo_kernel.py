@@ -418,3 +418,90 @@ def test_the_rows_deliverable_deceleration_gives_the_same_bits_on_both_paths(ur5
         seen["full"] += bool((a == stacks[1]._decel_max).any())
     assert min(seen.values()) > 20, seen
     assert drifts[0] == drifts[1] and 20 < drifts[0] < 380, drifts  # the drift both skipped and run
+
+
+def test_the_stopping_check_gives_the_same_decisions_on_both_paths(ur5_config):
+    """``StoppingCheck`` compiled (StopKernel) and in Python, on random states among random planes
+    near the points, random commands (at rest, slow, at the caps, not finite): the same vertices
+    bit for bit, the same far, box and scan results, the same decisions and failed rows."""
+    from dataclasses import replace
+
+    from qpflip.app.stress import _plane_candidates
+    from qpflip.servo.constraints import ConstraintStack, make_constraint
+    from qpflip.servo.robot import FingerRobot
+    from qpflip.servo.stopping import StoppingCheck
+
+    base = _plane_candidates(ur5_config)
+    robot = FingerRobot(base)
+    lim = base.limits
+    rng = np.random.default_rng(7)
+    seen = {"far": 0, "box": 0, "refined": 0, "rejected": 0, "accepted": 0}
+    for trial in range(300):
+        period = (0.008, 0.002)[trial % 2]
+        q = rng.uniform(lim.q_min + 0.1, lim.q_max - 0.1)
+        planes = []
+        for j in range(4):
+            c = base.constraints[int(rng.integers(len(base.constraints)))]
+            n = rng.normal(size=3)
+            n /= np.linalg.norm(n)
+            p = robot.frame_positions(q, [robot.constraint_frames[c.name]])[0]
+            name = f"{c.name}#{j}"
+            robot.constraint_frames[name] = robot.constraint_frames[c.name]
+            start = rng.choice([rng.uniform(-0.01, 0.0), rng.uniform(0.0, 0.05), rng.uniform(0.05, 0.5)])
+            planes.append(replace(c, name=name, normal=tuple(n.tolist()), offset=float(n @ p - start)))
+        stack = ConstraintStack([make_constraint(c, robot) for c in planes], lim, period)
+        checks = [StoppingCheck(stack, lim, period, compiled=flag) for flag in (True, False)]
+        assert checks[0].compiled and not checks[1].compiled
+        v = rng.uniform(-1, 1, 6) * lim.velocity_max * rng.choice([0.0, 0.02, 0.3, 1.0])
+        if rng.random() < 0.03:
+            v[rng.integers(6)] = rng.choice([np.nan, np.inf])
+        _, J = robot.kinematics(q)
+        c, g = (x.copy() for x in stack.exact_values(robot, J))
+        stack.c_ref[:] = c + rng.uniform(-0.01, 0.01, len(planes))
+        stack.q_ref[:] = q + rng.uniform(-0.01, 0.01, 6)
+        out = []
+        for check in checks:
+            n = check._vertices(v)
+            D = check._D[: max(n, 0)].tobytes()
+            far = check.far(q, v) if n >= 0 else None
+            box = check._box(c, g, v, check._D[n - 1]) if n > 0 else None
+            scans = (
+                [check._scan(c, g, v, c, n, s, check._D[s - 1] if s else np.zeros(6)) for s in range(0, n, 3)]
+                if n > 0
+                else []
+            )
+            holds = check.holds(robot, q, v, c, g)
+            out.append((n, D, far, box, scans, holds, check.failed, check.checks, check.rejections))
+        assert out[0] == out[1], (trial, out)
+        seen["far"] += bool(out[0][2])
+        seen["box"] += bool(out[0][3])
+        seen["refined"] += out[0][3] is False and out[0][5]
+        seen["rejected"] += not out[0][5]
+        seen["accepted"] += out[0][5]
+    assert min(seen.values()) >= 10, seen
+
+
+@needs_kernel
+def test_the_stop_kernel_checks_its_arguments():
+    from qpflip.servo._kernel import StopKernel
+
+    a_dt, lip, lam, D = np.full(6, 0.01), np.ones((2, 6)), np.ones((2, 6, 6)), np.zeros((5, 6))
+    with pytest.raises(RuntimeError, match="not initialised"):
+        StopKernel.__new__(StopKernel).vertices(np.zeros(6))
+    with pytest.raises(ValueError, match="bad StopKernel"):
+        StopKernel(a_dt, 0.0, lip, lam, D)
+    with pytest.raises(ValueError, match="Lambda must hold"):
+        StopKernel(a_dt, 0.01, lip, np.ones((2, 6, 5)), D)
+    kernel = StopKernel(a_dt, 0.01, lip, lam, D)
+    with pytest.raises(RuntimeError, match="already initialised"):
+        kernel.__init__(a_dt, 0.01, lip, lam, D)
+    assert kernel.vertices(np.full(6, np.nan)) == -1
+    assert kernel.vertices(np.full(6, 0.1)) == -1  # 10 vertices: past the buffer's 5
+    assert kernel.vertices(np.full(6, 0.025)) == 3
+    assert np.allclose(D[:3, 0], [0.025 * 0.01, 0.04 * 0.01, 0.045 * 0.01])
+    with pytest.raises(ValueError, match="c must hold"):
+        kernel.box(np.ones(3), np.ones((2, 6)), np.ones(6), np.ones(6))
+    with pytest.raises(ValueError, match="scan: start"):
+        kernel.scan(np.ones(2), np.ones((2, 6)), np.ones(6), np.ones(2), 4, 3, np.zeros(6))
+    with pytest.raises(TypeError, match="far"):
+        kernel.far(np.ones(6))

@@ -207,6 +207,8 @@ class PlaneStressConfig:
         nan_probability: Per cycle, a non-finite reference.
         seed: Random seed.
         tol: Tolerance of the counts [m].
+        first_episode: Episodes before this one are drawn but not run (to replay one episode of
+            a seed: ``first_episode=k, episodes=k + 1``); the report counts the episodes run.
     """
 
     episodes: int = 100
@@ -219,6 +221,7 @@ class PlaneStressConfig:
     nan_probability: float = 0.01
     seed: int = 0
     tol: float = 1e-9
+    first_episode: int = 0
 
 
 @dataclass
@@ -238,6 +241,7 @@ class PlaneStressReport:
     worst_clearance: float = np.inf  # smallest n.p - d - margin of planes that started clear [m]
     constraint_conflict_cycles: int = 0
     infeasible_cycles: int = 0
+    stopping_cycles: int = 0
     nonfinite_reference_cycles: int = 0
     solver_failures: int = 0
     binding_cycles: int = 0
@@ -258,6 +262,7 @@ class PlaneStressReport:
                 f"cycles with a binding plane: {self.binding_cycles}",
                 f"cycles with a plane in conflict (best effort along n): {self.constraint_conflict_cycles}",
                 f"cycles solved by the elastic QP (rows infeasible or missed): {self.infeasible_cycles}",
+                f"cycles braked by the stopping check (a path could cross): {self.stopping_cycles}",
                 f"cycles with non-finite references (held still): {self.nonfinite_reference_cycles}",
                 f"solver failures (fell back to the safest command): {self.solver_failures}",
             ]
@@ -309,6 +314,9 @@ def run_plane_stress(
             rng.uniform(0.0, 0.3, cfg.planes) + margins,
         )
         offsets = np.einsum("ij,ij->i", normals, p0) - start
+        references = _references(rng, stress, cfg.steps)
+        if episode < cfg.first_episode:
+            continue
         planes = []
         for k, i in enumerate(picks):
             c = base.constraints[i]
@@ -327,13 +335,14 @@ def run_plane_stress(
         value = np.einsum("ij,ij->i", n, p0) - d
         clear = value >= margins
         before = report.total_violations
-        for refs in _references(rng, stress, cfg.steps):
+        for refs in references:
             qd, diag = servo.step(q, qd_prev, refs)
             for kind, mask in check_command(config, q, qd_prev, qd, cfg.tol).items():
                 report.violations[kind] += int(mask.sum())
             status = diag.status
             report.constraint_conflict_cycles += status == "constraint_conflict"
             report.infeasible_cycles += status == "constraint_infeasible"
+            report.stopping_cycles += status == "stopping"
             report.nonfinite_reference_cycles += status == "nonfinite_reference"
             report.solver_failures += status == "solver_failed"
             report.binding_cycles += len(diag.binding) > NQ
@@ -349,5 +358,5 @@ def run_plane_stress(
         report.episodes += 1
         report.violating_episodes += report.total_violations > before
         if progress is not None:
-            progress(episode + 1, cfg.episodes)
+            progress(episode + 1 - cfg.first_episode, cfg.episodes - cfg.first_episode)
     return report

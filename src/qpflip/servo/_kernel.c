@@ -753,6 +753,249 @@ static PyTypeObject RowKernelType = {
     .tp_methods = RowKernel_methods,
 };
 
+/* StopKernel(a_dt, dt, lipschitz, Lambda, D): the stopping check's arithmetic
+ * (servo/stopping.py, StoppingCheck: _vertices, far, _box, _scan), on the check's buffers:
+ * a_dt (6,), lipschitz (m, 6), Lambda (m, 6, 6), D (nmax, 6) writable; float64, C-contiguous.
+ * The same scalar operations as the Python path in its order (sums from the first product, in
+ * the joints' order; no fused multiply-add), so the same decisions (tests/test_servo_kernel.py). */
+typedef struct {
+    PyObject_HEAD
+    Py_buffer views[4];
+    int nviews;
+    double a_dt[NQ];
+    double dt;
+    double *lipschitz, *Lambda, *D;
+    Py_ssize_t m, nmax;
+} StopKernel;
+
+static void StopKernel_dealloc(StopKernel *self) {
+    for (int i = 0; i < self->nviews; i++) PyBuffer_Release(&self->views[i]);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static double *keep_stop(StopKernel *self, PyObject *obj, Py_ssize_t n, int writable, const char *name) {
+    Py_buffer *view = &self->views[self->nviews];
+    if (get_vector(obj, view, n, writable, name) < 0) return NULL;
+    self->nviews++;
+    return (double *)view->buf;
+}
+
+static int StopKernel_init(StopKernel *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"a_dt", "dt", "lipschitz", "Lambda", "D", NULL};
+    PyObject *a_dt, *lipschitz, *Lambda, *D;
+    double dt;
+    if (self->nviews) {
+        PyErr_SetString(PyExc_RuntimeError, "StopKernel is already initialised");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OdOOO", kwlist, &a_dt, &dt, &lipschitz, &Lambda, &D))
+        return -1;
+    if (read6(a_dt, self->a_dt, "a_dt") < 0) return -1;
+    Py_buffer probe;
+    if (PyObject_GetBuffer(lipschitz, &probe, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    Py_ssize_t m = probe.len / (8 * NQ);
+    PyBuffer_Release(&probe);
+    if (PyObject_GetBuffer(D, &probe, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    Py_ssize_t nmax = probe.len / (8 * NQ);
+    PyBuffer_Release(&probe);
+    if (m < 1 || nmax < 1 || !(dt > 0.0)) {
+        PyErr_Format(PyExc_ValueError, "bad StopKernel: %zd rows, %zd vertices, dt=%g", m, nmax, dt);
+        return -1;
+    }
+    self->m = m;
+    self->nmax = nmax;
+    self->dt = dt;
+    if (!(self->lipschitz = keep_stop(self, lipschitz, m * NQ, 0, "lipschitz")) ||
+        !(self->Lambda = keep_stop(self, Lambda, m * NQ * NQ, 0, "Lambda")) ||
+        !(self->D = keep_stop(self, D, nmax * NQ, 1, "D")))
+        return -1;
+    return 0;
+}
+
+static int stop_kernel_ready(StopKernel *self) {
+    if (self->nviews == 3) return 0;
+    PyErr_SetString(PyExc_RuntimeError, "StopKernel is not initialised");
+    return -1;
+}
+
+static inline double np_sign(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : x); }
+
+/* sum_i (sum_k L[i][k] x[k]) x[i], summed from the first product (StoppingCheck._quadratic). */
+static inline double stop_quadratic(const double *L, const double *x) {
+    double quad = 0.0;
+    for (int i = 0; i < NQ; i++) {
+        double inner = L[i * NQ] * x[0];
+        for (int k = 1; k < NQ; k++) inner += L[i * NQ + k] * x[k];
+        inner *= x[i];
+        quad = i ? quad + inner : inner;
+    }
+    return quad;
+}
+
+/* vertices(v) -> n (StoppingCheck._vertices): n = ceil(max |v_i| / a_dt_i), D[:n] = dt *
+ * cumsum_r max(|v| - r a_dt, 0); -1 (nothing written) if v is not finite or n > nmax. */
+static PyObject *StopKernel_vertices(StopKernel *self, PyObject *v_obj) {
+    if (stop_kernel_ready(self) < 0) return NULL;
+    double v[NQ], speed[NQ];
+    if (read6(v_obj, v, "v") < 0) return NULL;
+    double most = 0.0;
+    for (int i = 0; i < NQ; i++) {
+        speed[i] = fabs(v[i]);
+        if (!isfinite(speed[i])) return PyLong_FromLong(-1);
+        double r = speed[i] / self->a_dt[i];
+        most = i ? np_maximum(most, r) : r;
+    }
+    double n_real = ceil(most);
+    if (!(n_real <= (double)self->nmax)) return PyLong_FromLong(-1);
+    Py_ssize_t n = (Py_ssize_t)n_real;
+    for (int i = 0; i < NQ; i++) {
+        double acc = 0.0, a_dt = self->a_dt[i];
+        for (Py_ssize_t r = 0; r < n; r++) {
+            double step = np_maximum(speed[i] - (double)r * a_dt, 0.0);
+            acc = r ? acc + step : step;
+            self->D[r * NQ + i] = acc * self->dt;
+        }
+    }
+    return PyLong_FromSsize_t(n);
+}
+
+/* far(q, q_ref, v, c_ref) -> bool (StoppingCheck.far). */
+static PyObject *StopKernel_far(StopKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (stop_kernel_ready(self) < 0) return NULL;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "far(q, q_ref, v, c_ref)");
+        return NULL;
+    }
+    double q[NQ], q_ref[NQ], v[NQ], reach[NQ];
+    if (read6(args[0], q, "q") < 0 || read6(args[1], q_ref, "q_ref") < 0 || read6(args[2], v, "v") < 0)
+        return NULL;
+    Py_buffer view;
+    if (get_vector(args[3], &view, self->m, 0, "c_ref") < 0) return NULL;
+    const double *c_ref = (const double *)view.buf;
+    for (int i = 0; i < NQ; i++) {
+        double speed = fabs(v[i]), a_dt = self->a_dt[i];
+        double k = ceil(speed / a_dt);
+        reach[i] = fabs(q[i] - q_ref[i]) + self->dt * (k * speed - a_dt * k * (k - 1.0) * 0.5);
+    }
+    int ok = 1;
+    for (Py_ssize_t j = 0; j < self->m && ok; j++) {
+        const double *L = self->lipschitz + j * NQ;
+        double acc = L[0] * reach[0];
+        for (int i = 1; i < NQ; i++) acc += L[i] * reach[i];
+        double low = c_ref[j] - acc;
+        if (!(low >= 0.0)) ok = 0;
+    }
+    PyBuffer_Release(&view);
+    if (ok) Py_RETURN_TRUE;
+    Py_RETURN_FALSE;
+}
+
+/* Read c (m,), g (m, 6), v (6,) and the rows' selector c0 (m,) for box and scan: the rows with
+ * c0 >= 0 are checked. */
+static int stop_inputs(StopKernel *self, PyObject *c_obj, PyObject *g_obj, PyObject *v_obj, PyObject *c0_obj,
+                       Py_buffer *views, double *sign) {
+    double v[NQ];
+    if (read6(v_obj, v, "v") < 0) return -1;
+    if (get_vector(c_obj, &views[0], self->m, 0, "c") < 0) return -1;
+    if (get_vector(g_obj, &views[1], self->m * NQ, 0, "g") < 0) {
+        PyBuffer_Release(&views[0]);
+        return -1;
+    }
+    if (get_vector(c0_obj, &views[2], self->m, 0, "c0") < 0) {
+        PyBuffer_Release(&views[0]);
+        PyBuffer_Release(&views[1]);
+        return -1;
+    }
+    for (int i = 0; i < NQ; i++) sign[i] = np_sign(v[i]);
+    return 0;
+}
+
+/* box(c, g, v, E) -> bool (StoppingCheck._box): the rows with c >= 0. */
+static PyObject *StopKernel_box(StopKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (stop_kernel_ready(self) < 0) return NULL;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "box(c, g, v, E)");
+        return NULL;
+    }
+    Py_buffer views[3];
+    double sign[NQ], E[NQ];
+    if (read6(args[3], E, "E") < 0 || stop_inputs(self, args[0], args[1], args[2], args[0], views, sign) < 0)
+        return NULL;
+    const double *c = views[0].buf, *g = views[1].buf;
+    int ok = 1;
+    for (Py_ssize_t j = 0; j < self->m && ok; j++) {
+        if (!(c[j] >= 0.0)) continue;
+        const double *gj = g + j * NQ;
+        double lin = np_minimum(gj[0] * sign[0], 0.0) * E[0];
+        for (int i = 1; i < NQ; i++) lin += np_minimum(gj[i] * sign[i], 0.0) * E[i];
+        double low = c[j] + lin - 0.5 * stop_quadratic(self->Lambda + j * NQ * NQ, E);
+        if (!(low >= 0.0)) ok = 0;
+    }
+    for (int k = 0; k < 3; k++) PyBuffer_Release(&views[k]);
+    if (ok) Py_RETURN_TRUE;
+    Py_RETURN_FALSE;
+}
+
+/* scan(c, g, v, c0, start, n, base) -> int (StoppingCheck._scan): the first vertex start + r
+ * (its r) where the bound of a row with c0 >= 0 fails, -1 if none does. */
+static PyObject *StopKernel_scan(StopKernel *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (stop_kernel_ready(self) < 0) return NULL;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "scan(c, g, v, c0, start, n, base)");
+        return NULL;
+    }
+    Py_ssize_t start = PyLong_AsSsize_t(args[4]), n = PyLong_AsSsize_t(args[5]);
+    if ((start == -1 || n == -1) && PyErr_Occurred()) return NULL;
+    if (start < 0 || n > self->nmax || start > n) {
+        PyErr_Format(PyExc_ValueError, "scan: start=%zd, n=%zd (the buffer holds %zd)", start, n, self->nmax);
+        return NULL;
+    }
+    double base[NQ], sign[NQ];
+    Py_buffer views[3];
+    if (read6(args[6], base, "base") < 0 || stop_inputs(self, args[0], args[1], args[2], args[3], views, sign) < 0)
+        return NULL;
+    const double *c = views[0].buf, *g = views[1].buf, *c0 = views[2].buf;
+    Py_ssize_t found = -1;
+    for (Py_ssize_t r = 0; start + r < n && found < 0; r++) {
+        double rel[NQ];
+        const double *Dr = self->D + (start + r) * NQ;
+        for (int i = 0; i < NQ; i++) rel[i] = Dr[i] - base[i];
+        for (Py_ssize_t j = 0; j < self->m; j++) {
+            if (!(c0[j] >= 0.0)) continue;
+            const double *gj = g + j * NQ;
+            double lin = (gj[0] * sign[0]) * rel[0];
+            for (int i = 1; i < NQ; i++) lin += (gj[i] * sign[i]) * rel[i];
+            double low = c[j] + lin;
+            low -= 0.5 * stop_quadratic(self->Lambda + j * NQ * NQ, rel);
+            if (!(low >= 0.0)) {
+                found = r;
+                break;
+            }
+        }
+    }
+    for (int k = 0; k < 3; k++) PyBuffer_Release(&views[k]);
+    return PyLong_FromSsize_t(found);
+}
+
+static PyMethodDef StopKernel_methods[] = {
+    {"vertices", (PyCFunction)StopKernel_vertices, METH_O, "vertices(v) -> n"},
+    {"far", (PyCFunction)(void (*)(void))StopKernel_far, METH_FASTCALL, "far(q, q_ref, v, c_ref) -> bool"},
+    {"box", (PyCFunction)(void (*)(void))StopKernel_box, METH_FASTCALL, "box(c, g, v, E) -> bool"},
+    {"scan", (PyCFunction)(void (*)(void))StopKernel_scan, METH_FASTCALL,
+     "scan(c, g, v, c0, start, n, base) -> int"},
+    {NULL}};
+
+static PyTypeObject StopKernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "qpflip.servo._kernel.StopKernel",
+    .tp_basicsize = sizeof(StopKernel),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The stopping check's arithmetic, on a StoppingCheck's buffers.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)StopKernel_init,
+    .tp_dealloc = (destructor)StopKernel_dealloc,
+    .tp_methods = StopKernel_methods,
+};
+
 static PyMethodDef module_methods[] = {
     {"clip", (PyCFunction)(void (*)(void))kernel_clip, METH_FASTCALL,
      "clip(x, lb, ub, out) -> out (np.clip's semantics; x is only read)"},
@@ -766,7 +1009,9 @@ static struct PyModuleDef kernel_module = {
     module_methods};
 
 PyMODINIT_FUNC PyInit__kernel(void) {
-    if (PyType_Ready(&StepKernelType) < 0 || PyType_Ready(&RowKernelType) < 0) return NULL;
+    if (PyType_Ready(&StepKernelType) < 0 || PyType_Ready(&RowKernelType) < 0 ||
+        PyType_Ready(&StopKernelType) < 0)
+        return NULL;
     PyObject *m = PyModule_Create(&kernel_module);
     if (!m) return NULL;
     Py_INCREF(&StepKernelType);
@@ -778,6 +1023,12 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     Py_INCREF(&RowKernelType);
     if (PyModule_AddObject(m, "RowKernel", (PyObject *)&RowKernelType) < 0) {
         Py_DECREF(&RowKernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&StopKernelType);
+    if (PyModule_AddObject(m, "StopKernel", (PyObject *)&StopKernelType) < 0) {
+        Py_DECREF(&StopKernelType);
         Py_DECREF(m);
         return NULL;
     }

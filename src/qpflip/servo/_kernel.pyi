@@ -94,3 +94,28 @@ class RowKernel:
     ) -> tuple[list[int], list[tuple[int, float, float]]]:
         """``ConstraintStack._update_near``'s loop over ``rows``: writes ``room``, and ``G``, ``h`` of
         the rows that can bind; returns their indices and the conflicts ``(j, shortfall, depth)``."""
+
+class StopKernel:
+    """The stopping check's arithmetic (``StoppingCheck`` in servo/stopping.py), on its buffers."""
+
+    def __init__(
+        self, a_dt: np.ndarray, dt: float, lipschitz: np.ndarray, Lambda: np.ndarray, D: np.ndarray
+    ) -> None: ...
+    def vertices(self, v: np.ndarray, /) -> int:
+        """``StoppingCheck._vertices``: the vertex count, the first rows of ``D`` written (-1: none)."""
+    def far(self, q: np.ndarray, q_ref: np.ndarray, v: np.ndarray, c_ref: np.ndarray, /) -> bool:
+        """``StoppingCheck.far``."""
+    def box(self, c: np.ndarray, g: np.ndarray, v: np.ndarray, E: np.ndarray, /) -> bool:
+        """``StoppingCheck._box``."""
+    def scan(
+        self,
+        c: np.ndarray,
+        g: np.ndarray,
+        v: np.ndarray,
+        c0: np.ndarray,
+        start: int,
+        n: int,
+        base: np.ndarray,
+        /,
+    ) -> int:
+        """``StoppingCheck._scan``: the first failing vertex after ``start``, or -1."""

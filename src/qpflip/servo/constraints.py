@@ -306,6 +306,8 @@ class ConstraintStack:
         any_active: Whether some row could bind at the last update (else the box QP is exact).
         evaluations: How many updates evaluated the rows exactly (the others passed the
             activation test of the module docstring without any kinematics).
+        c_ref, g_ref: (m,) and (m, 6) every row's exact value and gradient at :attr:`q_ref`.
+        fresh: Whether the last :meth:`update` evaluated the rows exactly (then ``q_ref`` is its q).
     """
 
     _SAFETY = 1.0 - 1e-9  # a hair inside the braking bound against rounding, as limits.py
@@ -384,6 +386,9 @@ class ConstraintStack:
         self._speed_finite = np.isfinite(self._speed)
         # The activation test: |q - q_ref|^2 <= delta2 and weights . max(-lb, ub) <= 1 (delta2 < 0: none).
         self._q_ref = np.zeros(NQ)
+        self.c_ref = np.zeros(m)  # the exact values at _q_ref (the stopping check's far test)
+        self.g_ref = np.zeros((m, NQ))
+        self.fresh = False  # whether the last update evaluated the rows exactly (at q_ref)
         self._dq = np.zeros(NQ)
         self._s = np.zeros(NQ)
         self._delta2 = -1.0
@@ -458,6 +463,7 @@ class ConstraintStack:
             ``any_active``. Conflicting rows are in :attr:`conflicts`.
         """
         self._qd_prev = qd_prev
+        self.fresh = False
         if self.compiled:  # the same test in one compiled call (servo/_kernel.c)
             if _activation_holds(q, self._q_ref, self._delta2, self._weights, lb, ub):
                 return False
@@ -468,6 +474,11 @@ class ConstraintStack:
             if self._weights.dot(s) <= 1.0:
                 return False  # the activation test holds: no row can bind (and none is active)
         return self._evaluate(robot, J_finger, q, lb, ub)
+
+    @property
+    def q_ref(self) -> np.ndarray:
+        """(6,) where the rows were last evaluated exactly (:attr:`c_ref`, :attr:`g_ref` there)."""
+        return self._q_ref
 
     def exact_values(self, robot: FingerRobot, J_finger: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(c, g)`` of every row, (m,) and (m, 6), at the q of the robot's last
@@ -495,6 +506,9 @@ class ConstraintStack:
         self._clear()
         c, g = self.exact_values(robot, J_finger)
         self._q_ref[:] = q
+        self.c_ref[:] = c
+        self.g_ref[:] = g
+        self.fresh = True
         if self._row_kernel is not None:  # the same test, compiled (servo/_kernel.c)
             near, self._delta2 = self._row_kernel.screen(c, g, lb, ub)
             if not near:

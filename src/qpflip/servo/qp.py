@@ -51,6 +51,7 @@ from qpflip.servo.constraints import INACTIVE_H, ConstraintConflict, ConstraintS
 from qpflip.servo.limits import JointVelocityBox, _clip
 from qpflip.servo.robot import FingerRobot
 from qpflip.servo.solvers import QPSolver, SolveResult, make_solver
+from qpflip.servo.stopping import StoppingCheck
 from qpflip.servo.tasks import STATE_SIZE, STOP, FingerTwistTask, RegularisationTask, Task, TaskReferences
 
 
@@ -63,6 +64,7 @@ class ServoStatus(StrEnum):
     CONFLICT = "conflict"  # the limit boxes did not intersect: resolved by priority
     CONSTRAINT_CONFLICT = "constraint_conflict"  # a Cartesian row could not be met within the box
     CONSTRAINT_INFEASIBLE = "constraint_infeasible"  # the rows did not intersect: hardest deceleration
+    STOPPING = "stopping"  # the command's stopping path could reach a plane: hardest deceleration
 
 
 @dataclass(slots=True)
@@ -240,6 +242,11 @@ class QPServo:
             if config.constraints
             else None
         )
+        self.stopping: StoppingCheck | None = (
+            StoppingCheck(self.constraints, config.limits, self.dt, compiled=self.compiled)
+            if self.constraints is not None
+            else None
+        )
 
     def build(self, q: np.ndarray, J: np.ndarray, refs: TaskReferences) -> tuple[np.ndarray, np.ndarray]:
         """Cost ``(H, f)`` of the QP at ``q`` for Jacobian ``J`` and finite references (owned buffers).
@@ -313,6 +320,12 @@ class QPServo:
         else:
             qd, status, cartesian, conflicts = self._solve_rows(stack, H, f, lb, ub, status)
             result = self._last_result
+        if stack is not None and not self._stoppable(stack, q, qd, J):
+            qd = _clip(0.0, lb, ub)  # the previous command's next braking step (servo/stopping.py)
+            if status is not ServoStatus.NONFINITE_REFERENCE:
+                status = ServoStatus.STOPPING
+            stopping = self.stopping.failed  # type: ignore[union-attr]
+            cartesian = tuple(stack.binding(qd)) + tuple(f"{name}:stopping" for name in stopping)
         step_time = (time.perf_counter_ns() - t0) * 1e-9
         diag = ServoDiagnostics(
             status,
@@ -332,6 +345,19 @@ class QPServo:
             cartesian,
         )
         return qd, diag
+
+    def _stoppable(self, stack: ConstraintStack, q: np.ndarray, qd: np.ndarray, J: np.ndarray) -> bool:
+        """Whether the arm can stop from ``qd`` at its joint caps with no point crossing its plane
+        (:class:`~qpflip.servo.stopping.StoppingCheck`): from the rows' exact values when this
+        cycle computed them, else the far test, else an exact pass now."""
+        check = self.stopping
+        assert check is not None
+        if stack.fresh:
+            return check.holds(self.robot, q, qd, stack.c_ref, stack.g_ref)
+        if check.far(q, qd):
+            return True
+        c, g = stack.exact_values(self.robot, J)
+        return check.holds(self.robot, q, qd, c, g)
 
     def _jacobian(self, q: np.ndarray) -> np.ndarray:
         """F's LOCAL Jacobian at ``q`` (``robot.jacobian_unchecked`` without the frame placement,
