@@ -104,3 +104,23 @@ def test_table2_and_demo_refuse_an_unwritable_folder_and_an_unknown_book(tmp_pat
     assert "not writable" in capsys.readouterr().err
     assert main(["demo", "--book", "0", "--out", str(tmp_path)]) == 2
     assert "unknown book '0'" in capsys.readouterr().err
+
+
+def test_safety_replays_one_plane_stress_episode(capsys):
+    """``--episode K`` runs episode K alone, drawn as in the whole run: its counts are the whole
+    run's less those of the episodes before it."""
+    counts = []
+    for argv in (["--episodes", "3"], ["--episodes", "2"], ["--episode", "2"]):
+        assert main(["safety", "--planes", "3", "--steps", "60", "--scale", "300", "--quiet", *argv]) == 0
+        out = capsys.readouterr().out
+        counts.append(
+            [int(line.rsplit(" ", 1)[1]) for line in out.splitlines() if line.startswith("cycles ")]
+        )
+    whole, first_two, one = counts
+    assert one == [a - b for a, b in zip(whole, first_two, strict=True)]
+    assert sum(one) > 0  # the episode does something to compare
+
+
+def test_safety_episode_needs_planes(capsys):
+    assert main(["safety", "--episode", "1", "--steps", "5"]) == 2
+    assert "--episode replays one episode of the plane stress: add --planes N" in capsys.readouterr().err

@@ -366,3 +366,5 @@ def test_the_plane_stress_counts_the_episodes_with_a_violation(ur5_config, monke
     monkeypatch.setattr(stress, "check_command", flag_some)
     report = run_plane_stress(ur5_config, PlaneStressConfig(episodes=4, steps=100, seed=1))
     assert report.violations["velocity"] == 2 * 6 and report.violating_episodes == 2
+    assert report.violating_episode_ids == [0, 2]
+    assert "episodes with a violation: 2 of 4 (episode 0, 2;" in report.summary()

@@ -246,10 +246,18 @@ class PlaneStressReport:
     solver_failures: int = 0
     binding_cycles: int = 0
     violating_episodes: int = 0  # episodes with at least one violation of any kind
+    violating_episode_ids: list[int] = field(default_factory=list)  # their numbers in the seed's draw
 
     @property
     def total_violations(self) -> int:
         return sum(self.violations.values())
+
+    def _ids(self) -> str:
+        ids = self.violating_episode_ids
+        if not ids:
+            return ""
+        shown = ", ".join(str(k) for k in ids[:20]) + (", ..." if len(ids) > 20 else "")
+        return f" (episode {shown}; qpflip safety --planes N --seed S --episode K replays one)"
 
     def summary(self) -> str:
         """Human-readable lines for the CLI."""
@@ -257,7 +265,7 @@ class PlaneStressReport:
             [
                 f"plane episodes: {self.episodes}, cycles: {self.cycles}",
                 "violations: " + ", ".join(f"{k} {v}" for k, v in self.violations.items()),
-                f"episodes with a violation: {self.violating_episodes} of {self.episodes}",
+                f"episodes with a violation: {self.violating_episodes} of {self.episodes}" + self._ids(),
                 f"worst clearance to margin (planes that started clear): {self.worst_clearance * 1e3:.4f} mm",
                 f"cycles with a binding plane: {self.binding_cycles}",
                 f"cycles with a plane in conflict (best effort along n): {self.constraint_conflict_cycles}",
@@ -356,7 +364,9 @@ def run_plane_stress(
             value = new
             report.cycles += 1
         report.episodes += 1
-        report.violating_episodes += report.total_violations > before
+        if report.total_violations > before:
+            report.violating_episodes += 1
+            report.violating_episode_ids.append(episode)
         if progress is not None:
             progress(episode + 1 - cfg.first_episode, cfg.episodes - cfg.first_episode)
     return report

@@ -71,7 +71,10 @@ def _cmd_safety(args: argparse.Namespace) -> int:
         run_plane_stress,
         run_stress,
     )
+    from qpflip.errors import ConfigError
 
+    if args.episode is not None and not args.planes:
+        raise ConfigError("--episode replays one episode of the plane stress: add --planes N")
     config = load_robot(args)
     if args.period is not None:
         config = config.with_period(args.period)
@@ -79,11 +82,12 @@ def _cmd_safety(args: argparse.Namespace) -> int:
     bar = ProgressBar("safety", quiet=args.quiet)
     if args.planes:
         pcfg = PlaneStressConfig(
-            episodes=args.episodes,
+            episodes=args.episodes if args.episode is None else args.episode + 1,
             steps=args.steps,
             planes=args.planes,
             reference_scale=args.scale,
             seed=args.seed,
+            first_episode=0 if args.episode is None else args.episode,
         )
         report = run_plane_stress(config, pcfg, solver=args.solver, progress=bar)
     else:
@@ -167,6 +171,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="stress Cartesian constraints instead: this many random half-spaces per episode on "
         "random robot points, some starting on or past them (default 0: joint limits, with the "
         "robot file's constraints)",
+    )
+    safety.add_argument(
+        "--episode",
+        type=SEED,
+        default=None,
+        metavar="K",
+        help="with --planes: run only episode K of the seed, drawn as in the whole run (to replay "
+        "one that the summary lists; --steps, --scale and --period must be the run's)",
     )
     add_quiet_option(safety)
     safety.set_defaults(func=_cmd_safety)
