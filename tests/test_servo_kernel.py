@@ -465,11 +465,11 @@ def test_the_stopping_check_gives_the_same_decisions_on_both_paths(ur5_config):
             D = check._D[: max(n, 0)].tobytes()
             far = check.far(q, v) if n >= 0 else None
             box = check._box(c, g, v, check._D[n - 1]) if n > 0 else None
-            scans = (
-                [check._scan(c, g, v, c, n, s, check._D[s - 1] if s else np.zeros(6)) for s in range(0, n, 3)]
-                if n > 0
-                else []
-            )
+            scans = []
+            for s in range(0, max(n, 0), 3):
+                phase = np.where(c >= 0.0, 1.0, 0.0)
+                first = check._scan(c, g, v, phase, n, s, check._D[s - 1] if s else np.zeros(6))
+                scans.append((first, phase.tobytes()))
             holds = check.holds(robot, q, v, c, g)
             out.append((n, D, far, box, scans, holds, check.failed, check.checks, check.rejections))
         assert out[0] == out[1], (trial, out)
@@ -503,5 +503,7 @@ def test_the_stop_kernel_checks_its_arguments():
         kernel.box(np.ones(3), np.ones((2, 6)), np.ones(6), np.ones(6))
     with pytest.raises(ValueError, match="scan: start"):
         kernel.scan(np.ones(2), np.ones((2, 6)), np.ones(6), np.ones(2), 4, 3, np.zeros(6))
+    with pytest.raises(TypeError, match="phase must be a C-contiguous, writable"):
+        kernel.scan(np.ones(2), np.ones((2, 6)), np.ones(6), np.ones(2)[::-1], 0, 3, np.zeros(6))
     with pytest.raises(TypeError, match="far"):
         kernel.far(np.ones(6))

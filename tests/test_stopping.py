@@ -69,17 +69,19 @@ def test_the_path_is_the_joint_boxs_hardest_deceleration(ur5_config, period):
 
 
 def test_an_accepted_path_never_crosses(candidates):
-    """Brute-force oracle: random states, three random planes, random commands; every command the
-    check accepts is followed to rest with exact kinematics at 8 points per period (its path
-    brakes each joint at its cap), and no plane that started clear is crossed."""
+    """Brute-force oracle: random states, three random planes (some with their point up to 1 cm
+    past them), random commands; every command the check accepts is followed to rest with exact
+    kinematics at 8 points per period (its path brakes each joint at its cap): no point goes from
+    the allowed side of its plane to past it (neither one that started clear nor one that started
+    past its plane and came back), and none past its plane goes deeper."""
     base, robot = candidates
     rng = np.random.default_rng(1)
     lim = base.limits
-    accepted = rejected = crossings = 0
+    accepted = rejected = crossings = deeper = came_back = 0
     for trial in range(120):
         period = (0.008, 0.002)[trial % 2]
         q = rng.uniform(lim.q_min + 0.3, lim.q_max - 0.3)
-        planes = _random_planes(rng, base, robot, q, 3, (0.0, 0.15))
+        planes = _random_planes(rng, base, robot, q, 3, (-0.01, 0.15))
         stack = ConstraintStack([make_constraint(c, robot) for c in planes], lim, period)
         check = StoppingCheck(stack, lim, period)
         v = rng.uniform(-1, 1, 6) * lim.velocity_max * rng.uniform(0.05, 1.0)
@@ -90,15 +92,19 @@ def test_an_accepted_path_never_crosses(candidates):
             continue
         accepted += 1
         a_dt = np.asarray(lim.acceleration_max) * period
-        x, qd = q.copy(), v.copy()
+        x, qd, before = q.copy(), v.copy(), c
         while np.any(qd != 0.0):
             for s in np.linspace(0.0, 1.0, 9)[1:]:
                 value = stack.values(robot, x + qd * period * s)
-                crossings += int(np.sum((c >= 0.0) & (value < -1e-12)))
+                crossings += int(np.sum((before >= 0.0) & (value < -1e-12)))
+                deeper += int(np.sum((before < 0.0) & (value < before - 1e-12)))
+                before = value
             x = x + qd * period
             qd = np.sign(qd) * np.maximum(np.abs(qd) - a_dt, 0.0)
-    assert crossings == 0
+        came_back += bool(np.any((c < 0.0) & (before >= 0.0)))
+    assert crossings == 0 and deeper == 0
     assert accepted > 30 and rejected > 5, (accepted, rejected)  # both branches exercised
+    assert came_back > 0  # some kept paths bring a point back across its plane (and keep it)
 
 
 def test_far_from_every_plane_no_kinematics_is_needed(candidates):
@@ -142,11 +148,13 @@ def test_a_rejected_command_becomes_the_previous_commands_next_braking_step(cand
 
 @pytest.mark.parametrize(
     "seed, episode",
-    [(3, 59), (8, 153), (10, 61)],
+    [(3, 59), (8, 153), (10, 61), (12, 185)],
 )
 def test_plane_stress_episodes_that_crossed_before_the_stopping_check(ur5_config, seed, episode):
     """Episodes that crossed at cde3efb (1 crossing + 8 deeper steps in seed 3's episode 59,
-    1 + 2 in seed 8's 153, 1 + 18 in seed 10's 61), replayed alone (docs/benchmarks.md)."""
+    1 + 2 in seed 8's 153, 1 + 18 in seed 10's 61), replayed alone (docs/benchmarks.md); and seed
+    12's 185, a pad corner starting 0.13 mm past its plane, which the first stopping check (a24f525:
+    points past their plane not checked) let cross back and forth 35 times."""
     report = run_plane_stress(
         ur5_config, PlaneStressConfig(episodes=episode + 1, steps=400, seed=seed, first_episode=episode)
     )

@@ -820,16 +820,16 @@ static int stop_kernel_ready(StopKernel *self) {
 
 static inline double np_sign(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : x); }
 
-/* sum_i (sum_k L[i][k] x[k]) x[i], summed from the first product (StoppingCheck._quadratic). */
-static inline double stop_quadratic(const double *L, const double *x) {
-    double quad = 0.0;
+/* sum_i (sum_k L[i][k] x[k]) y[i], summed from the first product (StoppingCheck._bilinear). */
+static inline double stop_bilinear(const double *L, const double *x, const double *y) {
+    double total = 0.0;
     for (int i = 0; i < NQ; i++) {
         double inner = L[i * NQ] * x[0];
         for (int k = 1; k < NQ; k++) inner += L[i * NQ + k] * x[k];
-        inner *= x[i];
-        quad = i ? quad + inner : inner;
+        inner *= y[i];
+        total = i ? total + inner : inner;
     }
-    return quad;
+    return total;
 }
 
 /* vertices(v) -> n (StoppingCheck._vertices): n = ceil(max |v_i| / a_dt_i), D[:n] = dt *
@@ -890,10 +890,9 @@ static PyObject *StopKernel_far(StopKernel *self, PyObject *const *args, Py_ssiz
     Py_RETURN_FALSE;
 }
 
-/* Read c (m,), g (m, 6), v (6,) and the rows' selector c0 (m,) for box and scan: the rows with
- * c0 >= 0 are checked. */
-static int stop_inputs(StopKernel *self, PyObject *c_obj, PyObject *g_obj, PyObject *v_obj, PyObject *c0_obj,
-                       Py_buffer *views, double *sign) {
+/* Read c (m,), g (m, 6) and v (6,) for box and scan. */
+static int stop_inputs(StopKernel *self, PyObject *c_obj, PyObject *g_obj, PyObject *v_obj, Py_buffer *views,
+                       double *sign) {
     double v[NQ];
     if (read6(v_obj, v, "v") < 0) return -1;
     if (get_vector(c_obj, &views[0], self->m, 0, "c") < 0) return -1;
@@ -901,47 +900,51 @@ static int stop_inputs(StopKernel *self, PyObject *c_obj, PyObject *g_obj, PyObj
         PyBuffer_Release(&views[0]);
         return -1;
     }
-    if (get_vector(c0_obj, &views[2], self->m, 0, "c0") < 0) {
-        PyBuffer_Release(&views[0]);
-        PyBuffer_Release(&views[1]);
-        return -1;
-    }
     for (int i = 0; i < NQ; i++) sign[i] = np_sign(v[i]);
     return 0;
 }
 
-/* box(c, g, v, E) -> bool (StoppingCheck._box): the rows with c >= 0. */
+/* box(c, g, v, E) -> bool (StoppingCheck._box): the rows with c >= 0 keep c >= 0 over the box;
+ * for the others every moving joint takes them out (g_i sign(v_i) - (Lambda E)_i >= 0). */
 static PyObject *StopKernel_box(StopKernel *self, PyObject *const *args, Py_ssize_t nargs) {
     if (stop_kernel_ready(self) < 0) return NULL;
     if (nargs != 4) {
         PyErr_SetString(PyExc_TypeError, "box(c, g, v, E)");
         return NULL;
     }
-    Py_buffer views[3];
+    Py_buffer views[2];
     double sign[NQ], E[NQ];
-    if (read6(args[3], E, "E") < 0 || stop_inputs(self, args[0], args[1], args[2], args[0], views, sign) < 0)
-        return NULL;
+    if (read6(args[3], E, "E") < 0 || stop_inputs(self, args[0], args[1], args[2], views, sign) < 0) return NULL;
     const double *c = views[0].buf, *g = views[1].buf;
     int ok = 1;
     for (Py_ssize_t j = 0; j < self->m && ok; j++) {
-        if (!(c[j] >= 0.0)) continue;
-        const double *gj = g + j * NQ;
-        double lin = np_minimum(gj[0] * sign[0], 0.0) * E[0];
-        for (int i = 1; i < NQ; i++) lin += np_minimum(gj[i] * sign[i], 0.0) * E[i];
-        double low = c[j] + lin - 0.5 * stop_quadratic(self->Lambda + j * NQ * NQ, E);
-        if (!(low >= 0.0)) ok = 0;
+        const double *gj = g + j * NQ, *L = self->Lambda + j * NQ * NQ;
+        if (c[j] >= 0.0) {
+            double lin = np_minimum(gj[0] * sign[0], 0.0) * E[0];
+            for (int i = 1; i < NQ; i++) lin += np_minimum(gj[i] * sign[i], 0.0) * E[i];
+            if (!(c[j] + lin - 0.5 * stop_bilinear(L, E, E) >= 0.0)) ok = 0;
+            continue;
+        }
+        for (int i = 0; i < NQ && ok; i++) {
+            double LE = L[i * NQ] * E[0];
+            for (int k = 1; k < NQ; k++) LE += L[i * NQ + k] * E[k];
+            if (!(gj[i] * sign[i] - LE >= 0.0) && E[i] != 0.0) ok = 0;
+        }
     }
-    for (int k = 0; k < 3; k++) PyBuffer_Release(&views[k]);
+    for (int k = 0; k < 2; k++) PyBuffer_Release(&views[k]);
     if (ok) Py_RETURN_TRUE;
     Py_RETURN_FALSE;
 }
 
-/* scan(c, g, v, c0, start, n, base) -> int (StoppingCheck._scan): the first vertex start + r
- * (its r) where the bound of a row with c0 >= 0 fails, -1 if none does. */
+/* scan(c, g, v, phase, start, n, base) -> int (StoppingCheck._scan): the first vertex start + r
+ * (its r) where a row fails, -1 if none does. phase (m,) writable: 1 on the allowed side (c's
+ * lower bound must stay >= 0), 0 past the plane (the lower bound of c's increase over the
+ * segment must be >= 0; it becomes 1 where c's lower bound is >= 0); updated to the phases after
+ * the last vertex that passed. */
 static PyObject *StopKernel_scan(StopKernel *self, PyObject *const *args, Py_ssize_t nargs) {
     if (stop_kernel_ready(self) < 0) return NULL;
     if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "scan(c, g, v, c0, start, n, base)");
+        PyErr_SetString(PyExc_TypeError, "scan(c, g, v, phase, start, n, base)");
         return NULL;
     }
     Py_ssize_t start = PyLong_AsSsize_t(args[4]), n = PyLong_AsSsize_t(args[5]);
@@ -952,27 +955,59 @@ static PyObject *StopKernel_scan(StopKernel *self, PyObject *const *args, Py_ssi
     }
     double base[NQ], sign[NQ];
     Py_buffer views[3];
-    if (read6(args[6], base, "base") < 0 || stop_inputs(self, args[0], args[1], args[2], args[3], views, sign) < 0)
+    if (read6(args[6], base, "base") < 0 || stop_inputs(self, args[0], args[1], args[2], views, sign) < 0)
         return NULL;
-    const double *c = views[0].buf, *g = views[1].buf, *c0 = views[2].buf;
+    if (get_vector(args[3], &views[2], self->m, 1, "phase") < 0) {
+        PyBuffer_Release(&views[0]);
+        PyBuffer_Release(&views[1]);
+        return NULL;
+    }
+    const double *c = views[0].buf, *g = views[1].buf;
+    double *phase = views[2].buf;
+    double *after = PyMem_Malloc(sizeof(double) * (size_t)self->m);
+    if (!after) {
+        for (int k = 0; k < 3; k++) PyBuffer_Release(&views[k]);
+        return PyErr_NoMemory();
+    }
     Py_ssize_t found = -1;
+    double prev[NQ] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
     for (Py_ssize_t r = 0; start + r < n && found < 0; r++) {
-        double rel[NQ];
+        double rel[NQ], step[NQ];
         const double *Dr = self->D + (start + r) * NQ;
-        for (int i = 0; i < NQ; i++) rel[i] = Dr[i] - base[i];
+        for (int i = 0; i < NQ; i++) {
+            rel[i] = Dr[i] - base[i];
+            step[i] = rel[i] - prev[i];
+        }
         for (Py_ssize_t j = 0; j < self->m; j++) {
-            if (!(c0[j] >= 0.0)) continue;
-            const double *gj = g + j * NQ;
+            const double *gj = g + j * NQ, *L = self->Lambda + j * NQ * NQ;
             double lin = (gj[0] * sign[0]) * rel[0];
             for (int i = 1; i < NQ; i++) lin += (gj[i] * sign[i]) * rel[i];
             double low = c[j] + lin;
-            low -= 0.5 * stop_quadratic(self->Lambda + j * NQ * NQ, rel);
-            if (!(low >= 0.0)) {
+            low -= 0.5 * stop_bilinear(L, rel, rel);
+            if (phase[j] == 1.0) {
+                after[j] = 1.0;
+                if (!(low >= 0.0)) {
+                    found = r;
+                    break;
+                }
+                continue;
+            }
+            double inc = (gj[0] * sign[0]) * step[0];
+            for (int i = 1; i < NQ; i++) inc += (gj[i] * sign[i]) * step[i];
+            inc -= stop_bilinear(L, prev, step);
+            inc -= stop_bilinear(L, step, step);
+            if (!(inc >= 0.0)) {
                 found = r;
                 break;
             }
+            after[j] = low >= 0.0 ? 1.0 : 0.0;
+        }
+        if (found < 0) {
+            memcpy(phase, after, sizeof(double) * (size_t)self->m);
+            memcpy(prev, rel, sizeof(prev));
         }
     }
+    PyMem_Free(after);
     for (int k = 0; k < 3; k++) PyBuffer_Release(&views[k]);
     return PyLong_FromSsize_t(found);
 }
@@ -982,7 +1017,7 @@ static PyMethodDef StopKernel_methods[] = {
     {"far", (PyCFunction)(void (*)(void))StopKernel_far, METH_FASTCALL, "far(q, q_ref, v, c_ref) -> bool"},
     {"box", (PyCFunction)(void (*)(void))StopKernel_box, METH_FASTCALL, "box(c, g, v, E) -> bool"},
     {"scan", (PyCFunction)(void (*)(void))StopKernel_scan, METH_FASTCALL,
-     "scan(c, g, v, c0, start, n, base) -> int"},
+     "scan(c, g, v, phase, start, n, base) -> int"},
     {NULL}};
 
 static PyTypeObject StopKernelType = {

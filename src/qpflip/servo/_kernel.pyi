@@ -112,10 +112,10 @@ class StopKernel:
         c: np.ndarray,
         g: np.ndarray,
         v: np.ndarray,
-        c0: np.ndarray,
+        phase: np.ndarray,
         start: int,
         n: int,
         base: np.ndarray,
         /,
     ) -> int:
-        """``StoppingCheck._scan``: the first failing vertex after ``start``, or -1."""
+        """``StoppingCheck._scan``: the first failing vertex after ``start``, or -1 (``phase`` updated)."""

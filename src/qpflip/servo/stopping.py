@@ -166,67 +166,99 @@ class StoppingCheck:
         return bool((low >= 0.0).all())
 
     def _box(self, c: np.ndarray, g: np.ndarray, v: np.ndarray, E: np.ndarray) -> bool:
-        """Every row with ``c >= 0`` keeps it over the whole box ``q + sign(v) [0, E]``:
-        ``c + sum_i min(0, g_i sign(v_i)) E_i - E' Lambda E / 2 >= 0``."""
+        """Over the whole box ``q + sign(v) [0, E]``: every row with ``c >= 0`` keeps it (``c +
+        sum_i min(0, g_i sign(v_i)) E_i - E' Lambda E / 2 >= 0``), and every row with ``c < 0``
+        never goes deeper (each moving joint takes it out: ``g_i sign(v_i) - (Lambda E)_i >= 0``
+        where ``E_i > 0``, so ``c`` never decreases along any path in the box that moves each
+        joint one way)."""
         if self._kernel is not None:
             return bool(self._kernel.box(c, g, v, E))
-        rows = np.flatnonzero(c >= 0.0)
-        neg = np.minimum(g[rows] * np.sign(v), 0.0)
+        ga = g * np.sign(v)
+        out = c >= 0.0
+        neg = np.minimum(ga, 0.0)
         lin = neg[:, 0] * E[0]
         for i in range(1, NQ):
             lin += neg[:, i] * E[i]
-        quad = self._quadratic(self._Lambda[rows], E[None, :])[:, 0]
-        low = c[rows] + lin - 0.5 * quad
-        return bool((low >= 0.0).all())
+        low = c + lin - 0.5 * self._bilinear(self._Lambda, E[None, :], E[None, :])[:, 0]
+        LE = self._Lambda[:, :, 0] * E[0]
+        for k in range(1, NQ):
+            LE += self._Lambda[:, :, k] * E[k]
+        outward = ((ga - LE) >= 0.0) | (E == 0.0)
+        return bool(np.all(np.where(out, low >= 0.0, outward.all(axis=1))))
 
     @staticmethod
-    def _quadratic(Lam: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """(r, n) ``X_s' Lambda_j X_s`` for the rows ``Lambda_j`` of ``Lam`` (r, 6, 6) and the
-        points ``X_s`` (n, 6): ``sum_i (sum_k Lambda_j[i, k] X_s[k]) X_s[i]`` in that order."""
-        quad = None
+    def _bilinear(Lam: np.ndarray, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """(r, n) ``Y_s' Lambda_j X_s`` for the rows ``Lambda_j`` of ``Lam`` (r, 6, 6) and the
+        points ``X_s``, ``Y_s`` (n, 6): ``sum_i (sum_k Lambda_j[i, k] X_s[k]) Y_s[i]`` in that order."""
+        total = None
         for i in range(NQ):
             inner = Lam[:, i, 0, None] * X[None, :, 0]
             for k in range(1, NQ):
                 inner += Lam[:, i, k, None] * X[None, :, k]
-            inner *= X[None, :, i]
-            if quad is None:
-                quad = inner
+            inner *= Y[None, :, i]
+            if total is None:
+                total = inner
             else:
-                quad += inner
-        assert quad is not None
-        return quad
+                total += inner
+        assert total is not None
+        return total
 
-    def _lows(
-        self, c: np.ndarray, g: np.ndarray, v: np.ndarray, rows: np.ndarray, rel: np.ndarray
-    ) -> np.ndarray:
-        """(r, n) the lower bounds of ``c`` at the points ``q_a + sign(v) rel_s`` from the values
-        ``c``, ``g`` at ``q_a``, for the rows ``rows``."""
-        ga = g[rows] * np.sign(v)
+    def _bounds(
+        self, c: np.ndarray, g: np.ndarray, v: np.ndarray, rel: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(m, n) at the vertices ``q_a + sign(v) rel_s`` (``rel`` (n, 6), from the expansion point
+        ``q_a`` with values ``c``, ``g``): the lower bound of every row's ``c``, and the lower bound
+        of its increase over the segment from the vertex before (``rel_{s-1}``, the expansion point
+        itself for ``s = 0``), at every point of that segment:
+        ``(g sign(v)) . d - (Lambda rel_{s-1}) . d - d' Lambda d``, ``d = rel_s - rel_{s-1}``."""
+        ga = g * np.sign(v)
         lin = ga[:, 0, None] * rel[None, :, 0]
         for i in range(1, NQ):
             lin += ga[:, i, None] * rel[None, :, i]
-        low = c[rows][:, None] + lin
-        low -= 0.5 * self._quadratic(self._Lambda[rows], rel)
-        return low
+        low = c[:, None] + lin
+        low -= 0.5 * self._bilinear(self._Lambda, rel, rel)
+        prev = np.zeros_like(rel)
+        prev[1:] = rel[:-1]
+        step = rel - prev
+        inc = ga[:, 0, None] * step[None, :, 0]
+        for i in range(1, NQ):
+            inc += ga[:, i, None] * step[None, :, i]
+        inc -= self._bilinear(self._Lambda, prev, step)
+        inc -= self._bilinear(self._Lambda, step, step)
+        return low, inc
+
+    @staticmethod
+    def _vertex_passes(low: np.ndarray, inc: np.ndarray, phase: np.ndarray) -> np.ndarray | None:
+        """One vertex: the rows' phases after it, or None if a row fails. Phase 1 (on the allowed
+        side): ``low >= 0``. Phase 0 (past the plane): never deeper on the segment, ``inc >= 0``;
+        it becomes 1 where ``low >= 0``."""
+        held = phase == 1.0
+        if np.any(held & ~(low >= 0.0)) or np.any(~held & ~(inc >= 0.0)):
+            return None
+        return np.where(held | (low >= 0.0), 1.0, 0.0)
 
     def _scan(
         self,
         c: np.ndarray,
         g: np.ndarray,
         v: np.ndarray,
-        c0: np.ndarray,
+        phase: np.ndarray,
         n: int,
         start: int,
         base: np.ndarray,
     ) -> int:
-        """The first vertex ``start + r`` (its ``r``) of the ``n`` in the buffer where the bound
-        from ``(c, g)`` at ``q + sign(v) base`` of a row with ``c0 >= 0`` fails; -1 if none does."""
+        """The first vertex ``start + r`` (its ``r``) of the ``n`` in the buffer where a row fails
+        (:meth:`_vertex_passes`), bounds from ``(c, g)`` at ``q + sign(v) base``; -1 if none does.
+        ``phase`` (m,) is updated in place to the rows' phases after the last vertex that passed."""
         if self._kernel is not None:
-            return int(self._kernel.scan(c, g, v, c0, start, n, base))
-        rows = np.flatnonzero(c0 >= 0.0)
-        low = self._lows(c, g, v, rows, self._D[start:n] - base)
-        bad = np.flatnonzero(~(low >= 0.0).all(axis=0))
-        return int(bad[0]) if bad.size else -1
+            return int(self._kernel.scan(c, g, v, phase, start, n, base))
+        low, inc = self._bounds(c, g, v, self._D[start:n] - base)
+        for r in range(n - start):
+            after = self._vertex_passes(low[:, r], inc[:, r], phase)
+            if after is None:
+                return r
+            phase[:] = after
+        return -1
 
     # -- the check ---------------------------------------------------------------------------------
 
@@ -240,8 +272,10 @@ class StoppingCheck:
             c, g: (m,) and (m, 6) every constraint's value and gradient at ``q`` (not changed).
 
         Returns:
-            Whether every constraint with ``c >= 0`` keeps ``c >= 0`` along the whole path (False
-            for a command that is not finite or beyond the velocity caps).
+            Whether along the whole path no constraint is crossed and none past its plane goes
+            deeper: those with ``c >= 0`` keep it, those with ``c < 0`` never decrease until they
+            are back, and then stay back (False for a command that is not finite or beyond the
+            velocity caps).
         """
         self.checks += 1
         n = self._vertices(v)
@@ -256,16 +290,18 @@ class StoppingCheck:
         base = np.zeros(NQ)
         start = 0
         c_a, g_a = c, g
+        phase = np.where(c >= 0.0, 1.0, 0.0)
         for attempt in range(self.refinements + 1):
-            first = self._scan(c_a, g_a, v, c, n, start, base)
+            first = self._scan(c_a, g_a, v, phase, n, start, base)
             if first < 0:
                 return True
             if first == 0 or attempt == self.refinements:
-                rows = np.flatnonzero(c >= 0.0)
-                low = self._lows(c_a, g_a, v, rows, (D[start + first] - base)[None, :])[:, 0]
-                self._reject(tuple(self.stack.names[j] for j in rows[~(low >= 0.0)].tolist()))
+                low, inc = self._bounds(c_a, g_a, v, D[start : start + first + 1] - base)
+                held = phase == 1.0
+                failing = (held & ~(low[:, -1] >= 0.0)) | (~held & ~(inc[:, -1] >= 0.0))
+                self._reject(tuple(self.stack.names[j] for j in np.flatnonzero(failing).tolist()))
                 return False
-            # Expand again, exactly, at the last vertex that passed (its c is >= its bound >= 0).
+            # Expand again, exactly, at the last vertex that passed (``phase`` is the rows' there).
             base = D[start + first - 1].copy()
             start += first
             c_a, g_a = self._exact(robot, q + sign * base)
