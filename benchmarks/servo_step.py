@@ -296,6 +296,9 @@ def time_interleaved(
             QPServo(config.with_constraints(table), robot=robot.clone(), solver=solver),
         )
     )
+    unchecked = QPServo(config.with_constraints(table), robot=robot.clone(), solver=solver)
+    unchecked.stopping = None  # the rows alone: what the stopping check costs (docs/servo.md)
+    variants.append((f"{len(table)} half-spaces, without the stopping check", unchecked))
     if KERNEL_AVAILABLE:
         variants.append(
             (

@@ -44,7 +44,10 @@ Conflicts (priority: joint caps, joint positions, then these rows). A row that n
 box can meet is reported (:class:`ConstraintConflict`: which, by how much) and replaced by the
 box's best effort along the normal: the hardest allowed deceleration toward the allowed side.
 When the rows do not intersect, the servo's elastic QP lets the margins give way but keeps the
-planes themselves (:meth:`ConstraintStack.plane_rows`).
+planes themselves (:meth:`ConstraintStack.plane_rows`). Whatever the rows gave, the servo then
+keeps the command only if the arm can still stop from it without a crossing
+(:mod:`qpflip.servo.stopping`): the per-row braking bound alone cannot see two rows, or a row
+and a joint limit, that need the same joints.
 """
 
 from __future__ import annotations

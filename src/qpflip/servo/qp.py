@@ -33,6 +33,10 @@ Non-finite inputs (documented behaviour):
   did not intersect within the box), the violated rows reported in ``constraint_conflicts``.
 - a Cartesian row no command in the box can meet -> the box's best effort along its normal,
   ``status == "constraint_conflict"``, reported in ``constraint_conflicts``.
+- a command (of any of the above) from which the arm, braking at its joint caps, could take a
+  point across its plane -> the box's hardest deceleration, ``status == "stopping"``
+  (:class:`~qpflip.servo.stopping.StoppingCheck`; the rows it failed in ``binding`` as
+  ``"<name>:stopping"``).
 """
 
 from __future__ import annotations
@@ -73,7 +77,7 @@ class ServoDiagnostics:
 
     Attributes:
         status: A :class:`ServoStatus` (``"ok"``, ``"nonfinite_reference"``, ``"solver_failed"``,
-            ``"conflict"``, ``"constraint_conflict"`` or ``"constraint_infeasible"``).
+            ``"conflict"``, ``"constraint_conflict"``, ``"constraint_infeasible"`` or ``"stopping"``).
         solver: Solver name.
         solve_time: The solver call alone [s].
         step_time: The whole step: kinematics + limits + QP build + solve [s].
@@ -107,7 +111,7 @@ class ServoDiagnostics:
     @property
     def binding(self) -> list[str]:
         """Per joint (six entries): ``""`` or ``"<lower|upper>:<velocity|acceleration|position|conflict>"``;
-        then one entry per binding Cartesian constraint, ``"<name>:<plane|cone|conflict>"``."""
+        then one entry per binding Cartesian constraint, ``"<name>:<plane|cone|conflict|stopping>"``."""
         lb, ub = self._bounds.tolist()
         joints = self._box.explain_lists(self._q.tolist(), self._qd.tolist(), lb, ub, self.conflict)
         return joints + list(self._cartesian) if self._cartesian else joints
@@ -146,6 +150,13 @@ class QPServo:
         solver: Solver name overriding ``config.servo.solver``.
         compiled: Use the compiled kernel for the step's array work (default: when it was built).
             ``False`` runs the pure-Python path, which gives the same results bit for bit.
+
+    Attributes:
+        constraints: The Cartesian rows (:class:`~qpflip.servo.constraints.ConstraintStack`), or
+            None when the robot file has none.
+        stopping: The stopping check (:class:`~qpflip.servo.stopping.StoppingCheck`) with the rows,
+            else None. Setting it to None leaves the rows alone (their one-period guarantee only:
+            the benchmark's measure of its cost; docs/servo.md, "The stopping check").
 
     Raises:
         RuntimeError: ``compiled=True`` and the kernel was not built.
@@ -320,11 +331,11 @@ class QPServo:
         else:
             qd, status, cartesian, conflicts = self._solve_rows(stack, H, f, lb, ub, status)
             result = self._last_result
-        if stack is not None and not self._stoppable(stack, q, qd, J):
+        if self.stopping is not None and stack is not None and not self._stoppable(stack, q, qd, J):
             qd = _clip(0.0, lb, ub)  # the previous command's next braking step (servo/stopping.py)
             if status is not ServoStatus.NONFINITE_REFERENCE:
                 status = ServoStatus.STOPPING
-            stopping = self.stopping.failed  # type: ignore[union-attr]
+            stopping = self.stopping.failed
             cartesian = tuple(stack.binding(qd)) + tuple(f"{name}:stopping" for name in stopping)
         step_time = (time.perf_counter_ns() - t0) * 1e-9
         diag = ServoDiagnostics(
@@ -351,10 +362,11 @@ class QPServo:
         (:class:`~qpflip.servo.stopping.StoppingCheck`): from the rows' exact values when this
         cycle computed them, else the far test, else an exact pass now."""
         check = self.stopping
-        assert check is not None
+        assert check is not None  # (step's condition)
         if stack.fresh:
             return check.holds(self.robot, q, qd, stack.c_ref, stack.g_ref)
-        if check.far(q, qd):
+        kernel = check._kernel  # check.far, its compiled call inlined (every cycle the rows pass)
+        if kernel.far(q, stack._q_ref, qd, stack.c_ref) if kernel is not None else check.far(q, qd):
             return True
         c, g = stack.exact_values(self.robot, J)
         return check.holds(self.robot, q, qd, c, g)

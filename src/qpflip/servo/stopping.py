@@ -3,33 +3,32 @@ r"""The stopping check: a command is kept only if the arm can still stop from it
 The rows of :mod:`qpflip.servo.constraints` keep each plane one period ahead, with a braking
 bound per row. Several rows and the joint caps together can still leave no command that meets
 all of them (a wedge of two planes; a joint that brakes for its own position limit), and then a
-point may cross (docs/servo.md, "The stopping check"). This check closes that gap by recursion,
-the way the joint box's discrete braking bound does for one joint:
+point may cross (docs/servo.md, "The stopping check", with the proofs). This check closes that
+gap by recursion, the way the joint box's discrete braking bound does for one joint:
 
 - **The stopping path of a command.** From ``q`` with command ``v``, the arm moves one period at
-  ``v``, then every joint brakes at its acceleration cap ``a_i``: the command of step ``j`` is
-  ``sign(v_i) max(0, |v_i| - j a_i dt)``. Each joint moves one way only, so every configuration
-  on the path, between the periods too, lies in ``q + sign(v) * [0, D]``, with ``D`` the
-  displacements at the periods' ends (the path's vertices).
-- **The check.** For every constraint with ``c(q) >= 0``, a lower bound of ``c`` at every vertex
-  (Taylor with the constraint's curvature bound ``Lambda``: ``c(q') >= c + g (q' - q) -
-  |q' - q|' Lambda |q' - q| / 2``) is ``>= 0``. Between two vertices each joint moves linearly,
-  so that bound is concave along the segment and its minimum is at a vertex: the continuous path
-  is covered. Where the bound fails it is expanded again, exactly, at the last vertex that passed
-  (up to ``refinements`` kinematics passes), so only a real approach to a plane rejects the
-  command. Far from every plane one Lipschitz test from the activation test's reference
-  configuration decides it, with no kinematics at all.
+  ``v``, then every joint brakes at its acceleration cap ``a_i``: the command of period ``r`` is
+  ``sign(v_i) max(0, |v_i| - r a_i dt)``. Each joint moves one way only, so the path is a chain
+  of segments between its vertices ``q + sign(v) D_r`` (``D_r``: the displacements after ``r``
+  periods).
+- **The check.** With each constraint's curvature bound ``Lambda``, Taylor bounds from a point
+  with exact ``(c, g)``: a lower bound of ``c`` at each vertex (concave along a segment, so the
+  vertices cover the continuous path), and a lower bound of ``c``'s increase over each segment.
+  A constraint with ``c(q) >= 0`` must keep ``c >= 0`` at every vertex; one past its plane must
+  never decrease until it is back, then stay back. Where a bound fails it is expanded again,
+  exactly, at the last vertex that passed (up to ``refinements`` kinematics passes). Far from
+  every plane one Lipschitz test from the activation test's reference configuration decides it,
+  with no kinematics; else a test over the whole box of the path, then the vertices.
 - **The fallback.** A command that fails is replaced by the joint box's hardest deceleration,
   ``clip(0, lb, ub)``, which is the previous command's next braking step. That previous command
   passed the check (or was itself such a step), so the new path is the rest of a path already
-  checked: a point on the allowed side of its plane stays there, from any state the servo
-  reached from rest by its own commands. The fallback is inside the joint box, so the joint
-  limits keep their guarantees.
+  checked: along any trajectory the servo commanded from rest, no point crosses its plane from
+  the allowed side and none past it goes deeper. The fallback is inside the joint box, so the
+  joint limits keep their guarantees.
 
-Limits (stated in docs/servo.md): the path is the one the servo commands (measured ``q`` that
-differs from it by tracking error is a new start); a point already past its plane (``c < 0``) is
-left to its row (come back within one period, never deeper); the check is sufficient, not
-necessary, so near a plane at speed it brakes earlier than an exact reachability test would.
+Limits (stated in docs/servo.md): the path is the one the servo commands (a measured ``q`` that
+differs from it by tracking error is a new start); the check is sufficient, not necessary, so
+near a plane at speed it brakes earlier than an exact reachability test would.
 """
 
 from __future__ import annotations
@@ -189,18 +188,14 @@ class StoppingCheck:
     @staticmethod
     def _bilinear(Lam: np.ndarray, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         """(r, n) ``Y_s' Lambda_j X_s`` for the rows ``Lambda_j`` of ``Lam`` (r, 6, 6) and the
-        points ``X_s``, ``Y_s`` (n, 6): ``sum_i (sum_k Lambda_j[i, k] X_s[k]) Y_s[i]`` in that order."""
-        total = None
-        for i in range(NQ):
-            inner = Lam[:, i, 0, None] * X[None, :, 0]
-            for k in range(1, NQ):
-                inner += Lam[:, i, k, None] * X[None, :, k]
-            inner *= Y[None, :, i]
-            if total is None:
-                total = inner
-            else:
-                total += inner
-        assert total is not None
+        points ``X_s``, ``Y_s`` (n, 6): ``sum_i (sum_k Lambda_j[i, k] X_s[k]) Y_s[i]`` in that order
+        (each sum from its first product, as the compiled kernel)."""
+        inner = Lam[:, :, 0, None] * X[None, None, :, 0]  # (r, 6, n): (Lambda X)_i
+        for k in range(1, NQ):
+            inner += Lam[:, :, k, None] * X[None, None, :, k]
+        total = inner[:, 0] * Y[None, :, 0]
+        for i in range(1, NQ):
+            total += inner[:, i] * Y[None, :, i]
         return total
 
     def _bounds(
