@@ -161,3 +161,48 @@ def test_plane_stress_episodes_that_crossed_before_the_stopping_check(ur5_config
     assert report.episodes == 1 and report.cycles == 400
     assert report.violations == dict.fromkeys(report.violations, 0)
     assert report.stopping_cycles > 0
+
+
+def test_a_tilt_cone_is_checked_the_same_way(ur5_config):
+    """The brute-force oracle for a tilt cone (the finger axis within theta of straight down,
+    ``Lambda = 1``): kept commands never take the axis out of the cone, nor further out."""
+    base_cone = replace(
+        ur5_config.constraints[0],
+        name="cone",
+        kind="tilt_cone",
+        frame="finger",
+        normal=(0.0, 0.0, -1.0),
+        offset=0.5,
+        margin=0.0,
+        point=(0.0, 0.0, 0.0),
+    )
+    rng = np.random.default_rng(5)
+    lim = ur5_config.limits
+    robot = FingerRobot(ur5_config)
+    q0 = np.asarray(ur5_config.q_nominal, dtype=float)
+    kept = rejected = violations = 0
+    for trial in range(60):
+        period = (0.008, 0.002)[trial % 2]
+        cone = replace(base_cone, offset=float(rng.uniform(0.2, 0.6)))
+        stack = ConstraintStack([make_constraint(cone, robot)], lim, period)
+        check = StoppingCheck(stack, lim, period, compiled=bool(trial % 3))
+        q = q0 + rng.uniform(-0.5, 0.5, 6)
+        v = rng.uniform(-1, 1, 6) * lim.velocity_max * rng.uniform(0.05, 1.0)
+        _, J = robot.kinematics(q)
+        c, g = (x.copy() for x in stack.exact_values(robot, J))
+        if not check.holds(robot, q, v, c, g):
+            rejected += 1
+            continue
+        kept += 1
+        a_dt = np.asarray(lim.acceleration_max) * period
+        x, qd, before = q.copy(), v.copy(), c
+        while np.any(qd != 0.0):
+            for s in np.linspace(0.0, 1.0, 9)[1:]:
+                value = stack.values(robot, x + qd * period * s)
+                violations += int(np.sum((before >= 0.0) & (value < -1e-12)))
+                violations += int(np.sum((before < 0.0) & (value < before - 1e-12)))
+                before = value
+            x = x + qd * period
+            qd = np.sign(qd) * np.maximum(np.abs(qd) - a_dt, 0.0)
+    assert violations == 0
+    assert kept > 10 and rejected > 5, (kept, rejected)
