@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,8 @@ from qpflip.backends.base import Backend
 from qpflip.backends.sim import SimBackend, SimConfig
 from qpflip.errors import BackendError, ProtectiveStopError, ShapeError
 from qpflip.sim.books import get_book
+from qpflip.sim.camera import SyntheticCamera
+from qpflip.sim.camera_config import ImagingConfig
 
 
 @pytest.fixture
@@ -99,3 +103,59 @@ def test_camera_frames_at_30_fps_when_enabled(ur5_config, ur5_robot):
     for _ in range(30):
         lazy.command(np.zeros(6))
         assert lazy.read().image is None
+
+
+def _frames(sim: SimBackend, cycles: int, look) -> dict[float, np.ndarray]:
+    """Run ``cycles`` cycles at rest; the images of the new frames for which ``look(k)`` is true
+    (k counts the frames), by their time."""
+    seen: dict[float, np.ndarray] = {}
+    last, k = None, -1
+    for _ in range(cycles):
+        sim.command(np.zeros(6))
+        obs = sim.read()
+        if obs.image_t != last:
+            last, k = obs.image_t, k + 1
+            if look(k):
+                seen[obs.image_t] = obs.image
+    return seen
+
+
+def test_a_frame_is_rendered_when_first_read_with_the_pixels_of_an_eager_render(ur5_config, ur5_robot):
+    config = SimConfig(camera=True, camera_only_lifted=False, seed=7)
+    sim = SimBackend(ur5_config, get_book(1), config, kinematics=ur5_robot)
+    # the frame taken at reset is the generator's first draw: SyntheticCamera.render from a fresh
+    # generator with the sim's seed, on the same page and finger, gives the same pixels
+    eager = sim.camera.render(sim.contact.curve(), 0.0, np.random.default_rng(7), sim.finger_silhouette())
+    obs = sim.read()
+    assert obs.image_t == 0.0 and not sim._frame.rendered
+    assert np.array_equal(obs.image, eager) and sim._frame.rendered
+    assert obs.image is obs.image  # rendered once, then kept
+    assert obs == obs and dataclasses.replace(obs, t=1.0).image is obs.image
+
+
+def test_frames_nobody_reads_are_not_rendered_and_change_no_later_frame(ur5_config, ur5_robot, monkeypatch):
+    config = SimConfig(camera=True, camera_only_lifted=False, seed=3)
+    every = _frames(SimBackend(ur5_config, get_book(1), config, kinematics=ur5_robot), 125, lambda k: True)
+    developed = []
+    real = SyntheticCamera.develop
+    monkeypatch.setattr(
+        SyntheticCamera, "develop", lambda self, *a, **k: developed.append(1) or real(self, *a, **k)
+    )
+    some = _frames(
+        SimBackend(ur5_config, get_book(1), config, kinematics=ur5_robot), 125, lambda k: k % 3 == 2
+    )
+    assert 29 <= len(every) <= 32 and len(some) == len(developed) == len(every) // 3
+    for t, image in some.items():  # the frames read after skipped ones: the very pixels
+        assert np.array_equal(image, every[t])
+
+
+def test_develop_needs_the_noise_offsets_when_the_imaging_has_noise():
+    cam = SyntheticCamera()
+    edge = np.column_stack([np.linspace(0.0, 0.2, 20), np.full(20, 0.03)])
+    with pytest.raises(ValueError, match="noise_starts"):
+        cam.develop(edge, 0.0, None)
+    assert cam.noise_starts(np.random.default_rng(0), ImagingConfig(0.0, 0.0)) is None
+    frame = cam.develop(edge, 0.0, None, imaging=ImagingConfig(0.0, 0.0))
+    assert np.array_equal(
+        frame, cam.render(edge, 0.0, np.random.default_rng(0), imaging=ImagingConfig(0.0, 0.0))
+    )

@@ -127,22 +127,30 @@ class SimBackend:
         self.taxels.reset()
         self.contact: ContactState = self.page.step(self.pad_pose(), 0.0)
         self._tactile = self.taxels.frame(self.t, self.contact)
-        self._image: np.ndarray | None = None
+        self._frame: _Frame | None = None  # the newest camera frame, rendered when first looked at
         self._image_t: float | None = None
         self._sample_camera()
 
     def read(self) -> Observation:
-        """The state at the start of this cycle."""
+        """The state at the start of this cycle.
+
+        Its ``image`` is the newest camera frame, rendered when it is first read (a frame that
+        nothing reads is never drawn: the pixels are the same either way, see :class:`_Frame`).
+        """
         if self.closed or self.fault is not None:
             self._check_usable()
         # Observation(t, q, qd, tactile, image, image_t) through its slots: the frozen
         # dataclass's __init__ (one object.__setattr__ per field) costs twice as much per cycle.
-        obs = _new_object(Observation)
+        frame = self._frame
+        obs = _new_object(Observation if frame is None else _FrameObservation)
         _set_t(obs, self.t)
         _set_q(obs, self.q.copy())
         _set_qd(obs, self.qd.copy())
         _set_tactile(obs, self._tactile)
-        _set_image(obs, self._image)
+        if frame is None:
+            _set_image(obs, None)
+        else:
+            _set_frame(obs, frame)
         _set_image_t(obs, self._image_t)
         return obs
 
@@ -250,15 +258,18 @@ class SimBackend:
             self._sample_camera()
 
     def _sample_camera(self) -> None:
-        # Frames are rendered (~20 ms each) only while the page is off the block: the controller
-        # uses images in Shape Control only, and a frame of a flat page carries nothing for it.
+        # Frames are taken only while the page is off the block: the controller uses images in
+        # Shape Control only, and a frame of a flat page carries nothing for it. Taking a frame
+        # draws its noise now (the generator's stream is the same whether it is rendered or not)
+        # and keeps the page's shape record and the finger's outline; the pixels come on first use.
+        camera = self.camera
         if (
-            self.camera is not None
-            and self.camera.frame_due(self.t)
+            camera is not None
+            and camera.frame_due(self.t)
             and (self.contact.separated or not self.config.camera_only_lifted)
         ):
-            self._image = self.camera.render(
-                self.contact.curve(), self.t, self._rng, self.finger_silhouette()
+            self._frame = _Frame(
+                camera, self.contact, self.t, camera.noise_starts(self._rng), self.finger_silhouette()
             )
             self._image_t = self.t
 
@@ -274,6 +285,72 @@ class SimBackend:
             raise self.fault
 
 
+class _Frame:
+    """One camera frame of the simulator, taken at ``t``: what its pixels depend on is kept when
+    it is taken (the page's contact state, whose shape record is immutable, the noise offsets
+    already drawn from the sim's generator, the finger's outline), and the pixels are rendered
+    on the first call of :meth:`image` and kept (``SyntheticCamera.render`` of the same inputs:
+    the same array values)."""
+
+    __slots__ = ("_camera", "_contact", "_finger", "_image", "_starts", "_t")
+
+    def __init__(
+        self,
+        camera: SyntheticCamera,
+        contact: ContactState,
+        t: float,
+        starts: np.ndarray | None,
+        finger: np.ndarray,
+    ) -> None:
+        self._camera: SyntheticCamera | None = camera
+        self._contact: ContactState | None = contact
+        self._t = t
+        self._starts = starts
+        self._finger: np.ndarray | None = finger
+        self._image: np.ndarray | None = None
+
+    @classmethod
+    def developed(cls, image: np.ndarray | None) -> _Frame:
+        """A frame whose pixels are ``image`` already."""
+        frame = cls.__new__(cls)
+        frame._camera = frame._contact = frame._finger = frame._starts = None
+        frame._t, frame._image = math.nan, image
+        return frame
+
+    @property
+    def rendered(self) -> bool:
+        """Whether the pixels have been made (by :meth:`image`)."""
+        return self._camera is None
+
+    def image(self) -> np.ndarray | None:
+        """The frame's (H, W, 3) BGR uint8 pixels (rendered on the first call)."""
+        camera = self._camera
+        if camera is None:
+            return self._image
+        contact = self._contact
+        assert contact is not None  # (released with the camera, once rendered)
+        image = self._image = camera.develop(contact.curve(), self._t, self._starts, self._finger)
+        self._camera = self._contact = self._finger = None  # what the pixels no longer need
+        return image
+
+
+class _FrameObservation(Observation):
+    """An :class:`Observation` whose ``image`` is a simulated :class:`_Frame`, rendered when the
+    attribute is first read (equality, ``repr`` and ``dataclasses.replace`` read it too)."""
+
+    __slots__ = ("_frame",)
+    _frame: _Frame
+
+    @property
+    def image(self) -> np.ndarray | None:
+        """The frame's pixels (rendered on first read)."""
+        return self._frame.image()
+
+    @image.setter
+    def image(self, value: np.ndarray | None) -> None:  # the dataclass __init__ (replace, copies)
+        _set_frame(self, _Frame.developed(value))
+
+
 _new_object = object.__new__
 if Observation.__slots__ != ("t", "q", "qd", "tactile", "image", "image_t"):  # read() sets each one
     raise TypeError(
@@ -282,3 +359,4 @@ if Observation.__slots__ != ("t", "q", "qd", "tactile", "image", "image_t"):  # 
 _set_t, _set_q, _set_qd, _set_tactile, _set_image, _set_image_t = (
     getattr(Observation, name).__set__ for name in ("t", "q", "qd", "tactile", "image", "image_t")
 )
+_set_frame = vars(_FrameObservation)["_frame"].__set__  # the slot's own descriptor

@@ -234,6 +234,8 @@ class SyntheticCamera:
     ) -> np.ndarray:
         """Render one (height, width, 3) BGR uint8 frame at time ``t`` [s].
 
+        The same as ``develop(edge_yz, t, noise_starts(rng, imaging), finger_yz, imaging)``.
+
         Args:
             edge_yz: (N, 2) page-edge points (y, z) [m] from the spine to the free edge.
             t: Simulated time [s] (drives lighting flicker).
@@ -241,7 +243,44 @@ class SyntheticCamera:
             finger_yz: Optional (M, 2) finger silhouette polygon (y, z) [m], drawn in front.
             imaging: Optional override of the camera's :class:`ImagingConfig`.
         """
+        return self.develop(edge_yz, t, self.noise_starts(rng, imaging), finger_yz, imaging)
+
+    def noise_starts(
+        self, rng: np.random.Generator, imaging: ImagingConfig | None = None
+    ) -> np.ndarray | None:
+        """What a frame draws from ``rng``: the offsets into the noise pool of its bands of rows
+        (None, drawing nothing, when the imaging has no noise).
+
+        A frame's noise is a function of these alone, so a frame can be taken now (the draw,
+        which keeps the generator's stream in step) and its pixels made later, or never, by
+        :meth:`develop` (the simulator renders only the frames that are looked at).
+        """
+        if (imaging or self.imaging).noise_sigma <= 0.0:
+            return None
+        return rng.integers(0, _POOL_SIZE - self._band_len + 1, size=len(self._bands))
+
+    def develop(
+        self,
+        edge_yz: np.ndarray,
+        t: float,
+        noise_starts: np.ndarray | None,
+        finger_yz: np.ndarray | None = None,
+        imaging: ImagingConfig | None = None,
+    ) -> np.ndarray:
+        """The pixels of the frame taken at ``t`` [s] whose noise offsets are ``noise_starts``
+        (:meth:`noise_starts`; arguments otherwise as :meth:`render`).
+
+        Raises:
+            ShapeError: bad ``edge_yz`` / ``finger_yz``.
+            ValueError: ``noise_starts`` is None while the imaging has noise, or has the wrong
+                length.
+        """
         c, im = self.config, imaging or self.imaging
+        if im.noise_sigma > 0.0 and (noise_starts is None or len(noise_starts) != len(self._bands)):
+            raise ValueError(
+                f"this imaging has noise: pass the {len(self._bands)} offsets of noise_starts(rng), "
+                f"got {noise_starts!r}"
+            )
         edge = _as_yz(edge_yz, "edge_yz", 2)
         finger = None if finger_yz is None else _as_yz(finger_yz, "finger_yz", 3)
         img = self._background.copy()
@@ -254,7 +293,7 @@ class SyntheticCamera:
         if im.blur_sigma_px > 0.0:
             img = cv2.GaussianBlur(img, (0, 0), im.blur_sigma_px)
         gain = im.gain * (1.0 + im.flicker_amplitude * math.sin(2.0 * math.pi * im.flicker_hz * t))
-        return self._expose(img, gain, im.offset, im.noise_sigma, rng)
+        return self._expose(img, gain, im.offset, im.noise_sigma, noise_starts)
 
     def _draw_markers(self, img: np.ndarray, edge: np.ndarray) -> None:
         """Composite the anti-aliased marker discs into ``img`` (in place).
@@ -299,12 +338,13 @@ class SyntheticCamera:
             img[ys, xs] = np.round(patch * (1.0 - a) + colour * a).astype(np.uint8)
 
     def _expose(
-        self, img: np.ndarray, gain: float, offset: float, sigma: float, rng: np.random.Generator
+        self, img: np.ndarray, gain: float, offset: float, sigma: float, starts: np.ndarray | None
     ) -> np.ndarray:
         """Lighting ``gain img + offset``, sensor noise, rounding and clipping to uint8.
 
         ``img`` is this frame's own (blurred) buffer and may be overwritten. The noise of each band
-        of rows is a run of the shared pool (:func:`_normal_pool`) at an offset drawn from ``rng``.
+        of rows is a run of the shared pool (:func:`_normal_pool`) at its offset in ``starts``
+        (:meth:`noise_starts`; unused when ``sigma`` is 0).
         """
         identity = gain == 1.0 and offset == 0.0
         if sigma <= 0.0:
@@ -312,7 +352,7 @@ class SyntheticCamera:
                 return img
             lut = np.arange(256, dtype=np.float32) * np.float32(gain) + np.float32(offset)
             return cv2.LUT(img, np.clip(lut, 0.0, 255.0).round().astype(np.uint8))
-        starts = rng.integers(0, _POOL_SIZE - self._band_len + 1, size=len(self._bands))
+        assert starts is not None  # (develop checks it)
         if identity:  # out = clip(img + round(sigma n)): two saturating uint8 passes, exact
             up, down = _rounded_pool(float(sigma))
             for (r0, r1), o in zip(self._bands, starts):

@@ -193,6 +193,29 @@ class CantileverFit:
     root_curvature: float = 0.0
 
 
+class _LazyRows(dict):
+    """Row ``i`` of a 3-D float array as a tuple of tuples of floats (``rows[i][j]``: the
+    entries of ``array[i, j]``), each row converted on first use and kept.
+
+    The grid tables are read a few rows at a time (the episode's alpha range), while converting
+    all of them (~700k floats) took ~0.2 s of every process's set-up. A hit is a plain ``dict``
+    look-up in C; only a miss calls :meth:`__missing__`. The values are those of
+    ``array.tolist()``, bit for bit.
+    """
+
+    def __init__(self, array: np.ndarray) -> None:
+        super().__init__()
+        self._array = array
+        self._n = int(array.shape[0])
+
+    def __missing__(self, i: int) -> tuple[tuple[float, ...], ...]:
+        if not -self._n <= i < self._n:  # as a tuple's index: no row, IndexError
+            raise IndexError(f"grid row {i} out of range (0..{self._n - 1})")
+        row = tuple(map(tuple, self._array[i].tolist()))
+        self[i] = row
+        return row
+
+
 class CantileverTable:
     """Tip-loaded cantilever elastica: (alpha, phi_t) -> tip (y, z) / s and tip angle."""
 
@@ -206,19 +229,19 @@ class CantileverTable:
         self._dp = float(self.phi[1] - self.phi[0])
         self._na, self._np = len(self.alpha), len(self.phi)
         self._top_a, self._top_p = self._na - 1.000001, self._np - 1.000001  # last cell's fractional index
-        # (y, z, theta) per node as nested lists: fast scalar bilinear look-ups.
-        self._nodes = np.stack([y, z, th, kappa], axis=-1).tolist()
+        # (y, z, theta, root curvature) per node, as rows of tuples of floats: fast scalar
+        # bilinear look-ups.
+        g = np.stack([y, z, th, kappa], axis=-1)
+        self._nodes = _LazyRows(g)
         self.alpha_top = float(self.alpha[-1])  # the grid's last alpha as a float (per-step clamp)
         # Per grid cell (i, j), for :meth:`lookup_pair` / :meth:`root_curvature_pair`: the corner
         # node (i, j), its differences along alpha and phi and the twist, for (y, z, theta,
         # root curvature) -- 16 floats, the very differences the bilinear form takes at each
-        # look-up (elementwise IEEE subtractions in the same order: identical values). Nested
-        # tuples of floats, which the garbage collector untracks: as lists, the 43k cells made
-        # a full collection inside the control loop take ~25 ms (an 8 ms overrun in book 5).
-        g = np.stack([y, z, th, kappa], axis=-1)
+        # look-up (elementwise IEEE subtractions in the same order: identical values). Tuples of
+        # floats, which the garbage collector untracks: as lists, the 43k cells made a full
+        # collection inside the control loop take ~25 ms (an 8 ms overrun in book 5).
         c00, c10, c01, c11 = g[:-1, :-1], g[1:, :-1], g[:-1, 1:], g[1:, 1:]
-        cells = np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1)
-        self._cells = tuple(tuple(map(tuple, row)) for row in cells.tolist())
+        self._cells = _LazyRows(np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1))
 
     def lookup(self, alpha: float, phi_t: float):
         """Bilinear (y, z, theta_t) at (alpha, phi_t) and their derivatives as
