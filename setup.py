@@ -1,9 +1,10 @@
-"""Build of the servo step's compiled kernel; everything else is in pyproject.toml.
+"""Build of the compiled kernels; everything else is in pyproject.toml.
 
-``qpflip.servo._kernel`` (src/qpflip/servo/_kernel.c; docs/benchmarks.md, "Compiled kernel") is
-plain C on the CPython API: no numpy headers, no dependency beyond a C compiler. It is optional:
-where it does not build, pip installs qpflip without it and the servo runs its pure-Python path,
-which gives the same results bit for bit (tests/test_servo_kernel.py), more slowly.
+``qpflip.servo._kernel`` (src/qpflip/servo/_kernel.c; docs/benchmarks.md, "Compiled kernel") and
+``qpflip.sim._render`` (src/qpflip/sim/_render.c, the camera's marker discs) are plain C on the
+CPython API: no numpy headers, no dependency beyond a C compiler. They are optional: where one
+does not build, pip installs qpflip without it and its pure-Python path runs instead, with the
+same results bit for bit (tests/test_servo_kernel.py, tests/test_camera_render.py), more slowly.
 """
 
 from setuptools import Extension, setup
@@ -16,6 +17,12 @@ setup(
             # No fused multiply-add: the kernel's sums round as numpy's do (the C file's header).
             extra_compile_args=["-O2", "-ffp-contract=off"],
             optional=True,
-        )
+        ),
+        Extension(
+            "qpflip.sim._render",
+            sources=["src/qpflip/sim/_render.c"],
+            extra_compile_args=["-O2", "-ffp-contract=off"],  # (as above: products not fused)
+            optional=True,
+        ),
     ]
 )

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +102,73 @@ def test_markers_on_the_frame_border_or_overlapping_identical(wide_cam):
     a = crowded.render(edge, 0.0, np.random.default_rng(0), _finger(edge), NOISE_OFF)
     b = ReferenceCamera(crowded).render(edge, 0.0, np.random.default_rng(0), _finger(edge), NOISE_OFF)
     assert np.array_equal(a, b)
+
+
+needs_render = pytest.mark.skipif(camera_module._render is None, reason="qpflip.sim._render was not built")
+
+
+def test_the_compiled_compositor_is_built_where_ci_requires_it():
+    """.ci/run sets QPFLIP_REQUIRE_KERNEL=1: the camera's compiled discs must have built there."""
+    if os.environ.get("QPFLIP_REQUIRE_KERNEL") != "1":
+        pytest.skip("QPFLIP_REQUIRE_KERNEL is not set (only .ci/run requires the compiled modules)")
+    assert camera_module._render is not None, "qpflip.sim._render did not build: see pip's build output"
+
+
+@needs_render
+def test_compiled_discs_give_the_numpy_paths_pixels_on_random_scenes():
+    # 60 random scenes: marker radii from 0.3 to 25 px (sub-pixel discs, whose inner shortcut is
+    # off, up to patches of 56 px), colours with fractional values, centres anywhere in a pixel,
+    # both cameras, with and without a finger, blur on and off.
+    g = np.random.default_rng(11)
+    compiled_discs = 0
+    for k in range(60):
+        base = shape_camera_config() if k % 2 else CameraConfig()
+        config = dataclasses.replace(
+            base,
+            marker_radius_m=base.marker_radius_m * g.uniform(0.1, 2.5),
+            marker_bgr=tuple(float(c) for c in g.uniform(0, 255, 3).round(2)),  # type: ignore[arg-type]
+            n_markers=int(g.integers(2, 9)),
+        )
+        fast, slow = SyntheticCamera(config), SyntheticCamera(config, compiled=False)
+        edge = (_shape_edges(1, seed=k) if k % 2 else _wide_edges(1, seed=k))[0]
+        finger = _finger(edge, g.uniform(0.2, 0.9)) if k % 3 else None
+        imaging = ImagingConfig(noise_sigma=0.0, blur_sigma_px=float(g.choice([0.0, 0.7])))
+        a = fast.render(edge, 0.0, np.random.default_rng(0), finger, imaging)
+        b = slow.render(edge, 0.0, np.random.default_rng(0), finger, imaging)
+        assert np.array_equal(a, b), f"scene {k}"
+        img = fast._background.copy()
+        calls = []
+        real = camera_module._render.composite_discs
+        camera_module._render.composite_discs = lambda *args: calls.append(1) or real(*args)
+        try:
+            fast._draw_markers(img, edge)
+        finally:
+            camera_module._render.composite_discs = real
+        compiled_discs += len(calls)
+    assert compiled_discs >= 40  # most scenes took the compiled call (the rest: cut or overlapping)
+
+
+@needs_render
+def test_compiled_discs_refuse_bad_arguments_without_writing():
+    img = np.zeros((40, 50, 3), np.uint8)
+    composite = camera_module._render.composite_discs
+    good = (img, [5], [6], 12, [11.3], [12.1], [4.0], [40.0, 40.0, 215.0])
+    composite(*good)
+    assert img[12, 11].tolist() == [40, 40, 215] and img[0, 0].tolist() == [0, 0, 0]
+    cases = [
+        ((img, [45], [6], 12, [51.0], [12.0], [4.0], [1.0, 1.0, 1.0]), ValueError, "not inside"),
+        ((img, [5], [6], 12, [math.nan], [12.0], [4.0], [1.0, 1.0, 1.0]), ValueError, "finite"),
+        ((img, [5], [6], 12, [11.0], [12.0], [4.0], [1.0, 1.0, 300.0]), ValueError, "colour"),
+        ((img, [5, 6], [6], 12, [11.0], [12.0], [4.0], [1.0, 1.0, 1.0]), ValueError, "y0 must hold 2"),
+        ((img.astype(np.float32), [5], [6], 12, [11.0], [12.0], [4.0], [1.0] * 3), ValueError, "uint8"),
+        ((img[:, :, :2].copy(), [5], [6], 12, [11.0], [12.0], [4.0], [1.0] * 3), ValueError, "uint8"),
+        ((img[:, ::2], [5], [6], 12, [11.0], [12.0], [4.0], [1.0] * 3), TypeError, "C-contiguous"),
+    ]
+    before = img.copy()
+    for args, error, match in cases:
+        with pytest.raises(error, match=match):
+            composite(*args)
+    assert np.array_equal(img, before)
 
 
 # -- noise statistics ------------------------------------------------------------------------------

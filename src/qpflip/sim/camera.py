@@ -39,6 +39,11 @@ import numpy as np
 from qpflip.errors import ConfigError, ShapeError
 from qpflip.sim.camera_config import CameraConfig, FrameClock, ImagingConfig, MarkerTruth
 
+try:  # the marker discs compiled (sim/_render.c); optional: the numpy path gives the same pixels
+    from qpflip.sim import _render
+except ImportError:  # pragma: no cover - where the C build failed
+    _render = None  # type: ignore[assignment]
+
 _SHIFT = 4  # fractional bits for sub-pixel cv2 drawing
 _SCALE = float(1 << _SHIFT)
 
@@ -154,7 +159,15 @@ def marker_points(
 class SyntheticCamera:
     """Renders 30 fps BGR frames of the page edge, its markers and the finger."""
 
-    def __init__(self, config: CameraConfig | None = None, imaging: ImagingConfig | None = None):
+    def __init__(
+        self, config: CameraConfig | None = None, imaging: ImagingConfig | None = None, compiled: bool = True
+    ):
+        """Args:
+        config: Intrinsics, pose, scene and markers. imaging: Blur, lighting and noise.
+        compiled: Composite the marker discs with the compiled ``qpflip.sim._render`` where it
+            was built (the same pixels as the numpy path, which ``False`` forces).
+        """
+        self.compiled = compiled
         self.config = config or CameraConfig()
         self.imaging = imaging or ImagingConfig()
         c = self.config
@@ -300,8 +313,9 @@ class SyntheticCamera:
 
         All discs in one set of array operations on equal square patches (each the largest
         disc's patch of :func:`_disc_coverage`; the extra pixels have zero coverage and keep
-        their value exactly) when the patches lie inside the frame and do not overlap; else
-        one disc after the other. Both give the same pixels.
+        their value exactly) when the patches lie inside the frame and do not overlap, or in one
+        compiled call (``qpflip.sim._render``, the same arithmetic element by element); else one
+        disc after the other. All give the same pixels.
         """
         colour = np.asarray(self.config.marker_bgr, np.float32)
         px, radii = self._markers(edge)
@@ -315,6 +329,10 @@ class SyntheticCamera:
         h, w = img.shape[:2]
         inside = min(x0l) >= 0 and min(y0l) >= 0 and max(x0l) + size <= w and max(y0l) + size <= h
         if inside and not _overlap(x0l, y0l, size):
+            if self.compiled and _render is not None and img.flags.c_contiguous:
+                u, v = px.T.tolist()
+                _render.composite_discs(img, x0l, y0l, size, u, v, radii.tolist(), colour.tolist())
+                return
             n = len(x0l)
             steps = np.arange(size, dtype=np.float32)
             dx = (np.array(x0l, np.float64)[:, None] + steps)[:, None, :] - px[:, 0, None, None]
