@@ -6,7 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpflip.sim.elastica import _cantilever_grid, _cantilever_grid_split, _LazyRows, cantilever_table
+from qpflip.sim.elastica import (
+    _cantilever_grid,
+    _cantilever_grid_split,
+    _PendingRow,
+    cantilever_table,
+    lazy_rows,
+)
 
 
 @pytest.mark.parametrize("n_alpha", [1, 2, 7, 24])
@@ -37,8 +43,10 @@ def test_the_tables_rows_are_converted_on_first_use_with_the_values_of_tolist():
         assert table._nodes[i] == tuple(map(tuple, nodes[i]))
         assert all(type(x) is float for x in table._cells[i][3])
     assert table._nodes[len(nodes) - 1] == tuple(map(tuple, nodes[-1]))
-    with pytest.raises(IndexError, match="out of range"):
+    with pytest.raises(IndexError):
         table._cells[len(cells)]
-    # a fresh table holds no row until one is read
-    rows = _LazyRows(g)
-    assert rows[3][5] == tuple(g[3, 5].tolist()) and set(rows) == {3}
+    # a fresh list holds no converted row until one is read; then the row itself
+    rows = lazy_rows(g)
+    assert all(type(r) is _PendingRow for r in rows)
+    assert rows[3][5] == tuple(g[3, 5].tolist()) and type(rows[3]) is tuple
+    assert sum(type(r) is tuple for r in rows) == 1

@@ -193,27 +193,50 @@ class CantileverFit:
     root_curvature: float = 0.0
 
 
-class _LazyRows(dict):
+class _PendingRow:
+    """Stands in a :func:`lazy_rows` list for a row not converted yet: the first index into it
+    converts the row (and puts the tuple in its place)."""
+
+    __slots__ = ("_array", "_i", "_rows")
+
+    def __init__(self, rows: list, array: np.ndarray, i: int) -> None:
+        self._rows, self._array, self._i = rows, array, i
+
+    def row(self) -> tuple[tuple[float, ...], ...]:
+        """The row as a tuple of tuples of floats (converted now, and kept in the list)."""
+        row = self._rows[self._i]
+        if row is self:
+            row = self._rows[self._i] = tuple(map(tuple, self._array[self._i].tolist()))
+        return row
+
+    def __getitem__(self, j: int) -> tuple[float, ...]:
+        return self.row()[j]
+
+    def __len__(self) -> int:
+        return len(self.row())
+
+    def __iter__(self):
+        return iter(self.row())
+
+    def __eq__(self, other: object) -> bool:
+        return self.row() == other
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def lazy_rows(array: np.ndarray) -> list:
     """Row ``i`` of a 3-D float array as a tuple of tuples of floats (``rows[i][j]``: the
-    entries of ``array[i, j]``), each row converted on first use and kept.
+    entries of ``array[i, j]``, the values of ``array.tolist()`` bit for bit), each row converted
+    on first use.
 
     The grid tables are read a few rows at a time (the episode's alpha range), while converting
-    all of them (~700k floats) took ~0.2 s of every process's set-up. A hit is a plain ``dict``
-    look-up in C; only a miss calls :meth:`__missing__`. The values are those of
-    ``array.tolist()``, bit for bit.
+    all of them (~700k floats) took ~0.15 s of every process's set-up. The list holds a
+    :class:`_PendingRow` for each row until it is read; then the row's tuple, so that a look-up
+    costs a plain list index, as before.
     """
-
-    def __init__(self, array: np.ndarray) -> None:
-        super().__init__()
-        self._array = array
-        self._n = int(array.shape[0])
-
-    def __missing__(self, i: int) -> tuple[tuple[float, ...], ...]:
-        if not -self._n <= i < self._n:  # as a tuple's index: no row, IndexError
-            raise IndexError(f"grid row {i} out of range (0..{self._n - 1})")
-        row = tuple(map(tuple, self._array[i].tolist()))
-        self[i] = row
-        return row
+    rows: list = []
+    rows.extend(_PendingRow(rows, array, i) for i in range(array.shape[0]))
+    return rows
 
 
 class CantileverTable:
@@ -232,7 +255,7 @@ class CantileverTable:
         # (y, z, theta, root curvature) per node, as rows of tuples of floats: fast scalar
         # bilinear look-ups.
         g = np.stack([y, z, th, kappa], axis=-1)
-        self._nodes = _LazyRows(g)
+        self._nodes = lazy_rows(g)
         self.alpha_top = float(self.alpha[-1])  # the grid's last alpha as a float (per-step clamp)
         # Per grid cell (i, j), for :meth:`lookup_pair` / :meth:`root_curvature_pair`: the corner
         # node (i, j), its differences along alpha and phi and the twist, for (y, z, theta,
@@ -241,7 +264,7 @@ class CantileverTable:
         # floats, which the garbage collector untracks: as lists, the 43k cells made a full
         # collection inside the control loop take ~25 ms (an 8 ms overrun in book 5).
         c00, c10, c01, c11 = g[:-1, :-1], g[1:, :-1], g[:-1, 1:], g[1:, 1:]
-        self._cells = _LazyRows(np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1))
+        self._cells = lazy_rows(np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1))
 
     def lookup(self, alpha: float, phi_t: float):
         """Bilinear (y, z, theta_t) at (alpha, phi_t) and their derivatives as
