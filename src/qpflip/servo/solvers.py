@@ -28,6 +28,7 @@ import numpy as np
 from qpflip.errors import UnknownSolverError
 
 NATIVE_SOLVERS = ("daqp", "osqp", "proxqp")
+_now = time.perf_counter_ns
 INF = 1e30
 """Infinite bound for daqp and OSQP (both treat magnitudes >= 1e30 as infinite)."""
 
@@ -107,14 +108,16 @@ class DaqpSolver(QPSolver):
         self._bu = self._bl = np.zeros(0)
 
     def solve_box(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
-        t0 = time.perf_counter_ns()
-        if self._ready:
-            self._model.update(H, f, None, ub, lb)
-        else:
-            self._model.setup(H, f, self._A, ub, lb, self._sense)
-            self._ready = True
-        x, _, exitflag, info = self._model.solve()
-        dt = (time.perf_counter_ns() - t0) * 1e-9
+        t0 = _now()
+        model = self._model
+        if self._ready:  # the servo's every cycle: update the workspace in place, solve
+            model.update(H, f, None, ub, lb)
+            x, _, exitflag, info = model.solve()
+            return SolveResult(x, exitflag >= 1, (_now() - t0) * 1e-9, info["iterations"])
+        model.setup(H, f, self._A, ub, lb, self._sense)
+        self._ready = True
+        x, _, exitflag, info = model.solve()
+        dt = (_now() - t0) * 1e-9
         return SolveResult(x, exitflag >= 1, dt, int(info.get("iterations", -1)))
 
     def solve_rows(
