@@ -108,11 +108,13 @@ def run_sim_episode(
     kinematics: FingerRobot | None = None,
     progress: Callable[[float, float], None] | None = None,
     wrap_backend: Callable[[SimBackend], Backend] | None = None,
+    log: EpisodeLog | None = None,
 ) -> SimEpisode:
     """Run one book in simulation and judge it.
 
     ``wrap_backend`` puts something between the simulator and the controller (the rig's delays,
     :class:`qpflip.testing.sim_delays.DelayedBackend`); ``episode.backend`` stays the simulator.
+    ``log``: the (empty) log the controller records into (:class:`~qpflip.control.controller.Controller`).
     """
     book = book if isinstance(book, Book) else get_book(book)
     robot = robot or load_robot_config()
@@ -126,6 +128,7 @@ def run_sim_episode(
         StageMachine(stage_config, shape_controller=shape_controller),
         config=controller_config or ControllerConfig(),
         shape_sensor=shape_sensor,
+        log=log,
     )
     result = controller.run(progress=progress)
     return SimEpisode(book, result, backend, summarize(book, result, robot, stage_config))

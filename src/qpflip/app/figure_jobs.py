@@ -24,10 +24,11 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 __all__ = ["FigureJobs", "available_cpus"]
+
+T = TypeVar("T")
 
 
 def available_cpus() -> int:
@@ -108,18 +109,24 @@ class FigureJobs:
                 self._pool.submit(_ready)
         return self
 
-    def submit(self, draw: Callable[..., Path], *args: Any, **kwargs: Any) -> Future[Path]:
+    @property
+    def parallel(self) -> bool:
+        """Whether jobs go to worker processes (started, and not broken); else they run here."""
+        return self._pool is not None
+
+    def submit(self, draw: Callable[..., T], *args: Any, **kwargs: Any) -> Future[T]:
         """Draw one figure: ``draw(*args, **kwargs)`` (a module-level function returning the
-        written path; its arguments are pickled to a worker). In-process jobs run now, and their
-        exception is raised here; a worker's is raised by ``Future.result()``. If the workers are
-        gone (one died or could not start), this and later figures are drawn in this process."""
+        written path; its arguments are pickled to a worker), or run another job of the files'
+        (:class:`~qpflip.app.csv_prefetch.CsvPrefetch`: a log's CSV text). In-process jobs run
+        now, and their exception is raised here; a worker's is raised by ``Future.result()``. If
+        the workers are gone (one died or could not start), this and later jobs run here."""
         if self._pool is not None:
             try:
                 return self._pool.submit(draw, *args, **kwargs)
             except BrokenProcessPool:  # a worker died (or could not start): draw here from now on
                 self._pool.shutdown(wait=False, cancel_futures=True)
                 self._pool = None
-        future: Future[Path] = Future()
+        future: Future[T] = Future()
         future.set_result(draw(*args, **kwargs))
         return future
 

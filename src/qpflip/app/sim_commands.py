@@ -45,9 +45,11 @@ def _sim_episode(
     here, by workers started now (:meth:`FigureJobs.auto`), and every path is a written file.
     """
     from qpflip.app.cli_args import stage_file_text
+    from qpflip.app.csv_prefetch import CsvPrefetch
     from qpflip.app.episodes import resolve_paths, run_shape_episode, run_sim_episode, submit_episode_files
     from qpflip.backends.sim import SimConfig
     from qpflip.control.controller import ControllerConfig
+    from qpflip.control.log import EpisodeLog
 
     if figures is None:
         with FigureJobs.auto(1 if shape_target is None else 2) as jobs:
@@ -56,12 +58,23 @@ def _sim_episode(
             )
             return episode, resolve_paths(paths)
     update, finish = _progress(label, args.quiet)
+    log = EpisodeLog()
+    if figures.parallel:  # the log's CSV text formatted by the workers as the episode runs
+        prefetch = CsvPrefetch(log, figures)
+
+        def progress(done: float, total: float) -> None:
+            update(done, total)
+            prefetch.poll()
+
+    else:
+        progress = update
     common = dict(
         robot=robot,
         sim_config=SimConfig(seed=args.seed),
         stage_config=stage_config,
         controller_config=ControllerConfig(max_duration=args.duration),
-        progress=update,
+        progress=progress,
+        log=log,
     )
     if shape_target is None:
         episode = run_sim_episode(book, **common)

@@ -87,6 +87,9 @@ class Controller:
     cycles (2-3 through ur_rtde on the loopback fake): the servo is then given the predicted
     state ``q + dt * (sum of the last latency_cycles commands)``, so the braking bound holds
     for where the arm will be, not where it was (``ControllerConfig.latency_cycles``).
+
+    ``log`` is the :class:`EpisodeLog` the run records into (a new one by default; a caller may
+    pass its own to watch the rows as they come, e.g. :class:`qpflip.app.csv_prefetch.CsvPrefetch`).
     """
 
     def __init__(
@@ -98,6 +101,7 @@ class Controller:
         safety: SafetyConfig = SafetyConfig(),
         config: ControllerConfig = ControllerConfig(),
         shape_sensor: ShapeSensor | None = None,
+        log: EpisodeLog | None = None,
     ) -> None:
         self.backend = backend
         self.servo = servo
@@ -106,7 +110,7 @@ class Controller:
         self.guard = SafetyGuard(safety, backend.period)
         self.config = config
         self.shape_sensor = shape_sensor
-        self.log = EpisodeLog()
+        self.log = log if log is not None else EpisodeLog()  # (an empty one, to record into)
         self._qd = np.zeros(6)
         self._pending: deque[np.ndarray] = deque(maxlen=max(config.latency_cycles, 1))
         self._last_image_t: float | None = None

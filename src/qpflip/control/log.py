@@ -8,8 +8,10 @@ interrupted or faulted run keeps everything it recorded.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,13 +79,29 @@ def check_output_dir(path: str | Path, force: bool = True) -> Path:
     return p
 
 
+def csv_text(rows: Sequence[tuple]) -> str:
+    """``rows`` as the CSV text that :meth:`EpisodeLog.save` writes for them (the csv module's
+    default dialect: ``\r\n`` line ends); the text of consecutive row ranges, joined, is the
+    text of all of them."""
+    buffer = io.StringIO()
+    csv.writer(buffer).writerows(rows)
+    return buffer.getvalue()
+
+
 @dataclass
 class EpisodeLog:
-    """Per-cycle rows, events and summary values of one episode."""
+    """Per-cycle rows, events and summary values of one episode.
+
+    ``csv_prefix``, when set, is asked by :meth:`save` for the CSV text of the log's first rows
+    already formatted elsewhere (a figure worker during the episode,
+    :class:`qpflip.app.csv_prefetch.CsvPrefetch`): it returns ``(n, text)``, ``text`` being
+    :func:`csv_text` of ``rows[:n]``; :meth:`save` formats the rest. The file is the same.
+    """
 
     rows: list[tuple] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
+    csv_prefix: Callable[[], tuple[int, str]] | None = field(default=None, repr=False, compare=False)
 
     def append(self, values: dict[str, Any], q: np.ndarray, qd_cmd: np.ndarray) -> None:
         """Add one cycle (``values`` holds the scalar columns; missing ones are blank)."""
@@ -122,10 +140,14 @@ class EpisodeLog:
             "events": folder / f"{stem}_events.json",
             "summary": folder / f"{stem}_summary.json",
         }
+        covered, text = self.csv_prefix() if self.csv_prefix is not None else (0, "")
+        if not 0 <= covered <= len(self.rows):  # (not this log's rows: format them all here)
+            covered, text = 0, ""
         with paths["log"].open("w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(COLUMNS)
-            writer.writerows(self.rows)
+            fh.write(text)
+            writer.writerows(self.rows[covered:] if covered else self.rows)
         write_json(paths["events"], self.events)
         write_json(paths["summary"], self.summary)
         return paths
