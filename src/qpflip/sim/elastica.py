@@ -193,52 +193,6 @@ class CantileverFit:
     root_curvature: float = 0.0
 
 
-class _PendingRow:
-    """Stands in a :func:`lazy_rows` list for a row not converted yet: the first index into it
-    converts the row (and puts the tuple in its place)."""
-
-    __slots__ = ("_array", "_i", "_rows")
-
-    def __init__(self, rows: list, array: np.ndarray, i: int) -> None:
-        self._rows, self._array, self._i = rows, array, i
-
-    def row(self) -> tuple[tuple[float, ...], ...]:
-        """The row as a tuple of tuples of floats (converted now, and kept in the list)."""
-        row = self._rows[self._i]
-        if row is self:
-            row = self._rows[self._i] = tuple(map(tuple, self._array[self._i].tolist()))
-        return row
-
-    def __getitem__(self, j: int) -> tuple[float, ...]:
-        return self.row()[j]
-
-    def __len__(self) -> int:
-        return len(self.row())
-
-    def __iter__(self):
-        return iter(self.row())
-
-    def __eq__(self, other: object) -> bool:
-        return self.row() == other
-
-    __hash__ = None  # type: ignore[assignment]
-
-
-def lazy_rows(array: np.ndarray) -> list:
-    """Row ``i`` of a 3-D float array as a tuple of tuples of floats (``rows[i][j]``: the
-    entries of ``array[i, j]``, the values of ``array.tolist()`` bit for bit), each row converted
-    on first use.
-
-    The grid tables are read a few rows at a time (the episode's alpha range), while converting
-    all of them (~700k floats) took ~0.15 s of every process's set-up. The list holds a
-    :class:`_PendingRow` for each row until it is read; then the row's tuple, so that a look-up
-    costs a plain list index, as before.
-    """
-    rows: list = []
-    rows.extend(_PendingRow(rows, array, i) for i in range(array.shape[0]))
-    return rows
-
-
 class CantileverTable:
     """Tip-loaded cantilever elastica: (alpha, phi_t) -> tip (y, z) / s and tip angle."""
 
@@ -252,19 +206,19 @@ class CantileverTable:
         self._dp = float(self.phi[1] - self.phi[0])
         self._na, self._np = len(self.alpha), len(self.phi)
         self._top_a, self._top_p = self._na - 1.000001, self._np - 1.000001  # last cell's fractional index
-        # (y, z, theta, root curvature) per node, as rows of tuples of floats: fast scalar
-        # bilinear look-ups.
-        g = np.stack([y, z, th, kappa], axis=-1)
-        self._nodes = lazy_rows(g)
+        # (y, z, theta) per node as nested lists: fast scalar bilinear look-ups.
+        self._nodes = np.stack([y, z, th, kappa], axis=-1).tolist()
         self.alpha_top = float(self.alpha[-1])  # the grid's last alpha as a float (per-step clamp)
         # Per grid cell (i, j), for :meth:`lookup_pair` / :meth:`root_curvature_pair`: the corner
         # node (i, j), its differences along alpha and phi and the twist, for (y, z, theta,
         # root curvature) -- 16 floats, the very differences the bilinear form takes at each
-        # look-up (elementwise IEEE subtractions in the same order: identical values). Tuples of
-        # floats, which the garbage collector untracks: as lists, the 43k cells made a full
-        # collection inside the control loop take ~25 ms (an 8 ms overrun in book 5).
+        # look-up (elementwise IEEE subtractions in the same order: identical values). Nested
+        # tuples of floats, which the garbage collector untracks: as lists, the 43k cells made
+        # a full collection inside the control loop take ~25 ms (an 8 ms overrun in book 5).
+        g = np.stack([y, z, th, kappa], axis=-1)
         c00, c10, c01, c11 = g[:-1, :-1], g[1:, :-1], g[:-1, 1:], g[1:, 1:]
-        self._cells = lazy_rows(np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1))
+        cells = np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1)
+        self._cells = tuple(tuple(map(tuple, row)) for row in cells.tolist())
 
     def lookup(self, alpha: float, phi_t: float):
         """Bilinear (y, z, theta_t) at (alpha, phi_t) and their derivatives as
