@@ -13,8 +13,10 @@ Frames. Two sets of render inputs (page edge, finger silhouette, time), rendered
 
 Each set is timed with the default imaging (noise sigma 2, blur 0.7 px, no flicker: what the
 simulator uses) and with flickering light (``flicker_amplitude=0.2``: the float lighting path).
-Per frame the reference (``benchmarks/camera_reference.py``: the code of commit c385c44) and the
-current ``SyntheticCamera.render`` run alternately (A B A B ...) on the same inputs, each with
+Per frame the reference (``benchmarks/camera_reference.py``: the code of commit c385c44), the
+current ``SyntheticCamera.render`` with its marker discs in numpy (``compiled=False``: the
+renderer of session 12) and the current one (discs compiled, ``qpflip.sim._render``, where it
+was built) run in turn (the order reversed every other frame) on the same inputs, each with
 its own seeded generator, ``perf_counter_ns`` (wall) and ``process_time_ns`` (CPU time of the
 process, all threads: less sensitive to other jobs on a shared machine) around each call, the
 garbage collector paused.
@@ -74,17 +76,17 @@ def shape_inputs(n: int) -> Inputs:
     from qpflip.app.episodes import TABLE2_ROWS, run_shape_episode
 
     seen: Inputs = []
-    original = SyntheticCamera.render
+    original = SyntheticCamera.develop  # the simulator develops the frames it is asked for
 
-    def recording(self, edge_yz, t, rng, finger_yz=None, imaging=None):
+    def recording(self, edge_yz, t, starts, finger_yz=None, imaging=None):
         seen.append((np.array(edge_yz), float(t), None if finger_yz is None else np.array(finger_yz)))
-        return original(self, edge_yz, t, rng, finger_yz, imaging)
+        return original(self, edge_yz, t, starts, finger_yz, imaging)
 
-    SyntheticCamera.render = recording  # type: ignore[method-assign]  # this script only
+    SyntheticCamera.develop = recording  # type: ignore[method-assign]  # this script only
     try:
         run_shape_episode(TABLE2_ROWS[0])
     finally:
-        SyntheticCamera.render = original  # type: ignore[method-assign]
+        SyntheticCamera.develop = original  # type: ignore[method-assign]
     return seen[-n:]
 
 
@@ -97,10 +99,15 @@ def stats(ms: np.ndarray) -> dict[str, float]:
 
 
 def time_pair(config: CameraConfig, inputs: Inputs, imaging: ImagingConfig) -> dict[str, dict[str, float]]:
-    """Reference and current render of the same inputs, alternated; per-frame times [ms]."""
+    """Reference, numpy-disc and current render of the same inputs, in turn; per-frame times [ms]."""
     cam = SyntheticCamera(config, imaging)
     ref = ReferenceCamera(cam)
-    renders: dict[str, Callable[..., np.ndarray]] = {"reference": ref.render, "current": cam.render}
+    numpy_discs = SyntheticCamera(config, imaging, compiled=False)
+    renders: dict[str, Callable[..., np.ndarray]] = {
+        "reference": ref.render,
+        "numpy discs": numpy_discs.render,
+        "current": cam.render,
+    }
     rngs = {k: np.random.default_rng(1) for k in renders}
     times: dict[str, list[int]] = {k: [] for k in renders}
     cpu: dict[str, list[int]] = {k: [] for k in renders}
@@ -122,7 +129,10 @@ def time_pair(config: CameraConfig, inputs: Inputs, imaging: ImagingConfig) -> d
         k: {**stats(np.array(v) * 1e-6), "cpu_median_ms": float(np.median(cpu[k])) * 1e-6}
         for k, v in times.items()
     }
-    out["ratio"] = {"median": out["reference"]["median_ms"] / out["current"]["median_ms"]}
+    out["ratio"] = {
+        "median": out["reference"]["median_ms"] / out["current"]["median_ms"],
+        "numpy_discs": out["numpy discs"]["median_ms"] / out["current"]["median_ms"],
+    }
     return out
 
 
@@ -141,16 +151,17 @@ def episode_rtf(use_reference: bool, seed: int = 0) -> dict[str, float]:
 
     walls: list[float] = []
     render_s = [0.0]
-    original = SyntheticCamera.render
+    original = SyntheticCamera.develop  # the simulator develops the frames the controller reads
     refs: dict[int, ReferenceCamera] = {}
+    ref_rng = np.random.default_rng(1000 + seed)  # the reference draws its own normals per frame
 
-    def timed(self, edge_yz, t, rng, finger_yz=None, imaging=None):
+    def timed(self, edge_yz, t, starts, finger_yz=None, imaging=None):
         t0 = time.perf_counter()
         try:
             if use_reference:
                 ref = refs.setdefault(id(self), ReferenceCamera(self))
-                return ref.render(edge_yz, t, rng, finger_yz, imaging)
-            return original(self, edge_yz, t, rng, finger_yz, imaging)
+                return ref.render(edge_yz, t, ref_rng, finger_yz, imaging)
+            return original(self, edge_yz, t, starts, finger_yz, imaging)
         finally:
             render_s[0] += time.perf_counter() - t0
 
@@ -166,7 +177,7 @@ def episode_rtf(use_reference: bool, seed: int = 0) -> dict[str, float]:
         finally:
             vision_s[0] += time.perf_counter() - t0
 
-    SyntheticCamera.render = timed  # type: ignore[method-assign]  # this script only
+    SyntheticCamera.develop = timed  # type: ignore[method-assign]  # this script only
     ShapeSensor.__call__ = timed_sensor  # type: ignore[method-assign]
     t0 = time.perf_counter()
     try:
@@ -176,7 +187,7 @@ def episode_rtf(use_reference: bool, seed: int = 0) -> dict[str, float]:
             progress=lambda done, total: walls.append(time.perf_counter()),
         )
     finally:
-        SyntheticCamera.render = original  # type: ignore[method-assign]
+        SyntheticCamera.develop = original  # type: ignore[method-assign]
         ShapeSensor.__call__ = sensor_call  # type: ignore[method-assign]
     wall = time.perf_counter() - t0
     log = ep.log
@@ -232,16 +243,20 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(f"noise pool build (once per process): {report['pool_build_s'] * 1e3:.0f} ms\n")
-    print("| frames | renderer | median ms | p99 ms | max ms | ref / current (medians) | CPU median ms |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| frames | renderer | median ms | p99 ms | max ms | ref / current (medians) "
+        "| numpy discs / current | CPU median ms |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for name, row in frames.items():
         assert isinstance(row, dict)
-        for k in ("reference", "current"):
+        for k in ("reference", "numpy discs", "current"):
             s = row[k]
             ratio = f"{row['ratio']['median']:.1f}x" if k == "current" else ""
+            discs = f"{row['ratio']['numpy_discs']:.2f}x" if k == "current" else ""
             print(
                 f"| {name} ({row['n']}) | {k} | {s['median_ms']:.2f} | {s['p99_ms']:.2f} | "
-                f"{s['max_ms']:.2f} | {ratio} | {s['cpu_median_ms']:.2f} |"
+                f"{s['max_ms']:.2f} | {ratio} | {discs} | {s['cpu_median_ms']:.2f} |"
             )
     if args.episode:
         print(
