@@ -16,6 +16,7 @@ The figures are the same either way: a worker calls the very plotting function w
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -39,16 +40,23 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def _prepare_worker() -> None:
+def _prepare_worker(one_at_a_time: Any = None) -> None:
     """Worker initializer: ignore Ctrl-C (the main process handles it and shuts the workers
-    down), then import matplotlib (Agg) and the plotting modules ahead of the first figure."""
+    down), then import matplotlib (Agg) and the plotting modules ahead of the first figure.
+
+    ``one_at_a_time`` (a lock shared by the workers) makes them import one after the other: two
+    workers importing at once, beside the episode, make three busy processes on a 2-core
+    machine, and the episode's share of a core drops to about two thirds for ~0.6 s; one at a
+    time, the episode keeps its core (the figures are needed seconds later).
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import matplotlib
+    with one_at_a_time if one_at_a_time is not None else contextlib.nullcontext():
+        import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot  # the ~0.6 s import, done while the episode runs
+        matplotlib.use("Agg")
+        import matplotlib.pyplot  # the ~0.6 s import, done while the episode runs
 
-    import qpflip.app.plots  # noqa: F401  (the plotting functions and their imports)
+        import qpflip.app.plots  # noqa: F401  (the plotting functions and their imports)
 
 
 def _start_method() -> str:
@@ -100,10 +108,12 @@ class FigureJobs:
 
     def __enter__(self) -> FigureJobs:
         if self.workers and self._pool is None:
+            context = multiprocessing.get_context(_start_method())
             self._pool = ProcessPoolExecutor(
                 max_workers=self.workers,
-                mp_context=multiprocessing.get_context(_start_method()),
+                mp_context=context,
                 initializer=_prepare_worker,
+                initargs=(context.Lock(),),
             )
             for _ in range(self.workers):  # one start-up job per worker: all of them start now
                 self._pool.submit(_ready)
