@@ -29,6 +29,7 @@ import bisect
 import math
 from dataclasses import dataclass
 from functools import cache
+from typing import Any
 
 import numpy as np
 
@@ -193,6 +194,19 @@ class CantileverFit:
     root_curvature: float = 0.0
 
 
+def _float_tuples(array: np.ndarray) -> tuple[tuple[tuple[float, ...], ...], ...]:
+    """A (n0, n1, k) float64 array as nested tuples of Python floats, ``out[i][j]`` holding the
+    k entries of ``array[i, j]`` (the values of ``array.tolist()``, bit for bit).
+
+    Through a structured view of k float64 fields, whose ``tolist`` makes each cell's tuple
+    directly: ~40 ms for the cantilever cells instead of ~70 ms through nested lists.
+    """
+    n0, n1, k = array.shape
+    cells = np.ascontiguousarray(array, dtype=np.float64).view(np.dtype([("", np.float64)] * k))
+    rows: list[list[Any]] = cells.reshape(n0, n1).tolist()  # per cell a tuple of k floats
+    return tuple(map(tuple, rows))
+
+
 class CantileverTable:
     """Tip-loaded cantilever elastica: (alpha, phi_t) -> tip (y, z) / s and tip angle."""
 
@@ -206,8 +220,10 @@ class CantileverTable:
         self._dp = float(self.phi[1] - self.phi[0])
         self._na, self._np = len(self.alpha), len(self.phi)
         self._top_a, self._top_p = self._na - 1.000001, self._np - 1.000001  # last cell's fractional index
-        # (y, z, theta) per node as nested lists: fast scalar bilinear look-ups.
-        self._nodes = np.stack([y, z, th, kappa], axis=-1).tolist()
+        # (y, z, theta, root curvature) per node, rows of tuples of floats: fast scalar bilinear
+        # look-ups (tuples, which the garbage collector untracks; see below).
+        g = np.stack([y, z, th, kappa], axis=-1)
+        self._nodes = _float_tuples(g)
         self.alpha_top = float(self.alpha[-1])  # the grid's last alpha as a float (per-step clamp)
         # Per grid cell (i, j), for :meth:`lookup_pair` / :meth:`root_curvature_pair`: the corner
         # node (i, j), its differences along alpha and phi and the twist, for (y, z, theta,
@@ -215,10 +231,10 @@ class CantileverTable:
         # look-up (elementwise IEEE subtractions in the same order: identical values). Nested
         # tuples of floats, which the garbage collector untracks: as lists, the 43k cells made
         # a full collection inside the control loop take ~25 ms (an 8 ms overrun in book 5).
-        g = np.stack([y, z, th, kappa], axis=-1)
         c00, c10, c01, c11 = g[:-1, :-1], g[1:, :-1], g[:-1, 1:], g[1:, 1:]
-        cells = np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1)
-        self._cells = tuple(tuple(map(tuple, row)) for row in cells.tolist())
+        self._cells = _float_tuples(
+            np.concatenate([c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00], axis=-1)
+        )
 
     def lookup(self, alpha: float, phi_t: float):
         """Bilinear (y, z, theta_t) at (alpha, phi_t) and their derivatives as
