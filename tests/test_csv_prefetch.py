@@ -91,3 +91,19 @@ def test_a_prefix_that_is_not_the_logs_is_ignored_and_bad_batches_refused(tmp_pa
     assert _saved(log, tmp_path / "a") == _saved(EpisodeLog(rows=list(rows)), tmp_path / "b")
     with pytest.raises(ValueError, match="batch"):
         CsvPrefetch(EpisodeLog(), _FailingJobs(0), batch=0)
+
+
+def test_rows_changed_after_their_batch_was_sent_are_formatted_again(tmp_path):
+    rows = _rows(100, seed=9)
+    log = EpisodeLog()
+    with ThreadPoolExecutor(1) as pool:
+        prefetch = CsvPrefetch(log, pool, batch=20)
+        for row in rows:
+            log.rows.append(row)
+            prefetch.poll()
+        log.rows[47] = (None,) * len(COLUMNS)  # an edit inside the third batch
+        assert prefetch.prefix()[0] == 40
+        edited = EpisodeLog(rows=list(log.rows))
+        assert _saved(log, tmp_path / "a") == _saved(edited, tmp_path / "b")
+        log.rows = log.rows[:10]  # a shorter log than was sent
+        assert prefetch.prefix()[0] == 0

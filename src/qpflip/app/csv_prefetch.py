@@ -52,7 +52,8 @@ class CsvPrefetch:
         self.log, self.batch = log, batch
         self._jobs = jobs
         self._submitted = 0
-        self._futures: list[tuple[int, Future[str]]] = []  # (rows covered up to, their text)
+        # (the batch's rows, the future of their text), in order
+        self._futures: list[tuple[list[tuple], Future[str]]] = []
         log.csv_prefix = self.prefix
 
     def poll(self) -> None:
@@ -60,15 +61,21 @@ class CsvPrefetch:
         rows = self.log.rows
         while len(rows) - self._submitted >= self.batch:
             end = self._submitted + self.batch
-            self._futures.append((end, self._jobs.submit(csv_text, rows[self._submitted : end])))
+            batch = rows[self._submitted : end]
+            self._futures.append((batch, self._jobs.submit(csv_text, batch)))
             self._submitted = end
 
     def prefix(self) -> tuple[int, str]:
         """``(n, text)``: the rows formatted by the workers, from the first up to the first batch
-        that failed, and their CSV text (waiting for the batches still being formatted: a worker
-        that dies fails its batch rather than leave it waiting)."""
+        that failed or whose rows are no longer the log's (the very row objects, checked one by
+        one), and their CSV text. Waits for the batches still being formatted (a worker that dies
+        fails its batch rather than leave it waiting)."""
+        rows = self.log.rows
         covered, parts = 0, []
-        for end, future in self._futures:
+        for batch, future in self._futures:
+            end = covered + len(batch)
+            if len(rows) < end or any(a is not b for a, b in zip(rows[covered:end], batch)):
+                break  # the log was changed since: save() formats these rows itself
             try:
                 parts.append(future.result())
             except Exception:  # failed or cancelled (worker gone, pool shut down): save() formats the rest

@@ -290,9 +290,11 @@ class _Frame:
     it is taken (the page's contact state, whose shape record is immutable, the noise offsets
     already drawn from the sim's generator, the finger's outline), and the pixels are rendered
     on the first call of :meth:`image` and kept (``SyntheticCamera.render`` of the same inputs:
-    the same array values)."""
+    the same array values). The inputs are one attribute, replaced by None in one assignment once
+    the pixels are kept, so a second thread reading the frame meanwhile either renders the same
+    pixels again or returns those kept."""
 
-    __slots__ = ("_camera", "_contact", "_finger", "_image", "_starts", "_t")
+    __slots__ = ("_image", "_inputs", "_starts", "_t")
 
     def __init__(
         self,
@@ -302,35 +304,31 @@ class _Frame:
         starts: np.ndarray | None,
         finger: np.ndarray,
     ) -> None:
-        self._camera: SyntheticCamera | None = camera
-        self._contact: ContactState | None = contact
+        self._inputs: tuple[SyntheticCamera, ContactState, np.ndarray] | None = (camera, contact, finger)
         self._t = t
         self._starts = starts
-        self._finger: np.ndarray | None = finger
         self._image: np.ndarray | None = None
 
     @classmethod
     def developed(cls, image: np.ndarray | None) -> _Frame:
         """A frame whose pixels are ``image`` already."""
         frame = cls.__new__(cls)
-        frame._camera = frame._contact = frame._finger = frame._starts = None
-        frame._t, frame._image = math.nan, image
+        frame._inputs, frame._starts, frame._t, frame._image = None, None, math.nan, image
         return frame
 
     @property
     def rendered(self) -> bool:
         """Whether the pixels have been made (by :meth:`image`)."""
-        return self._camera is None
+        return self._inputs is None
 
     def image(self) -> np.ndarray | None:
         """The frame's (H, W, 3) BGR uint8 pixels (rendered on the first call)."""
-        camera = self._camera
-        if camera is None:
+        inputs = self._inputs
+        if inputs is None:
             return self._image
-        contact = self._contact
-        assert contact is not None  # (released with the camera, once rendered)
-        image = self._image = camera.develop(contact.curve(), self._t, self._starts, self._finger)
-        self._camera = self._contact = self._finger = None  # what the pixels no longer need
+        camera, contact, finger = inputs
+        image = self._image = camera.develop(contact.curve(), self._t, self._starts, finger)
+        self._inputs = None  # what the pixels no longer need
         return image
 
 
