@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import pickle
 
 import numpy as np
 import pytest
@@ -131,6 +133,8 @@ def test_a_frame_is_rendered_when_first_read_with_the_pixels_of_an_eager_render(
     assert np.array_equal(obs.image, eager) and sim._frame.rendered
     assert obs.image is obs.image  # rendered once, then kept
     assert obs == obs and dataclasses.replace(obs, t=1.0).image is obs.image
+    for copied in (pickle.loads(pickle.dumps(obs)), copy.deepcopy(obs)):  # the pixels travel along
+        assert copied.image_t == 0.0 and np.array_equal(copied.image, eager)
 
 
 def test_frames_nobody_reads_are_not_rendered_and_change_no_later_frame(ur5_config, ur5_robot, monkeypatch):
