@@ -126,3 +126,61 @@ def test_copy_bounds_equals_the_last_box_and_is_detached():
     np.testing.assert_array_equal(lb_c, before[0])
     np.testing.assert_array_equal(ub_c, before[1])
     assert not np.array_equal(lb_c, box.lb)
+
+
+def _near_limits_arrays(box: JointVelocityBox, q: np.ndarray, qd_prev: np.ndarray):
+    """The box near the limits in numpy arrays, as it was computed before issue 15's float form:
+    the oracle of ``JointVelocityBox._compute_near_limits`` (bits, signed zeros included)."""
+    lb = np.maximum(qd_prev - box.a_dt, -box.v_max)
+    ub = np.minimum(qd_prev + box.a_dt, box.v_max)
+    bad = lb > ub
+    if bad.any():
+        clipped = np.clip(qd_prev, -box.v_max, box.v_max)
+        lb[bad] = clipped[bad]
+        ub[bad] = clipped[bad]
+    p_lo, p_hi = box.position_box(q)
+    too_high = p_hi < lb
+    conflict = np.logical_or(too_high, p_lo > ub)
+    point = np.where(too_high, lb, ub)
+    np.maximum(lb, p_lo, out=lb)
+    np.minimum(ub, p_hi, out=ub)
+    lb[conflict] = point[conflict]
+    ub[conflict] = point[conflict]
+    return lb, ub, conflict
+
+
+def _near_limit_states(lim, rng: np.random.Generator, n: int):
+    """States near and beyond the limits: q within the far distance of a limit, on it, past it,
+    on the margin; qd_prev up to 1.5x the cap, at the caps, zeros of both signs."""
+    for k in range(n):
+        q = rng.uniform(lim.q_min - 0.05, lim.q_max + 0.05)
+        side = rng.integers(0, 2, 6).astype(bool)
+        near = rng.uniform(-0.02, 0.6, 6)
+        q = np.where(side, lim.q_max - lim.position_margin - near, lim.q_min + lim.position_margin + near)
+        if k % 7 == 0:  # exactly on the margin (a zero distance) for some joints
+            on = rng.integers(0, 2, 6).astype(bool)
+            q = np.where(on & side, lim.q_max - lim.position_margin, q)
+            q = np.where(on & ~side, lim.q_min + lim.position_margin, q)
+        qd_prev = rng.uniform(-1.5, 1.5, 6) * lim.velocity_max
+        if k % 5 == 0:
+            pick = rng.integers(0, 5, 6)
+            v = lim.velocity_max
+            qd_prev = np.select(
+                [pick == 0, pick == 1, pick == 2, pick == 3], [v, -v, np.zeros(6), -np.zeros(6)], qd_prev
+            )
+        yield q, qd_prev
+
+
+@pytest.mark.parametrize("period", [0.002, 0.008])
+def test_the_box_near_the_limits_has_the_bits_of_the_array_form(ur5_config, period):
+    box = JointVelocityBox(ur5_config.limits, period)
+    rng = np.random.default_rng(15)
+    near = conflicts = 0
+    for q, qd_prev in _near_limit_states(ur5_config.limits, rng, 3000):
+        lb, ub = (x.copy() for x in box.compute(q, qd_prev))
+        ref_lb, ref_ub, ref_conflict = _near_limits_arrays(box, q, qd_prev)
+        assert lb.tobytes() == ref_lb.tobytes() and ub.tobytes() == ref_ub.tobytes(), (q, qd_prev)
+        assert np.array_equal(box.conflict, ref_conflict) and box.any_conflict == bool(ref_conflict.any())
+        near += 1
+        conflicts += box.any_conflict
+    assert near == 3000 and conflicts > 100  # the conflict branch is exercised too

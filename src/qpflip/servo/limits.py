@@ -230,22 +230,37 @@ class JointVelocityBox(BoundConstraint):
         return both[0], both[1]
 
     def _compute_near_limits(self, q: np.ndarray, qd_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The boxes intersected near the limits, by the documented priority, joint by joint on
+        plain floats: the operations of the array form (:meth:`position_box` and numpy's
+        ``clip``, ``maximum``, ``minimum``, ``where``), ties and signed zeros included (numpy's
+        ``maximum(x, y)`` is ``x if x > y else y``, its ``minimum`` ``x if x < y else y``), so
+        the same bits (``tests/test_limits.py`` compares them); ~10 us instead of ~40 for six
+        joints (issue 15: Shape Control with the camera takes this path on half its cycles)."""
+        lo_l, hi_l = self._bounds.tolist()  # the velocity and acceleration boxes, clipped
+        q_l, qd_l = q.tolist(), qd_prev.tolist()
+        q_lo, q_hi, v_max = self._q_lo_l, self._q_hi_l, self._v_max_l
+        braking, safety = self._braking, self._SAFETY
+        conflict = [False] * NQ
+        for i in range(NQ):
+            lo, hi = lo_l[i], hi_l[i]
+            if lo > hi:  # |qd_prev| > v_max + a dt: the velocity cap comes first (priority 1)
+                v, cap = qd_l[i], v_max[i]
+                lo = hi = -cap if v < -cap else (cap if v > cap else v)  # np.clip
+            p_hi = braking(q_hi[i] - q_l[i], i) * safety
+            p_lo = -braking(q_l[i] - q_lo[i], i) * safety
+            too_high = p_hi < lo  # would have to go lower than the velocity/acceleration box allows
+            if too_high or p_lo > hi:  # conflict with the position box: the hardest allowed
+                conflict[i] = True  # deceleration (priority 3)
+                lo = hi = lo if too_high else hi
+            else:
+                lo = lo if lo > p_lo else p_lo  # np.maximum(lb, p_lo)
+                hi = hi if hi < p_hi else p_hi  # np.minimum(ub, p_hi)
+            lo_l[i], hi_l[i] = lo, hi
         lb, ub = self.lb, self.ub
-        bad = lb > ub  # |qd_prev| > v_max + a dt: the velocity cap comes first (priority 1)
-        if bad.any():
-            clipped = np.clip(qd_prev, -self.v_max, self.v_max)
-            lb[bad] = clipped[bad]
-            ub[bad] = clipped[bad]
-        p_lo, p_hi = self.position_box(q)
-        # Conflict with the position box: take the hardest allowed deceleration (priority 3).
-        too_high = p_hi < lb  # would have to go lower than the velocity/acceleration box allows
-        conflict = np.logical_or(too_high, p_lo > ub, out=self.conflict)
-        point = np.where(too_high, lb, ub)
-        np.maximum(lb, p_lo, out=lb)
-        np.minimum(ub, p_hi, out=ub)
-        lb[conflict] = point[conflict]
-        ub[conflict] = point[conflict]
-        self.any_conflict = bool(conflict.any())
+        lb[:] = lo_l
+        ub[:] = hi_l
+        self.conflict[:] = conflict
+        self.any_conflict = True in conflict
         return lb, ub
 
     def explain(
