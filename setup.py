@@ -19,6 +19,14 @@ setup(
             optional=True,
         ),
         Extension(
+            "qpflip.servo._daqp",
+            sources=["src/qpflip/servo/_daqp.c"],
+            # daqp's own C functions, found at run time in its loaded extension (the C file's header).
+            extra_compile_args=["-O2"],
+            libraries=["dl"],
+            optional=True,
+        ),
+        Extension(
             "qpflip.sim._render",
             sources=["src/qpflip/sim/_render.c"],
             extra_compile_args=["-O2", "-ffp-contract=off"],  # (as above: products not fused)

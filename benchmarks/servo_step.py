@@ -18,7 +18,12 @@ others in blocks of 250 cycles on the same inputs, so their medians compare with
 - *pure-Python path*: the current step with ``compiled=False``, i.e. without the compiled kernel
   (``qpflip.servo._kernel``), which gives the same commands bit for bit;
 - *solve*: the solver call inside the step (update + solve of the persistent workspace);
-- *floor*: a bare, stateless ``daqp.solve`` on the same (H, f, lb, ub), outside qpflip;
+- *binding*: the current step with daqp called through its Python binding (``daqp.Model``,
+  ``DaqpSolver(direct=False)``) instead of its C functions directly (``qpflip.servo._daqp``);
+- *floor*: a bare, stateless ``daqp.solve`` on the same (H, f, lb, ub), outside qpflip (the
+  issue's floor: the cheapest call daqp's Python interface offers);
+- *daqp's C calls alone*: ``_daqp.Workspace.solve`` on the same QPs in turn (update + solve,
+  warm-started), the solver's own work with one Python call around it;
 - *pink*: ``pink.solve_ik`` on the equivalent weighted frame task (target = pose * exp(xi* dt),
   so its velocity is xi*) with ConfigurationLimit, VelocityLimit and AccelerationLimit set to the
   same caps, plus the ``Configuration.update`` (kinematics) it needs, per cycle.
@@ -42,9 +47,9 @@ from pathlib import Path
 import numpy as np
 
 from qpflip.app.timing import TimingStats, markdown_table
-from qpflip.config import RobotConfig, load_robot_config
+from qpflip.config import NQ, RobotConfig, load_robot_config
 from qpflip.servo.qp import KERNEL_AVAILABLE, QPServo
-from qpflip.servo.solvers import NATIVE_SOLVERS
+from qpflip.servo.solvers import NATIVE_SOLVERS, DaqpSolver, daqp_direct_library
 from qpflip.servo.tasks import TaskReferences
 
 
@@ -94,6 +99,10 @@ def time_servo(config: RobotConfig, solver: str, inputs, block: int = 250) -> di
         variants.append(("before", old(config, solver=solver), False))
     if KERNEL_AVAILABLE:
         variants.append(("python", QPServo(config, solver=solver, compiled=False), False))
+    if solver == "daqp" and daqp_direct_library() is not None:  # daqp through its Python binding
+        binding = QPServo(config, solver=solver)
+        binding.solver = DaqpSolver(NQ, direct=False)
+        variants.append(("binding", binding, False))
     variants.append(("step", QPServo(config, solver=solver), False))
     variants.append(("full", QPServo(config, solver=solver), True))
     n = len(inputs)
@@ -139,6 +148,32 @@ def time_floor(qps) -> np.ndarray:
         for i, (H, f, lb, ub) in enumerate(qps):
             t0 = time.perf_counter_ns()
             daqp.solve(H, f, A, ub, lb)
+            out[i] = (time.perf_counter_ns() - t0) * 1e-9
+    finally:
+        gc.enable()
+    return out
+
+
+def time_direct(qps) -> np.ndarray | None:
+    """daqp's own C calls on each recorded QP in turn, on one persistent workspace, as the servo
+    makes them (``qpflip.servo._daqp``: update, then solve, warm-started) [s]; None where that
+    path is not available."""
+    library = daqp_direct_library()
+    if library is None:
+        return None
+    from qpflip.servo import _daqp
+
+    H, f, lb, ub = (a.copy() for a in qps[0])
+    ws = _daqp.Workspace(library, H, f, np.zeros((0, H.shape[0])), ub, lb, np.zeros(len(f)), np.zeros(len(f)))
+    out = np.empty(len(qps))
+    gc.collect()
+    gc.disable()
+    try:
+        for i, qp in enumerate(qps):
+            for buffer, value in zip((H, f, lb, ub), qp):
+                buffer[...] = value  # (outside the timed call: the servo builds them in place)
+            t0 = time.perf_counter_ns()
+            ws.solve(H, f, None, ub, lb)
             out[i] = (time.perf_counter_ns() - t0) * 1e-9
     finally:
         gc.enable()
@@ -346,6 +381,7 @@ def run(
     header = ["what", "median us", "p95 us", "p99 us", "max us", "> 2 ms", "> 8 ms"]
     daqp_qps = None
     ratios, kernel_ratios = [], []
+    binding_ratio = None
     for name in solvers:
         print(f"timing {name} (before / step / step + full diagnostics, interleaved) ...", file=sys.stderr)
         series = time_servo(config, name, inputs)
@@ -354,6 +390,7 @@ def run(
         labels = (
             ("before", f"{name}: whole step, before ({BASE_REF})"),
             ("python", f"{name}: whole step, pure-Python path (compiled=False)"),
+            ("binding", f"{name}: whole step, daqp through its binding (DaqpSolver(direct=False))"),
             ("step", f"{name}: whole step (lazy diagnostics)"),
             ("full", f"{name}: whole step + full diagnostics (residual, binding)"),
             ("solve", f"{name}: solve only"),
@@ -367,10 +404,17 @@ def run(
             ratios.append((name, float(np.median(series["step"]) / np.median(series["before"]))))
         if "python" in series:
             kernel_ratios.append((name, float(np.median(series["step"]) / np.median(series["python"]))))
+        if "binding" in series:
+            binding_ratio = float(np.median(series["step"]) / np.median(series["binding"]))
     if daqp_qps is not None:
         stats = TimingStats.from_seconds(time_floor(daqp_qps))
         medians["floor"] = stats.median_us
         rows.append(["floor: bare daqp.solve, same QPs"] + stats.row())
+        direct = time_direct(daqp_qps)
+        if direct is not None:
+            stats = TimingStats.from_seconds(direct)
+            medians["direct"] = stats.median_us
+            rows.append(["daqp's C calls alone (update + solve, one workspace), same QPs"] + stats.row())
     print("timing pink ...", file=sys.stderr)
     pink_t = time_pink(config, inputs)
     if pink_t is not None:
@@ -424,8 +468,14 @@ def run(
         lines.append(
             f"- {name} whole step / pure-Python path (compiled=False), medians, same run: {ratio:.3f}x"
         )
+    if binding_ratio is not None:
+        text = f"- daqp whole step / the same through daqp's binding, medians, same run: {binding_ratio:.3f}x"
+        lines.append(text)
     if step is not None and "floor" in medians:
         lines.append(f"- daqp whole step / bare solve (floor), medians: {step / medians['floor']:.2f}x")
+        if "direct" in medians:
+            ratio = step / medians["direct"]
+            lines.append(f"- daqp whole step / daqp's C calls alone, medians: {ratio:.2f}x")
         full_step = medians.get("daqp: whole step + full diagnostics (residual, binding)")
         if full_step is not None:
             ratio = full_step / medians["floor"]

@@ -149,7 +149,8 @@ class QPServo:
         robot: Kinematics to use (built from ``config`` if omitted).
         solver: Solver name overriding ``config.servo.solver``.
         compiled: Use the compiled kernel for the step's array work (default: when it was built).
-            ``False`` runs the pure-Python path, which gives the same results bit for bit.
+            ``False`` runs the pure-Python path, with daqp through its binding
+            (``DaqpSolver(direct=False)``), which gives the same results bit for bit.
 
     Attributes:
         constraints: The Cartesian rows (:class:`~qpflip.servo.constraints.ConstraintStack`), or
@@ -174,7 +175,8 @@ class QPServo:
         self.robot = robot if robot is not None else FingerRobot(config)
         self.dt = config.period
         self.box = JointVelocityBox(config.limits, self.dt)
-        self.solver: QPSolver = make_solver(solver or config.servo.solver, NQ)
+        # compiled=False: daqp through its binding too (the pure-Python path, the same bits)
+        self.solver: QPSolver = make_solver(solver or config.servo.solver, NQ, compiled=compiled)
         # The cost as one least-squares stack of the tasks' rows: cost = 1/2 || M [qd; 1] ||^2 + const,
         #   M = [ W^(1/2) J     | -W^(1/2) xi             ]   (FingerTwistTask, 6 rows)
         #       [ c I           | -(rho K / c)(q_nom - q) ]   (RegularisationTask, 6 rows, c^2 = lambda + rho)

@@ -7,7 +7,10 @@ with ``m`` rows) and *update* it each cycle (no re-setup), warm-started from the
 
 - ``daqp``   (default) dual active-set; ``daqp.Model`` with ``update``; the bounds are simple
   bounds, the rows general constraints after them (``A = G``, ``bupper = [ub; h]``,
-  ``blower = [lb; -inf]``);
+  ``blower = [lb; -inf]``). Where :mod:`qpflip.servo._daqp` was built and daqp is the release
+  it was written for (:data:`DAQP_DIRECT_VERSION`), the same C calls that ``daqp.Model`` makes
+  are made from C, without the binding's per-call conversions and copies: the same solutions,
+  exit flags and iteration counts (tests/test_daqp_direct.py), ~1 us instead of ~5 us a solve;
 - ``osqp``   ADMM; ``osqp.OSQP.update(Px, Ax, q, l, u)`` with ``A = [I; G]`` (dense G pattern);
 - ``proxqp`` proximal ALM; ``proxsuite.proxqp.dense.QP`` with native box constraints and ``C = G``.
 
@@ -21,6 +24,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from importlib import metadata
 from typing import Any, ClassVar
 
 import numpy as np
@@ -31,6 +35,30 @@ NATIVE_SOLVERS = ("daqp", "osqp", "proxqp")
 _now = time.perf_counter_ns
 INF = 1e30
 """Infinite bound for daqp and OSQP (both treat magnitudes >= 1e30 as infinite)."""
+
+try:  # daqp's C functions called directly (servo/_daqp.c); optional: daqp.Model gives the same bits
+    from qpflip.servo import _daqp
+except ImportError:  # pragma: no cover - exercised where the extension was not built
+    _daqp = None  # type: ignore[assignment]
+
+DAQP_DIRECT_VERSION = "0.11.0"
+"""The daqp release whose C records :mod:`qpflip.servo._daqp` declares (pyproject.toml pins it)."""
+
+
+def daqp_direct_library() -> str | None:
+    """daqp's extension file if :class:`DaqpSolver` can call its C functions directly: the module
+    ``qpflip.servo._daqp`` was built and the installed daqp is :data:`DAQP_DIRECT_VERSION`;
+    else None (then ``daqp.Model`` is used, with the same results)."""
+    if _daqp is None:
+        return None
+    try:
+        if metadata.version("daqp") != DAQP_DIRECT_VERSION:
+            return None
+    except metadata.PackageNotFoundError:  # pragma: no cover - daqp is a dependency
+        return None
+    import daqp
+
+    return str(daqp.__file__)
 
 
 @dataclass(slots=True)
@@ -92,33 +120,79 @@ BoxQPSolver = QPSolver
 
 
 class DaqpSolver(QPSolver):
-    """daqp.Model: workspace allocated once, data updated every cycle."""
+    """daqp: workspace allocated once, data updated every cycle.
+
+    Args:
+        n: Number of variables.
+        direct: Call daqp's C functions directly (:mod:`qpflip.servo._daqp`); default: where
+            :func:`daqp_direct_library` finds them. ``False`` uses ``daqp.Model``, the same calls
+            through daqp's binding (the same results bit for bit, more slowly).
+
+    Raises:
+        RuntimeError: ``direct=True`` and the direct path is not available here.
+    """
 
     name = "daqp"
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, *, direct: bool | None = None) -> None:
         super().__init__(n)
         import daqp
 
         self._daqp = daqp
+        library = daqp_direct_library() if direct is not False else None
+        if direct and library is None:
+            raise RuntimeError(
+                "daqp's C functions cannot be called directly here: qpflip.servo._daqp needs to be "
+                f"built (pip install -e .) and daqp to be {DAQP_DIRECT_VERSION}; pass direct=None/False"
+            )
+        self.direct = library is not None
+        self._library = library
         self._model = daqp.Model()
         self._A = np.zeros((0, n))
         self._sense = np.zeros(n, dtype=np.int32)
         self._rows_model = daqp.Model()
         self._bu = self._bl = np.zeros(0)
+        self._box_ws: Any = None  # _daqp.Workspace of the box QP (direct), once set up
+        self._rows_ws: Any = None  # ... of the QP with rows
+        self._x = np.zeros(n)  # the direct path's solutions (SolveResult.x: the solver's memory)
+        self._rows_x = np.zeros(n)
 
     def solve_box(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> SolveResult:
         t0 = _now()
+        ws = self._box_ws
+        if ws is not None:  # the servo's every cycle, direct: update the workspace in place, solve
+            try:
+                exitflag, iterations = ws.solve(H, f, None, ub, lb)
+            except TypeError:  # a strided H or f: daqp.Model copies it to a contiguous array
+                exitflag, iterations = ws.solve(_contiguous(H), _contiguous(f), None, ub, lb)
+            return SolveResult(self._x, exitflag >= 1, (_now() - t0) * 1e-9, iterations)
         model = self._model
-        if self._ready:  # the servo's every cycle: update the workspace in place, solve
-            model.update(H, f, None, ub, lb)
+        if self._ready:  # the servo's every cycle through the binding
+            if model.update(H, f, None, ub, lb) < 0:
+                return self._failed(t0)
             x, _, exitflag, info = model.solve()
             return SolveResult(x, exitflag >= 1, (_now() - t0) * 1e-9, info["iterations"])
-        model.setup(H, f, self._A, ub, lb, self._sense)
+        if self._library is not None:
+            H, f = _contiguous(H), _contiguous(f)
+            try:
+                ws = _daqp.Workspace(self._library, H, f, self._A, ub, lb, self._x, np.zeros(self.n))
+            except _daqp.SetupError:
+                return self._failed(t0)
+            self._box_ws, self._ready = ws, True
+            exitflag, iterations = ws.solve(H, f, None, ub, lb)
+            return SolveResult(self._x, exitflag >= 1, (_now() - t0) * 1e-9, iterations)
+        if model.setup(H, f, self._A, ub, lb, self._sense)[0] < 0:
+            return self._failed(t0)
         self._ready = True
         x, _, exitflag, info = model.solve()
         dt = (_now() - t0) * 1e-9
         return SolveResult(x, exitflag >= 1, dt, int(info.get("iterations", -1)))
+
+    def _failed(self, t0: int) -> SolveResult:
+        """daqp refused the data (infeasible bounds, or H not positive definite): no solution.
+        (daqp.Model ignores a failed update, and its next solve returns the previous solution
+        with a success flag; a failed setup leaves it unusable. Neither is passed on here.)"""
+        return SolveResult(np.full(self.n, np.nan), False, (_now() - t0) * 1e-9, 0)
 
     def solve_rows(
         self, H: np.ndarray, f: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray
@@ -130,15 +204,37 @@ class DaqpSolver(QPSolver):
             bu, bl = np.empty(n + m), np.full(n + m, -INF)
             self._bu, self._bl = bu, bl
         bu[:n], bu[n:], bl[:n] = ub, h, lb
+        if self._library is not None:
+            H, f, G = _contiguous(H), _contiguous(f), _contiguous(G)
+            if m == self._rows:
+                exitflag, iterations = self._rows_ws.solve(H, f, G, bu, bl)
+            else:
+                self._rows = -1  # (until the setup succeeds)
+                try:
+                    ws = _daqp.Workspace(self._library, H, f, G, bu, bl, self._rows_x, np.zeros(n + m))
+                except _daqp.SetupError:
+                    return self._failed(t0)
+                self._rows_ws, self._rows = ws, m
+                exitflag, iterations = ws.solve(H, f, None, bu, bl)
+            dt = (time.perf_counter_ns() - t0) * 1e-9
+            return SolveResult(self._rows_x, exitflag >= 1, dt, iterations)
         if m == self._rows:
-            self._rows_model.update(H, f, G, bu, bl)
+            if self._rows_model.update(H, f, G, bu, bl) < 0:
+                return self._failed(t0)
         else:
             self._rows_model = self._daqp.Model()
-            self._rows_model.setup(H, f, G, bu, bl, np.zeros(n + m, dtype=np.int32))
+            self._rows = -1
+            if self._rows_model.setup(H, f, G, bu, bl, np.zeros(n + m, dtype=np.int32))[0] < 0:
+                return self._failed(t0)
             self._rows = m
         x, _, exitflag, info = self._rows_model.solve()
         dt = (time.perf_counter_ns() - t0) * 1e-9
         return SolveResult(x, exitflag >= 1, dt, int(info.get("iterations", -1)))
+
+
+def _contiguous(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array (itself if it is one), as daqp.Model converts it."""
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 class OsqpSolver(QPSolver):
@@ -319,14 +415,19 @@ def available_solvers() -> list[str]:
     return list(NATIVE_SOLVERS) + others
 
 
-def make_solver(name: str, n: int) -> QPSolver:
+def make_solver(name: str, n: int, *, compiled: bool | None = None) -> QPSolver:
     """A persistent solver by name (``daqp``, ``osqp``, ``proxqp``, or any qpsolvers backend).
+
+    Args:
+        name: The solver's name. n: Number of variables.
+        compiled: ``False``: daqp through its Python binding only (``DaqpSolver(direct=False)``);
+            otherwise daqp's C functions directly where they can be (the same results).
 
     Raises:
         UnknownSolverError: naming the solvers installed on this machine.
     """
     if name == "daqp":
-        return DaqpSolver(n)
+        return DaqpSolver(n, direct=False if compiled is False else None)
     if name == "osqp":
         return OsqpSolver(n)
     if name == "proxqp":
