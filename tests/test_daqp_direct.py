@@ -158,3 +158,9 @@ def test_direct_true_without_the_path_says_what_to_do(monkeypatch: pytest.Monkey
     with pytest.raises(RuntimeError, match="pass direct=None/False"):
         DaqpSolver(6, direct=True)
     assert not DaqpSolver(6).direct  # the default falls back to the binding
+
+
+def test_the_direct_path_is_refused_where_its_check_cannot_run() -> None:
+    """The once-per-process check (two QPs through both paths) fails closed on a library that is
+    not daqp's loaded extension."""
+    assert solvers._direct_agrees.__wrapped__("/nonexistent/daqp.so") is False

@@ -21,6 +21,7 @@ stateless fallback (``qpsolvers:<name>`` forces that path, e.g. ``qpsolvers:daqp
 
 from __future__ import annotations
 
+import functools
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -47,8 +48,9 @@ DAQP_DIRECT_VERSION = "0.11.0"
 
 def daqp_direct_library() -> str | None:
     """daqp's extension file if :class:`DaqpSolver` can call its C functions directly: the module
-    ``qpflip.servo._daqp`` was built and the installed daqp is :data:`DAQP_DIRECT_VERSION`;
-    else None (then ``daqp.Model`` is used, with the same results)."""
+    ``qpflip.servo._daqp`` was built, the installed daqp is :data:`DAQP_DIRECT_VERSION`, and two
+    small QPs come out of both paths with the same bits; else None (then ``daqp.Model`` is
+    used, with the same results)."""
     if _daqp is None:
         return None
     try:
@@ -58,7 +60,34 @@ def daqp_direct_library() -> str | None:
         return None
     import daqp
 
-    return str(daqp.__file__)
+    library = str(daqp.__file__)
+    return library if _direct_agrees(library) else None
+
+
+@functools.cache
+def _direct_agrees(library: str) -> bool:
+    """Whether the direct path solves two small QPs (a setup, then an update) with the very bits,
+    exit flags and iteration counts of ``daqp.Model``: a check, once per process, that this daqp
+    build has the records ``_daqp.c`` declares (a build with other options would not)."""
+    import daqp
+
+    H = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 0.2], [0.0, 0.2, 3.0]])
+    f, lb, ub = np.array([1.0, -2.0, 0.5]), np.full(3, -0.3), np.full(3, 0.4)
+    x, lam = np.zeros(3), np.zeros(3)
+    model = daqp.Model()
+    model.setup(H, f, np.zeros((0, 3)), ub, lb, np.zeros(3, dtype=np.int32))
+    try:
+        ws = _daqp.Workspace(library, H, f, np.zeros((0, 3)), ub, lb, x, lam)
+    except (ImportError, ValueError):
+        return False
+    for k in range(2):
+        if k:
+            H[0, 0], f[2], ub[1] = 1.5, -1.0, 0.35
+            model.update(H, f, None, ub, lb)
+        x_ref, _, flag, info = model.solve()
+        if ws.solve(H, f, None, ub, lb) != (flag, info["iterations"]) or x.tobytes() != x_ref.tobytes():
+            return False
+    return True
 
 
 @dataclass(slots=True)
