@@ -1,10 +1,12 @@
 """Build of the compiled kernels; everything else is in pyproject.toml.
 
-``qpflip.servo._kernel`` (src/qpflip/servo/_kernel.c; docs/benchmarks.md, "Compiled kernel") and
-``qpflip.sim._render`` (src/qpflip/sim/_render.c, the camera's marker discs) are plain C on the
-CPython API: no numpy headers, no dependency beyond a C compiler. They are optional: where one
-does not build, pip installs qpflip without it and its pure-Python path runs instead, with the
-same results bit for bit (tests/test_servo_kernel.py, tests/test_camera_render.py), more slowly.
+``qpflip.servo._kernel`` (src/qpflip/servo/_kernel.c; docs/benchmarks.md, "Compiled kernel"),
+``qpflip.servo._daqp`` (src/qpflip/servo/_daqp.c, daqp's C functions called without its binding;
+docs/servo.md) and ``qpflip.sim._render`` (src/qpflip/sim/_render.c, the camera's marker discs)
+are plain C on the CPython API: no numpy headers, no dependency beyond a C compiler. They are
+optional: where one does not build, pip installs qpflip without it and its Python path runs
+instead, with the same results bit for bit (tests/test_servo_kernel.py,
+tests/test_daqp_direct.py, tests/test_camera_render.py), more slowly.
 """
 
 from setuptools import Extension, setup

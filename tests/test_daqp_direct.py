@@ -89,7 +89,7 @@ def test_rows_qp_sequence_matches_the_binding() -> None:
 
 
 @needs_direct
-def test_strided_cost_is_read_as_the_binding_reads_it() -> None:
+def test_strided_arrays_are_read_as_the_binding_reads_them() -> None:
     rng = np.random.default_rng(2)
     n = 6
     direct, binding = DaqpSolver(n, direct=True), DaqpSolver(n, direct=False)
@@ -99,7 +99,10 @@ def test_strided_cost_is_read_as_the_binding_reads_it() -> None:
         big[::2, ::2] = H
         fs = np.zeros(2 * n)
         fs[::2] = f
-        assert _same(direct.solve_box(big[::2, ::2], fs[::2], lb, ub), binding.solve_box(H, f, lb, ub))
+        bounds = np.zeros((2, 2 * n))
+        bounds[0, ::2], bounds[1, ::2] = lb, ub
+        a = direct.solve_box(big[::2, ::2], fs[::2], bounds[0, ::2], bounds[1, ::2])
+        assert _same(a, binding.solve_box(H, f, lb, ub))
 
 
 @needs_direct

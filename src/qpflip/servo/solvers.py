@@ -192,8 +192,9 @@ class DaqpSolver(QPSolver):
         if ws is not None:  # the servo's every cycle, direct: update the workspace in place, solve
             try:
                 exitflag, iterations = ws.solve(H, f, None, ub, lb)
-            except TypeError:  # a strided H or f: daqp.Model copies it to a contiguous array
-                exitflag, iterations = ws.solve(_contiguous(H), _contiguous(f), None, ub, lb)
+            except TypeError:  # a strided array: daqp.Model copies it to a contiguous one
+                H, f, lb, ub = _contiguous(H), _contiguous(f), _contiguous(lb), _contiguous(ub)
+                exitflag, iterations = ws.solve(H, f, None, ub, lb)
             return SolveResult(self._x, exitflag >= 1, (_now() - t0) * 1e-9, iterations)
         model = self._model
         if self._ready:  # the servo's every cycle through the binding
@@ -202,7 +203,7 @@ class DaqpSolver(QPSolver):
             x, _, exitflag, info = model.solve()
             return SolveResult(x, exitflag >= 1, (_now() - t0) * 1e-9, info["iterations"])
         if self._library is not None:
-            H, f = _contiguous(H), _contiguous(f)
+            H, f, lb, ub = _contiguous(H), _contiguous(f), _contiguous(lb), _contiguous(ub)
             try:
                 ws = _daqp.Workspace(self._library, H, f, self._A, ub, lb, self._x, np.zeros(self.n))
             except _daqp.SetupError:
