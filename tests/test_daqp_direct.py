@@ -11,6 +11,8 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from qpflip.servo import solvers
 from qpflip.servo.solvers import DaqpSolver, daqp_direct_library
@@ -86,6 +88,34 @@ def test_rows_qp_sequence_matches_the_binding() -> None:
             a = direct.solve_rows(H, f, G, h, lb, ub)
             mismatches += not _same(a, binding.solve_rows(H, f, G, h, lb, ub))
     assert mismatches == 0
+
+
+@needs_direct
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 12),
+    m=st.integers(0, 6),
+    steps=st.integers(1, 25),
+    scale=st.floats(1e-3, 1e3),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_random_sizes_and_sequences_match_the_binding(
+    n: int, m: int, steps: int, scale: float, seed: int
+) -> None:
+    """Any size, with or without rows, any sequence of updates: the same bits as daqp.Model."""
+    rng = np.random.default_rng(seed)
+    direct, binding = DaqpSolver(n, direct=True), DaqpSolver(n, direct=False)
+    G = rng.normal(size=(m, n))
+    h = rng.normal(size=m)
+    for _ in range(steps):
+        H, f, lb, ub = _random_qp(rng, n)
+        H *= scale
+        G += 0.1 * rng.normal(size=(m, n))
+        if m:
+            a, b = direct.solve_rows(H, f, G, h, lb, ub), binding.solve_rows(H, f, G, h, lb, ub)
+        else:
+            a, b = direct.solve_box(H, f, lb, ub), binding.solve_box(H, f, lb, ub)
+        assert _same(a, b)  # (a refused update: NaN on both paths, the same bits)
 
 
 @needs_direct
