@@ -28,8 +28,11 @@ COUNTS_PER_NEWTON = 10000.0
 """Raw counts per newton of force summed over the pad (0.1 mN per count); Table I's 2180 /
 5200 / 9500 counts are then 0.22 / 0.52 / 0.95 N (see docs/page_model.md sec. 6 for why)."""
 
-NOISE_BLOCK = 256
-"""Samples of sensor noise drawn from the generator at once (~2.5 s at 100 Hz)."""
+NOISE_BLOCK = 32
+"""Samples of sensor noise drawn from the generator at once (0.32 s at 100 Hz). A block costs
+~20 us; 256 samples at once cost ~175 us in one control cycle, a third of an episode's slowest
+1 % of cycles (docs/benchmarks.md, "The slowest cycles of an episode"). The values do not depend
+on it (one stream, split differently)."""
 
 
 @dataclass(frozen=True, slots=True)
