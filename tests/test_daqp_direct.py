@@ -196,4 +196,7 @@ def test_direct_true_without_the_path_says_what_to_do(monkeypatch: pytest.Monkey
 def test_the_direct_path_is_refused_where_its_check_cannot_run() -> None:
     """The once-per-process check (two QPs through both paths) fails closed on a library that is
     not daqp's loaded extension."""
-    assert solvers._direct_agrees.__wrapped__("/nonexistent/daqp.so") is False
+    assert solvers._direct_agrees("/nonexistent/daqp.so") is False
+    library = daqp_direct_library()
+    if library is not None:
+        assert solvers._direct_agrees(library) is True

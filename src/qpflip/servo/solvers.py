@@ -51,8 +51,13 @@ def daqp_direct_library() -> str | None:
     ``qpflip.servo._daqp`` was built, the installed daqp is :data:`DAQP_DIRECT_VERSION`, and two
     small QPs come out of both paths with the same bits; else None (then ``daqp.Model`` is
     used, with the same results)."""
-    if _daqp is None:
-        return None
+    return None if _daqp is None else _find_direct_library()
+
+
+@functools.cache
+def _find_direct_library() -> str | None:
+    """:func:`daqp_direct_library`'s answer, found once per process (the version look-up alone
+    takes ~0.3 ms)."""
     try:
         if metadata.version("daqp") != DAQP_DIRECT_VERSION:
             return None
@@ -64,11 +69,10 @@ def daqp_direct_library() -> str | None:
     return library if _direct_agrees(library) else None
 
 
-@functools.cache
 def _direct_agrees(library: str) -> bool:
     """Whether the direct path solves two small QPs (a setup, then an update) with the very bits,
-    exit flags and iteration counts of ``daqp.Model``: a check, once per process, that this daqp
-    build has the records ``_daqp.c`` declares (a build with other options would not)."""
+    exit flags and iteration counts of ``daqp.Model``: a check that this daqp build has the
+    records ``_daqp.c`` declares (a build with other options would not)."""
     import daqp
 
     H = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 0.2], [0.0, 0.2, 3.0]])
