@@ -1,6 +1,7 @@
 """Where a simulated episode's time goes: the controller alone against the simulated world (issue 15).
 
-Run: ``python benchmarks/episode_split.py [--books 1,3,5] [--duration 200] [--rounds 3]``.
+Run: ``python benchmarks/episode_split.py [--books 1,3,5] [--duration 200] [--rounds 3]
+[--camera]``.
 
 For each book, one episode as ``benchmarks/episode_rtf.py`` runs it (the real controller, QP
 servo and stage machine on the simulated rig, 125 Hz, no camera) with every observation the
@@ -22,6 +23,12 @@ and round:
   model, pad frame, pad pose and joint integration, and the backend's read and command;
 - what 100x would leave the world: 8 ms / 100 minus the controller's own cost per cycle.
 
+``--camera``: Table II row 1 (book 1, the camera on, seed 0) instead, timed over its Shape
+Control cycles only (from the end of the cycle before the first to the end of the last), against
+the issue's 20x. The replayed observations carry the frames already rendered, so the world's
+cost there includes the renderer; the marker detection and fit (the shape sensor) run in the
+controller in both runs.
+
 Nothing is asserted: timing only (docs/benchmarks.md).
 """
 
@@ -31,13 +38,14 @@ import argparse
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from qpflip.app.episodes import run_sim_episode
-from qpflip.backends.sim import SimBackend
+from qpflip.app.episodes import TABLE2_ROWS, run_shape_episode, run_sim_episode
+from qpflip.backends.sim import SimBackend, SimConfig
 from qpflip.config import load_robot_config
 from qpflip.control.controller import ControllerConfig
 from qpflip.control.log import COLUMNS
@@ -59,31 +67,34 @@ def _same_rows(a: list[tuple[Any, ...]], b: list[tuple[Any, ...]]) -> bool:
 
 @dataclass
 class Record:
-    """One book's recorded episode: what the controller read and sent, and its log rows."""
+    """One recorded episode: what the controller read and sent, and its log rows."""
 
     backend: RecordingBackend
     rows: list[tuple[Any, ...]]
 
 
-def record_book(book: str, config: ControllerConfig, robot: Any, kin: FingerRobot) -> Record:
-    """Run ``book`` on the simulator once, with what the controller reads and sends recorded."""
+Wrap = Callable[[SimBackend], Any]
+Runner = Callable[[Wrap, Callable[[float, float], None]], Any]  # (wrap_backend, progress) -> episode
+
+
+def record_episode(run: Runner) -> Record:
+    """Run the episode once on the simulator, with what the controller reads and sends recorded."""
     recorders: list[RecordingBackend] = []
 
     def record(sim: SimBackend) -> RecordingBackend:
         recorders.append(RecordingBackend(sim))
         return recorders[-1]
 
-    episode = run_sim_episode(
-        book, robot=robot, kinematics=kin, controller_config=config, wrap_backend=record
-    )
+    episode = run(record, lambda done, total: None)
     return Record(recorders[-1], episode.log.rows)
 
 
 def timed_pair(
-    book: str, config: ControllerConfig, robot: Any, kin: FingerRobot, record: Record, replay_first: bool
+    name: str, run: Runner, record: Record, replay_first: bool, shape_only: bool
 ) -> dict[str, float]:
     """The whole episode and the controller alone on ``record``'s replay, in the given order:
-    the wall time of each, and the replay checked against the record.
+    the wall time of each (of the whole run, or with ``shape_only`` of its Shape Control cycles),
+    and the replay checked against the record.
 
     Raises:
         RuntimeError: the replay's commands or log rows differ from the recorded episode's.
@@ -96,24 +107,41 @@ def timed_pair(
 
     walls: dict[str, float] = {}
     episodes = {}
+    ends: dict[str, list[float]] = {}  # wall clock at the end of each control cycle
     for which in ("alone", "whole") if replay_first else ("whole", "alone"):
         wrap = replay if which == "alone" else RecordingBackend  # both runs keep the commands
+        marks: list[float] = []
+        ends[which] = marks
+
+        def mark(done: float, total: float, marks: list[float] = marks) -> None:
+            marks.append(time.perf_counter())
+
         t0 = time.perf_counter()
-        episodes[which] = run_sim_episode(
-            book, robot=robot, kinematics=kin, controller_config=config, wrap_backend=wrap
-        )
+        episodes[which] = run(wrap, mark)
         walls[which] = time.perf_counter() - t0
     commands, recorded = replays[-1].commands, record.backend.commands
     if len(commands) != len(recorded) or not all(np.array_equal(a, b) for a, b in zip(commands, recorded)):
-        raise RuntimeError(f"book {book}: the replay's commands differ from the recorded episode's")
+        raise RuntimeError(f"{name}: the replay's commands differ from the recorded episode's")
     if not all(_same_rows(episodes[k].log.rows, record.rows) for k in episodes):
-        raise RuntimeError(f"book {book}: a run's log differs from the recorded episode's")
+        raise RuntimeError(f"{name}: a run's log differs from the recorded episode's")
     whole = episodes["whole"]
+    if not shape_only:
+        return {
+            "sim_s": float(whole.summary["duration_s"]),
+            "cycles": len(whole.log.rows),  # every row is a cycle of the controller (or settling)
+            "wall_whole": walls["whole"],
+            "wall_alone": walls["alone"],
+        }
+    stage = whole.log.column("stage")[: len(ends["whole"])]  # the control cycles' rows
+    shape = np.flatnonzero(stage == "shape")
+    if shape.size == 0 or shape[0] == 0:
+        raise RuntimeError(f"{name}: no Shape Control cycles to time")
+    first, last = int(shape[0]), int(shape[-1])
     return {
-        "sim_s": float(whole.summary["duration_s"]),
-        "log_rows": len(whole.log.rows),
-        "wall_whole": walls["whole"],
-        "wall_alone": walls["alone"],
+        "sim_s": (last - first + 1) * whole.backend.period,
+        "cycles": last - first + 1,
+        "wall_whole": ends["whole"][last] - ends["whole"][first - 1],
+        "wall_alone": ends["alone"][last] - ends["alone"][first - 1],
     }
 
 
@@ -121,7 +149,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--books", default="1,3,5", help="comma-separated books (default 1,3,5)")
     parser.add_argument("--duration", type=float, default=200.0, help="longest simulated time [s]")
-    parser.add_argument("--rounds", type=int, default=3, help="rounds (each: the episode, then its replay)")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds (each: the episode and its replay)")
+    parser.add_argument(
+        "--camera",
+        action="store_true",
+        help="Table II row 1 with the camera instead (book 1, seed 0): its Shape Control cycles, "
+        "against the issue's 20x",
+    )
     args = parser.parse_args(argv)
     books = [x for x in args.books.split(",") if x]
     if args.rounds < 1 or not books:
@@ -129,13 +163,47 @@ def main(argv: list[str] | None = None) -> int:
     robot = load_robot_config()
     kin = FingerRobot(robot)
     cantilever_table(), hump_table()  # process-wide caches the first episode would otherwise build
-    budget_us = robot.period * 1e6 / 100.0  # a cycle's share of wall time at 100x real time
+    config = ControllerConfig(max_duration=args.duration)
+    cases: list[tuple[str, Runner]] = []
+    if args.camera:
+        target = 20.0
+
+        def shape_run(wrap: Wrap, progress: Callable[[float, float], None]) -> Any:
+            return run_shape_episode(
+                TABLE2_ROWS[0],
+                sim_config=SimConfig(seed=0),
+                robot=robot,
+                kinematics=kin,
+                wrap_backend=wrap,
+                progress=progress,
+            )
+
+        cases.append(("Table II row 1, Shape Control", shape_run))
+        what = "Shape Control with the camera (Table II row 1), its cycles only"
+    else:
+        target = 100.0
+        for book in books:
+
+            def book_run(wrap: Wrap, progress: Callable[[float, float], None], book: str = book) -> Any:
+                return run_sim_episode(
+                    book,
+                    robot=robot,
+                    kinematics=kin,
+                    controller_config=config,
+                    wrap_backend=wrap,
+                    progress=progress,
+                )
+
+            cases.append((f"book {book}", book_run))
+        what = f"Episodes at {1 / robot.period:.0f} Hz without the camera, set-up included"
+    budget_us = robot.period * 1e6 / target  # a cycle's share of wall time at the target
     print(
-        f"Episodes at {1 / robot.period:.0f} Hz without the camera: whole, and the controller alone "
-        f"on a replay of the world (commands and log rows checked equal); {args.rounds} round(s).\n"
+        f"{what}: whole, and the controller alone on a replay of the world (commands and log rows "
+        f"checked equal); {args.rounds} round(s), the two runs' order alternating.\n"
     )
+    per_case = f"{target:.0f}x leaves the world, us/cycle"
     header = [
-        "book",
+        "case",
         "round",
         "sim s",
         "cycles",
@@ -146,18 +214,17 @@ def main(argv: list[str] | None = None) -> int:
         "controller us/cycle",
         "world us/cycle",
         "world's share",
-        "100x leaves the world, us/cycle",
+        per_case,
     ]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     medians: list[list[str]] = []
-    for book in books:
-        config = ControllerConfig(max_duration=args.duration)
-        record = record_book(book, config, robot, kin)  # also the warm-up of this book's paths
+    for name, run in cases:
+        record = record_episode(run)  # also the warm-up of this case's paths
         per_round = []
         for k in range(1, args.rounds + 1):
-            r = timed_pair(book, config, robot, kin, record, replay_first=k % 2 == 0)
-            n = r["log_rows"]  # every row is a cycle of the controller (control or settling)
+            r = timed_pair(name, run, record, replay_first=k % 2 == 0, shape_only=args.camera)
+            n = r["cycles"]
             ctrl_us = r["wall_alone"] / n * 1e6
             world_us = (r["wall_whole"] - r["wall_alone"]) / n * 1e6
             values = (
@@ -170,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             per_round.append(values)
             print(
-                f"| {book} | {k} | {r['sim_s']:.1f} | {n} | {r['wall_whole']:.3f} | {values[0]:.1f}x | "
+                f"| {name} | {k} | {r['sim_s']:.1f} | {n} | {r['wall_whole']:.3f} | {values[0]:.1f}x | "
                 f"{r['wall_alone']:.3f} | {values[1]:.1f}x | {ctrl_us:.1f} | {world_us:.1f} | "
                 f"{100 * values[4]:.0f} % | {values[5]:.1f} |",
                 flush=True,
@@ -178,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         med = [statistics.median(v[i] for v in per_round) for i in range(6)]
         medians.append(
             [
-                book,
+                name,
                 f"{med[0]:.1f}x",
                 f"{med[1]:.1f}x",
                 f"{med[2]:.1f}",
@@ -189,13 +256,13 @@ def main(argv: list[str] | None = None) -> int:
         )
     print("\nMedians over the rounds:\n")
     cols = [
-        "book",
+        "case",
         "whole RTF",
         "controller alone RTF",
         "controller us/cycle",
         "world us/cycle",
         "world's share",
-        "100x leaves the world, us/cycle",
+        per_case,
     ]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
