@@ -55,7 +55,7 @@ def _replay(book, config, record, **kwargs):
         ),
     ],
 )
-def test_the_replayed_controller_sends_the_recorded_commands(ur5_config, book, config, delays):
+def test_the_replayed_controller_sends_the_recorded_commands(book, config, delays):
     recorded, record = _record(book, config, delays)
     replayed, replay = _replay(book, config, record)
     assert len(record.commands) > 500  # a real run: tare, Press, Rub (and settling)
