@@ -145,6 +145,10 @@ def timed_pair(
     }
 
 
+def _print_row(cells: list[str]) -> None:
+    print("| " + " | ".join(cells) + " |", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--books", default="1,3,5", help="comma-separated books (default 1,3,5)")
@@ -201,23 +205,22 @@ def main(argv: list[str] | None = None) -> int:
         f"{what}: whole, and the controller alone on a replay of the world (commands and log rows "
         f"checked equal); {args.rounds} round(s), the two runs' order alternating.\n"
     )
-    per_case = f"{target:.0f}x leaves the world, us/cycle"
-    header = [
-        "case",
-        "round",
-        "sim s",
-        "cycles",
-        "whole wall s",
-        "whole RTF",
-        "controller alone wall s",
-        "controller alone RTF",
-        "controller us/cycle",
-        "world us/cycle",
-        "world's share",
-        per_case,
+    # the figures of a round, and how each is printed
+    figures = [
+        ("whole RTF", "{:.1f}x"),
+        ("controller alone RTF", "{:.1f}x"),
+        ("controller us/cycle", "{:.1f}"),
+        ("world us/cycle", "{:.1f}"),
+        ("world's share %", "{:.0f}"),
+        (f"{target:.0f}x leaves the world, us/cycle", "{:.1f}"),
     ]
-    print("| " + " | ".join(header) + " |")
-    print("|" + "---|" * len(header))
+
+    def cells(values: list[float]) -> list[str]:
+        return [fmt.format(v) for (_, fmt), v in zip(figures, values)]
+
+    titles = [title for title, _ in figures]
+    _print_row(["case", "round", "sim s", "cycles", "whole wall s", "controller alone wall s", *titles])
+    print("|" + "---|" * (6 + len(figures)))
     medians: list[list[str]] = []
     for name, run in cases:
         record = record_episode(run)  # also the warm-up of this case's paths
@@ -227,47 +230,25 @@ def main(argv: list[str] | None = None) -> int:
             n = r["cycles"]
             ctrl_us = r["wall_alone"] / n * 1e6
             world_us = (r["wall_whole"] - r["wall_alone"]) / n * 1e6
-            values = (
+            values = [
                 r["sim_s"] / r["wall_whole"],
                 r["sim_s"] / r["wall_alone"],
                 ctrl_us,
                 world_us,
-                world_us / (world_us + ctrl_us),
+                100.0 * world_us / (world_us + ctrl_us),
                 budget_us - ctrl_us,
-            )
-            per_round.append(values)
-            print(
-                f"| {name} | {k} | {r['sim_s']:.1f} | {n} | {r['wall_whole']:.3f} | {values[0]:.1f}x | "
-                f"{r['wall_alone']:.3f} | {values[1]:.1f}x | {ctrl_us:.1f} | {world_us:.1f} | "
-                f"{100 * values[4]:.0f} % | {values[5]:.1f} |",
-                flush=True,
-            )
-        med = [statistics.median(v[i] for v in per_round) for i in range(6)]
-        medians.append(
-            [
-                name,
-                f"{med[0]:.1f}x",
-                f"{med[1]:.1f}x",
-                f"{med[2]:.1f}",
-                f"{med[3]:.1f}",
-                f"{100 * med[4]:.0f} %",
-                f"{med[5]:.1f}",
             ]
+            per_round.append(values)
+            sizes = [f"{r['sim_s']:.1f}", str(n), f"{r['wall_whole']:.3f}", f"{r['wall_alone']:.3f}"]
+            _print_row([name, str(k), *sizes, *cells(values)])
+        medians.append(
+            [name, *cells([statistics.median(v[i] for v in per_round) for i in range(len(figures))])]
         )
     print("\nMedians over the rounds:\n")
-    cols = [
-        "case",
-        "whole RTF",
-        "controller alone RTF",
-        "controller us/cycle",
-        "world us/cycle",
-        "world's share",
-        per_case,
-    ]
-    print("| " + " | ".join(cols) + " |")
-    print("|" + "---|" * len(cols))
+    _print_row(["case", *titles])
+    print("|" + "---|" * (1 + len(figures)))
     for row in medians:
-        print("| " + " | ".join(row) + " |")
+        _print_row(row)
     return 0
 
 
